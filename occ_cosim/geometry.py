@@ -1,0 +1,148 @@
+"""Frames and shapes: the study's world frame, the path frame, heading conventions and oriented boxes.
+
+World frame: x = East, y = North (metres), the study's figure frame, kept absolute in the SUMO network.
+Path frame: ``s`` along the ego lane centre from P0 in direction u, ``l`` to the left of travel (SPEC section 2).
+Headings: ``psi_rad`` is the Gerdes-lab heading, measured from North counter-clockwise (towards West), so the
+direction of travel is (E, N) = (-sin psi, cos psi). SUMO's angle is navigational: degrees from North, clockwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# SPEC section 2: origin and direction of the study's path.
+P0_EN_M = (-101.7906, -157.4858)
+PATH_DIR_EN = (-0.950362, -0.311146)
+
+
+@dataclass(frozen=True)
+class PathFrame:
+    """Straight path frame: world (E, N) <-> path (s, l)."""
+
+    origin_e_m: float = P0_EN_M[0]
+    origin_n_m: float = P0_EN_M[1]
+    dir_e: float = PATH_DIR_EN[0]
+    dir_n: float = PATH_DIR_EN[1]
+
+    def __post_init__(self) -> None:
+        norm = math.hypot(self.dir_e, self.dir_n)
+        if not (norm > 0.0 and math.isfinite(norm)):
+            raise ValueError("PathFrame.dir: must be a finite non-zero vector")
+        # Normalise once: the study's direction has 7 significant digits only.
+        object.__setattr__(self, "dir_e", self.dir_e / norm)
+        object.__setattr__(self, "dir_n", self.dir_n / norm)
+
+    @property
+    def left_e(self) -> float:
+        return -self.dir_n
+
+    @property
+    def left_n(self) -> float:
+        return self.dir_e
+
+    @property
+    def heading_rad(self) -> float:
+        """Gerdes-lab heading psi of the path direction (from North, counter-clockwise)."""
+        return math.atan2(-self.dir_e, self.dir_n)
+
+    def to_world(self, s_m, l_m):
+        """Path (s, l) -> world (E, N); works on scalars and arrays."""
+        s_m = np.asarray(s_m, dtype=float)
+        l_m = np.asarray(l_m, dtype=float)
+        e_m = self.origin_e_m + s_m * self.dir_e + l_m * self.left_e
+        n_m = self.origin_n_m + s_m * self.dir_n + l_m * self.left_n
+        return _unwrap(e_m), _unwrap(n_m)
+
+    def to_path(self, e_m, n_m):
+        """World (E, N) -> path (s, l); works on scalars and arrays."""
+        de = np.asarray(e_m, dtype=float) - self.origin_e_m
+        dn = np.asarray(n_m, dtype=float) - self.origin_n_m
+        s_m = de * self.dir_e + dn * self.dir_n
+        l_m = de * self.left_e + dn * self.left_n
+        return _unwrap(s_m), _unwrap(l_m)
+
+    def heading_error_rad(self, psi_rad: float) -> float:
+        """Heading relative to the path, wrapped to (-pi, pi]."""
+        return wrap_angle(psi_rad - self.heading_rad)
+
+
+def _unwrap(a: np.ndarray):
+    return float(a) if a.ndim == 0 else a
+
+
+def wrap_angle(a_rad: float) -> float:
+    return (a_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def psi_to_sumo_angle_deg(psi_rad: float) -> float:
+    """Gerdes heading (from North, counter-clockwise) -> SUMO navigational angle (from North, clockwise) in [0, 360)."""
+    return (-math.degrees(psi_rad)) % 360.0
+
+
+def sumo_angle_to_psi(angle_deg: float) -> float:
+    return wrap_angle(-math.radians(angle_deg))
+
+
+def heading_unit(psi_rad: float) -> tuple[float, float]:
+    """Direction of travel (E, N) for a Gerdes heading."""
+    return -math.sin(psi_rad), math.cos(psi_rad)
+
+
+def box_corners(center_e_m, center_n_m, psi_rad, length_m, width_m) -> np.ndarray:
+    """Corners (n, 4, 2) of oriented boxes given by centre, Gerdes heading and size; counter-clockwise from the
+    front-left corner (front-left, rear-left, rear-right, front-right)."""
+    center_e_m, center_n_m, psi_rad, length_m, width_m = np.broadcast_arrays(
+        *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (center_e_m, center_n_m, psi_rad, length_m, width_m)))
+    fe, fn = -np.sin(psi_rad), np.cos(psi_rad)
+    le, ln = -fn, fe  # left of the heading
+    hl, hw = 0.5 * length_m, 0.5 * width_m
+    out = np.empty(center_e_m.shape + (4, 2))
+    for k, (a, b) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
+        out[..., k, 0] = center_e_m + a * hl * fe + b * hw * le
+        out[..., k, 1] = center_n_m + a * hl * fn + b * hw * ln
+    return out
+
+
+@dataclass(frozen=True)
+class PathBox:
+    """An axis-aligned box in the path frame (a footprint aligned with the road)."""
+
+    s_min: float
+    s_max: float
+    l_min: float
+    l_max: float
+
+    def __post_init__(self) -> None:
+        vals = (self.s_min, self.s_max, self.l_min, self.l_max)
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError("PathBox: bounds must be finite")
+        if not (self.s_max > self.s_min and self.l_max > self.l_min):
+            raise ValueError("PathBox: need s_max > s_min and l_max > l_min")
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return 0.5 * (self.s_min + self.s_max), 0.5 * (self.l_min + self.l_max)
+
+    @property
+    def length_m(self) -> float:
+        return self.s_max - self.s_min
+
+    @property
+    def width_m(self) -> float:
+        return self.l_max - self.l_min
+
+    def overlaps(self, other: "PathBox") -> bool:
+        return (self.s_min < other.s_max and other.s_min < self.s_max
+                and self.l_min < other.l_max and other.l_min < self.l_max)
+
+    def as_dict(self, ndigits: int = 4) -> dict:
+        return {k: round(getattr(self, k), ndigits) for k in ("s_min", "s_max", "l_min", "l_max")}
+
+
+def path_bounds_of_points(frame: PathFrame, points_en: np.ndarray) -> PathBox:
+    """Smallest path-frame box around world points (N x 2)."""
+    s, l = frame.to_path(points_en[:, 0], points_en[:, 1])
+    return PathBox(float(np.min(s)), float(np.max(s)), float(np.min(l)), float(np.max(l)))

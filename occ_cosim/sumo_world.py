@@ -1,0 +1,434 @@
+"""The libsumo bridge: the only module that talks to SUMO.
+
+``SumoWorld`` starts SUMO headless on the Fremont Road network, loads a ``Scenario`` into it, pushes the ego's pose
+each step and hands back plain data: the other actors' footprints as arrays, and SUMO's collision reports.
+
+Conventions at the boundary (SPEC sections 3 and 4): SUMO places a vehicle by its front-bumper centre and a walking
+person by its front in the direction it faces, with navigational angles (degrees from North, clockwise). Inside the
+program every pose is a footprint centre (or the ego's centre of gravity) with a Gerdes heading in radians.
+
+libsumo runs one simulation per process and is not thread-safe, so this class refuses a second live instance in
+the same process instead of letting libsumo silently replace the first; parallel batches use processes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from occ_cosim import network
+from occ_cosim.geometry import PathFrame, box_corners, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
+from occ_cosim.params import EgoBody
+from occ_cosim.scenario import CROSSWALK, ROAD_S, Scenario, StandingPedestrian, WalkingPedestrian
+
+KIND_VEHICLE = 0
+KIND_PERSON = 1
+
+EGO_ID = "ego"
+PARKED_ID = "parked"
+CROSSING_EDGE = ":xwalk_c0"
+CROSSING_LANE = ":xwalk_c0_0"
+_ROUTE_WB = "route_wb"  # the ego's direction
+_ROUTE_EB = "route_eb"  # oncoming traffic
+
+_active_world: "SumoWorld | None" = None
+
+
+class SumoWorldError(RuntimeError):
+    pass
+
+
+@dataclass(frozen=True)
+class EgoPose:
+    """The ego's centre of gravity in the world frame, Gerdes heading, and speed."""
+
+    e_m: float
+    n_m: float
+    psi_rad: float
+    speed_mps: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.e_m, self.n_m, self.psi_rad, self.speed_mps)):
+            raise ValueError(f"EgoPose: all fields must be finite (got {self})")
+
+
+@dataclass(frozen=True)
+class Footprints:
+    """The actors other than the ego, as parallel arrays (one entry per actor).
+
+    ``center_e_m``, ``center_n_m``: footprint centre (world); ``psi_rad``: Gerdes heading; ``length_m`` along the
+    heading, ``width_m`` across; ``kind``: KIND_VEHICLE or KIND_PERSON; ``on_crosswalk``: the footprint overlaps the
+    crosswalk's road part.
+    """
+
+    ids: tuple[str, ...]
+    kind: np.ndarray
+    center_e_m: np.ndarray
+    center_n_m: np.ndarray
+    psi_rad: np.ndarray
+    length_m: np.ndarray
+    width_m: np.ndarray
+    on_crosswalk: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def corners(self) -> np.ndarray:
+        """Footprint corners, shape (n, 4, 2), counter-clockwise (front-left, rear-left, rear-right, front-right)."""
+        return box_corners(self.center_e_m, self.center_n_m, self.psi_rad, self.length_m, self.width_m)
+
+    def select(self, mask: np.ndarray) -> "Footprints":
+        idx = np.flatnonzero(mask)
+        return Footprints(tuple(self.ids[i] for i in idx), self.kind[idx], self.center_e_m[idx],
+                          self.center_n_m[idx], self.psi_rad[idx], self.length_m[idx], self.width_m[idx],
+                          self.on_crosswalk[idx])
+
+
+@dataclass(frozen=True)
+class CollisionReport:
+    time_s: float
+    collider: str
+    victim: str
+    kind: str  # SUMO's collision type: crossing, junctionPedestrian, collision, ...
+    victim_is_person: bool
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    time_s: float
+    footprints: Footprints
+    collisions: tuple[CollisionReport, ...]  # reported during the step just taken
+
+
+@dataclass(frozen=True)
+class SumoWorldConfig:
+    step_s: float = 0.1
+    ego_body: EgoBody = field(default_factory=EgoBody)
+    fcd_file: Path | None = None           # FCD output for replay (vehicles)
+    person_fcd_file: Path | None = None    # persons in a file of their own
+    collision_file: Path | None = None
+    extra_args: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.step_s) and 0.001 <= self.step_s <= 1.0):
+            raise ValueError(f"SumoWorldConfig.step_s must be in [0.001, 1] s (got {self.step_s!r})")
+
+
+def sumo_command(scenario: Scenario, config: SumoWorldConfig, binary: str = "sumo") -> list[str]:
+    """The SUMO command line for a scenario (also used to replay a run in sumo-gui through traci)."""
+    cmd = [network.sumo_binary(binary), "-n", str(network.NET_FILE), "-a", str(network.VTYPES_FILE),
+           "--step-length", f"{config.step_s:g}", "--seed", str(scenario.seed),
+           # SPEC section 3: car-person hits on the crossing are only reported with junction checks; warn instead of
+           # teleporting (the external ego must stay where the model puts it); never teleport stuck cars.
+           "--collision.check-junctions", "true", "--collision.action", "warn",
+           "--intermodal-collision.action", "warn", "--time-to-teleport", "-1",
+           # Standing pedestrians must not be declared jammed (jammed persons register no collisions).
+           "--pedestrian.model", "striping", "--pedestrian.striping.jamtime.crossing", "1e6",
+           "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true"]
+    if config.fcd_file is not None:
+        cmd += ["--fcd-output", str(config.fcd_file)]
+    if config.person_fcd_file is not None:
+        cmd += ["--person-fcd-output", str(config.person_fcd_file)]
+    if config.collision_file is not None:
+        cmd += ["--collision-output", str(config.collision_file)]
+    return cmd + list(config.extra_args)
+
+
+def sidewalk_edge_pos(side: str, s_m: float) -> tuple[str, float]:
+    """The sidewalk edge and position along it for a path-frame station on the given side of the road."""
+    if side == "right":
+        return ("wb_approach", s_m - ROAD_S[0]) if s_m < CROSSWALK.s_min else ("wb_exit", s_m - CROSSWALK.s_max)
+    return ("eb_exit", CROSSWALK.s_min - s_m) if s_m < CROSSWALK.s_min else ("eb_approach", ROAD_S[1] - s_m)
+
+
+class SumoWorld:
+    """A running SUMO simulation of one scenario. Use as a context manager; it always closes SUMO."""
+
+    def __init__(self, scenario: Scenario, ego: EgoPose, config: SumoWorldConfig | None = None,
+                 frame: PathFrame | None = None, binary: str = "sumo") -> None:
+        self.scenario = scenario
+        self.config = config or SumoWorldConfig()
+        self.frame = frame or PathFrame()
+        self._binary = binary
+        self._initial_ego = ego
+        self._traci = None
+        self._paused_until: dict[str, float] = {}
+        self._pause_done: set[str] = set()
+        self._walkers = {w.id: w for w in scenario.walkers}
+        self._person_ids: set[str] = {p.id for p in scenario.persons}
+        self._collisions: list[CollisionReport] = []
+
+    # -- life cycle ---------------------------------------------------------------------------------------------
+    def __enter__(self) -> "SumoWorld":
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def start(self) -> None:
+        global _active_world
+        if _active_world is not None:
+            raise SumoWorldError("a SUMO simulation is already running in this process (libsumo allows one per "
+                                 "process); close it first or run the next one in another process")
+        if self._binary == "sumo":
+            import libsumo as traci
+        else:  # sumo-gui for replays goes through the socket client
+            import traci
+        self._traci = traci
+        _active_world = self
+        try:
+            traci.start(sumo_command(self.scenario, self.config, self._binary))
+            self._load_scenario()
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        global _active_world
+        if self._traci is not None and _active_world is self:
+            try:
+                self._traci.close()
+            except Exception:  # already closed by SUMO itself
+                pass
+        if _active_world is self:
+            _active_world = None
+        self._traci = None
+
+    @property
+    def time_s(self) -> float:
+        return float(self._traci.simulation.getTime())
+
+    # -- loading ------------------------------------------------------------------------------------------------
+    def _load_scenario(self) -> None:
+        t = self._traci
+        t.route.add(_ROUTE_WB, ["wb_approach", "wb_exit"])
+        t.route.add(_ROUTE_EB, ["eb_approach", "eb_exit"])
+        sc = self.scenario
+        if sc.parked is not None:
+            p = sc.parked
+            t.vehicle.add(PARKED_ID, _ROUTE_WB, typeID="parked", depart="now", departPos=str(p.s_max - ROAD_S[0]),
+                          departSpeed="0")
+            t.vehicle.setLength(PARKED_ID, p.length_m)
+            t.vehicle.setWidth(PARKED_ID, p.width_m)
+            t.vehicle.setSpeedMode(PARKED_ID, 0)
+            t.vehicle.setLaneChangeMode(PARKED_ID, 0)
+            t.vehicle.setSpeed(PARKED_ID, 0.0)  # stays on the ego lane for good: it blocks SUMO traffic there
+        for ped in sc.standing:
+            self._add_standing(ped)
+        for w in sc.walkers:
+            edge, pos = sidewalk_edge_pos(w.from_side, w.start_s_m)
+            end_edge, end_pos = sidewalk_edge_pos("left" if w.from_side == "right" else "right", w.end_s_m)
+            tid = f"ped_{w.id}"
+            t.vehicletype.copy("ped", tid)
+            t.vehicletype.setLength(tid, w.length_m)
+            t.vehicletype.setWidth(tid, w.width_m)
+            t.person.add(w.id, edge, pos, depart=w.depart_s, typeID=tid)
+            t.person.appendWalkingStage(w.id, [edge, end_edge], arrivalPos=end_pos)
+            t.person.setSpeed(w.id, w.speed_mps)
+        for car in sc.oncoming:
+            t.vehicle.add(car.id, _ROUTE_EB, typeID="car", depart=f"{car.depart_s:.1f}", departPos="0",
+                          departSpeed=f"{car.speed_mps:.3f}", departLane="1")
+            t.vehicle.setMaxSpeed(car.id, max(car.speed_mps, 0.1))
+        self._insert_ego(self._initial_ego)
+        self._traci.simulationStep()
+        if sc.parked is not None:
+            # Shift the parked vehicle sideways to its exact place; with speed 0 it stays there.
+            self._move_vehicle(PARKED_ID, *self.frame.to_world(sc.parked.s_max, sc.parked.center[1]),
+                               self.frame.heading_rad)
+        for ped in sc.standing:
+            self._hold_standing(ped)
+        self._traci.simulationStep()
+        self._collect_collisions()
+
+    def _add_standing(self, ped: StandingPedestrian) -> None:
+        t = self._traci
+        tid = f"ped_{ped.id}"
+        t.vehicletype.copy("ped_scripted", tid)
+        t.vehicletype.setLength(tid, ped.length_m)
+        t.vehicletype.setWidth(tid, ped.width_m)
+        edge, pos = sidewalk_edge_pos("right", CROSSWALK.s_min - 1.0)
+        end_edge, end_pos = sidewalk_edge_pos("left", CROSSWALK.s_min - 2.0)
+        t.person.add(ped.id, edge, pos, depart=0.0, typeID=tid)
+        t.person.appendWalkingStage(ped.id, [edge, end_edge], arrivalPos=end_pos)
+
+    def _hold_standing(self, ped: StandingPedestrian) -> None:
+        """Put a standing pedestrian on the crossing, facing along the crossing lane, and freeze it (speed 0)."""
+        # The crossing lane runs from the left side to the right side (towards -l): SUMO reports a person moved
+        # onto it with that heading, so we place it facing that way and its reported front stays consistent.
+        psi = math.atan2(self.frame.left_e, -self.frame.left_n)  # heading of -l
+        ce, cn = self.frame.to_world(ped.s_m, ped.l_m)
+        fe, fn = heading_unit(psi)
+        t = self._traci
+        t.person.moveToXY(ped.id, CROSSING_EDGE, ce + 0.5 * ped.length_m * fe, cn + 0.5 * ped.length_m * fn,
+                          angle=psi_to_sumo_angle_deg(psi), keepRoute=2)
+        t.person.setSpeed(ped.id, 0.0)
+
+    def _insert_ego(self, ego: EgoPose) -> None:
+        t = self._traci
+        t.vehicle.add(EGO_ID, _ROUTE_WB, typeID="ego", depart="now", departPos="0",
+                      departSpeed=f"{max(ego.speed_mps, 0.0):.6f}")
+        t.vehicle.setSpeedMode(EGO_ID, 0)
+        t.vehicle.setLaneChangeMode(EGO_ID, 0)
+        self._push_ego(ego)
+
+    # -- stepping -----------------------------------------------------------------------------------------------
+    def _move_vehicle(self, vid: str, cg_e: float, cg_n: float, psi_rad: float, front_offset_m: float = 0.0) -> None:
+        fe, fn = heading_unit(psi_rad)
+        self._traci.vehicle.moveToXY(vid, "", -1, cg_e + front_offset_m * fe, cg_n + front_offset_m * fn,
+                                     angle=psi_to_sumo_angle_deg(psi_rad), keepRoute=2)
+
+    def _push_ego(self, ego: EgoPose) -> None:
+        self._move_vehicle(EGO_ID, ego.e_m, ego.n_m, ego.psi_rad, self.config.ego_body.cg_to_front_m)
+        self._traci.vehicle.setSpeed(EGO_ID, max(ego.speed_mps, 0.0))
+
+    def step(self, ego: EgoPose) -> Snapshot:
+        """Move the ego to ``ego`` and advance SUMO by one step; return what SUMO then holds."""
+        if self._traci is None:
+            raise SumoWorldError("SumoWorld.step: the simulation is not running")
+        self._push_ego(ego)
+        self._traci.simulationStep()
+        self._apply_pauses()
+        new = self._collect_collisions()
+        return Snapshot(self.time_s, self.footprints(), new)
+
+    def _apply_pauses(self) -> None:
+        """Walkers who pause stop once on the crossing past their pause point and walk on after the pause."""
+        if not self._walkers:
+            return
+        t = self._traci
+        now = self.time_s
+        for pid, until in list(self._paused_until.items()):
+            if now >= until:
+                t.person.setSpeed(pid, self._walkers[pid].speed_mps)
+                del self._paused_until[pid]
+        for pid in t.person.getIDList():
+            w = self._walkers.get(pid)
+            if w is None or w.pause_s <= 0.0 or pid in self._pause_done:
+                continue
+            if t.person.getRoadID(pid) != CROSSING_EDGE:
+                continue
+            _, l_m = self.frame.to_path(*t.person.getPosition(pid))
+            crossed = l_m >= w.pause_l_m if w.from_side == "right" else l_m <= w.pause_l_m
+            if crossed:
+                t.person.setSpeed(pid, 0.0)
+                self._paused_until[pid] = now + w.pause_s
+                self._pause_done.add(pid)
+
+    def _collect_collisions(self) -> tuple[CollisionReport, ...]:
+        now = self.time_s
+        new = tuple(CollisionReport(now, c.collider, c.victim, c.type, c.victim in self._person_ids
+                                    or c.victimType.startswith("ped"))
+                    for c in self._traci.simulation.getCollisions())
+        self._collisions.extend(new)
+        return new
+
+    @property
+    def collisions(self) -> tuple[CollisionReport, ...]:
+        """Every collision SUMO reported so far."""
+        return tuple(self._collisions)
+
+    # -- reading back -------------------------------------------------------------------------------------------
+    def footprints(self) -> Footprints:
+        """Footprints of every vehicle except the ego and of every person currently in the network."""
+        t = self._traci
+        ids, kind, rows = [], [], []
+        for vid in t.vehicle.getIDList():
+            if vid == EGO_ID:
+                continue
+            ids.append(vid)
+            kind.append(KIND_VEHICLE)
+            rows.append((*t.vehicle.getPosition(vid), t.vehicle.getAngle(vid), t.vehicle.getLength(vid),
+                         t.vehicle.getWidth(vid)))
+        for pid in t.person.getIDList():
+            ids.append(pid)
+            kind.append(KIND_PERSON)
+            rows.append((*t.person.getPosition(pid), t.person.getAngle(pid), t.person.getLength(pid),
+                         t.person.getWidth(pid)))
+        arr = np.array(rows, dtype=float).reshape(-1, 5)
+        psi = -np.radians(arr[:, 2])
+        fe, fn = -np.sin(psi), np.cos(psi)
+        # Both vehicles and persons are reported by their front: the body extends `length` behind it.
+        ce = arr[:, 0] - 0.5 * arr[:, 3] * fe
+        cn = arr[:, 1] - 0.5 * arr[:, 3] * fn
+        psi = np.arctan2(np.sin(psi), np.cos(psi))
+        length, width = arr[:, 3].copy(), arr[:, 4].copy()
+        on_crosswalk = boxes_overlap_crosswalk(self.frame, box_corners(ce, cn, psi, length, width))
+        return Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, length, width, on_crosswalk)
+
+    def lane_boxes(self) -> dict[str, dict]:
+        """Every normal lane (car lanes and sidewalks) and the crossing as path-frame boxes, read from SUMO."""
+        t = self._traci
+        out = {}
+        for lane in t.lane.getIDList():
+            if lane.startswith(":") and lane != CROSSING_LANE:
+                continue
+            shape = np.array(t.lane.getShape(lane))
+            s, l = self.frame.to_path(shape[:, 0], shape[:, 1])
+            half = 0.5 * t.lane.getWidth(lane)
+            if lane == CROSSING_LANE:  # runs across the road: its width is along s
+                box = (float(np.mean(s)) - half, float(np.mean(s)) + half, float(np.min(l)), float(np.max(l)))
+            else:
+                box = (float(np.min(s)), float(np.max(s)), float(np.mean(l)) - half, float(np.mean(l)) + half)
+            out[lane] = dict(zip(("s_min", "s_max", "l_min", "l_max"), (round(v, 4) for v in box)))
+        return out
+
+    def describe(self) -> dict:
+        """The scenario as SUMO holds it, in the path frame (read back from SUMO, not from the scenario)."""
+        lanes = self.lane_boxes()
+        fp = self.footprints()
+        parked = None
+        persons = []
+        s, l = self.frame.to_path(fp.center_e_m, fp.center_n_m)
+        s, l = np.atleast_1d(s), np.atleast_1d(l)
+        for k, aid in enumerate(fp.ids):
+            if aid == PARKED_ID:
+                parked = _box_dict(self.frame, fp.corners()[k])
+            elif fp.kind[k] == KIND_PERSON:
+                persons.append({"id": aid, "s": round(float(s[k]), 4), "l": round(float(l[k]), 4)})
+        return {
+            "scenario": self.scenario.name,
+            "seed": self.scenario.seed,
+            "time_s": round(self.time_s, 3),
+            "crosswalk": lanes.pop(CROSSING_LANE),
+            "parked_vehicle": parked,
+            "lanes": lanes,
+            "pedestrians": persons,
+            "pedestrians_scheduled": len(self.scenario.walkers),
+            "oncoming_cars_scheduled": len(self.scenario.oncoming),
+        }
+
+
+def _box_dict(frame: PathFrame, corners_en: np.ndarray) -> dict:
+    s, l = frame.to_path(corners_en[:, 0], corners_en[:, 1])
+    return {"s_min": round(float(s.min()), 4), "s_max": round(float(s.max()), 4),
+            "l_min": round(float(l.min()), 4), "l_max": round(float(l.max()), 4)}
+
+
+def boxes_overlap_crosswalk(frame: PathFrame, corners_en: np.ndarray) -> np.ndarray:
+    """Whether each oriented box (n, 4, 2) overlaps the crosswalk's road part (separating-axis test)."""
+    if len(corners_en) == 0:
+        return np.zeros(0, dtype=bool)
+    s, l = frame.to_path(corners_en[..., 0], corners_en[..., 1])
+    pts = np.stack([s, l], axis=-1)  # (n, 4, 2) in the path frame, where the crosswalk is axis-aligned
+    cw = np.array([[CROSSWALK.s_min, CROSSWALK.l_min], [CROSSWALK.s_max, CROSSWALK.l_min],
+                   [CROSSWALK.s_max, CROSSWALK.l_max], [CROSSWALK.s_min, CROSSWALK.l_max]])
+    overlap = (pts[..., 0].max(1) > CROSSWALK.s_min) & (pts[..., 0].min(1) < CROSSWALK.s_max) \
+        & (pts[..., 1].max(1) > CROSSWALK.l_min) & (pts[..., 1].min(1) < CROSSWALK.l_max)
+    for edge in (pts[:, 1] - pts[:, 0], pts[:, 3] - pts[:, 0]):  # the boxes' own axes
+        axis = np.stack([-edge[:, 1], edge[:, 0]], axis=-1)
+        proj_box = np.einsum("nkd,nd->nk", pts, axis)
+        proj_cw = cw @ axis.T  # (4, n)
+        overlap &= (proj_box.max(1) > proj_cw.min(0)) & (proj_box.min(1) < proj_cw.max(0))
+    return overlap
+
+
+def start_pose(frame: PathFrame | None = None, s_m: float = 0.0, l_m: float = 0.0,
+               speed_mps: float = 0.0) -> EgoPose:
+    """The ego's centre of gravity at (s, l), heading along the road (the study starts it at rest at s = l = 0)."""
+    frame = frame or PathFrame()
+    e, n = frame.to_world(s_m, l_m)
+    return EgoPose(e, n, frame.heading_rad, speed_mps)
