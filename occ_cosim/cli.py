@@ -7,6 +7,9 @@ import json
 import sys
 
 from occ_cosim import __version__
+from occ_cosim.scenario import RandomFlowParams
+
+RANDOM_DEFAULTS = RandomFlowParams()
 
 
 class UsageError(ValueError):
@@ -14,10 +17,11 @@ class UsageError(ValueError):
 
 
 def _scenario_cmd(args: argparse.Namespace) -> int:
-    from occ_cosim.scenario import make_scenario
+    from occ_cosim.scenario import RandomFlowParams, make_scenario
     from occ_cosim.sumo_world import SumoWorld, start_pose
 
-    scenario = make_scenario(args.name, seed=args.seed)
+    flow = RandomFlowParams(ped_rate_per_s=args.ped_rate, oncoming_rate_per_s=args.oncoming_rate)
+    scenario = make_scenario(args.name, seed=args.seed, flow_params=flow)
     if not args.describe:
         raise UsageError("scenario: nothing to do; pass --describe")
     with SumoWorld(scenario, start_pose()) as world:
@@ -34,6 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="empty, hidden, exposed or random")
     p.add_argument("--describe", action="store_true", help="print the scenario read back from SUMO as JSON")
     p.add_argument("--seed", type=int, default=0, help="scenario seed (random family and SUMO's RNG)")
+    p.add_argument("--ped-rate", type=float, default=RANDOM_DEFAULTS.ped_rate_per_s,
+                   help="random family: crossing pedestrians per second from each sidewalk (Poisson)")
+    p.add_argument("--oncoming-rate", type=float, default=RANDOM_DEFAULTS.oncoming_rate_per_s,
+                   help="random family: oncoming cars per second (Poisson; 0 for none)")
     p.set_defaults(func=_scenario_cmd)
     return parser
 

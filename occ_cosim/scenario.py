@@ -40,6 +40,11 @@ def _check_range(field_name: str, value: float, lo: float, hi: float) -> None:
         raise ScenarioError(f"{field_name} must be in [{lo:g}, {hi:g}] (got {value!r})")
 
 
+def _check_seed(seed) -> None:
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or not 0 <= seed < 2**31:
+        raise ScenarioError(f"seed must be an integer in [0, {2**31 - 1}] (got {seed!r})")
+
+
 @dataclass(frozen=True)
 class StandingPedestrian:
     """A pedestrian standing still on the crossing for the whole run (the study's assumption)."""
@@ -64,7 +69,7 @@ class WalkingPedestrian:
 
     ``from_side`` is ``"right"`` (the ego's right, l < -1.8) or ``"left"``; ``start_s_m`` is where on that sidewalk
     it appears and ``end_s_m`` where on the far sidewalk it leaves. A pause of ``pause_s`` seconds happens once its
-    centre has crossed ``pause_l_m`` on the crossing (no pause when ``pause_s`` is 0).
+    front (the point SUMO reports) has crossed ``pause_l_m`` on the crossing (no pause when ``pause_s`` is 0).
     """
 
     id: str
@@ -92,14 +97,18 @@ class WalkingPedestrian:
 
 
 @dataclass(frozen=True)
-class OncomingCar:
-    """A SUMO car in the opposing lane, driving towards the ego (east-bound)."""
+class TrafficCar:
+    """A SUMO-driven car entering at the end of its lane: ``lane="opposing"`` drives towards the ego (east-bound)
+    from s = 100 m, ``lane="ego"`` drives the ego's way from s = -40 m."""
 
     id: str
     depart_s: float
     speed_mps: float
+    lane: str = "opposing"
 
     def __post_init__(self) -> None:
+        if self.lane not in ("opposing", "ego"):
+            raise ScenarioError(f"car {self.id}: lane must be one of opposing, ego (got {self.lane!r})")
         _check_range(f"car {self.id}: depart_s", self.depart_s, 0.0, 1e5)
         _check_range(f"car {self.id}: speed_mps", self.speed_mps, 0.0, 20.0)
 
@@ -150,12 +159,11 @@ class Scenario:
     parked: PathBox | None = STUDY_PARKED
     standing: tuple[StandingPedestrian, ...] = ()
     walkers: tuple[WalkingPedestrian, ...] = ()
-    oncoming: tuple[OncomingCar, ...] = ()
+    traffic: tuple[TrafficCar, ...] = ()
     flow_params: RandomFlowParams | None = field(default=None, compare=True)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed < 2**31:
-            raise ScenarioError(f"seed must be an integer in [0, {2**31 - 1}] (got {self.seed!r})")
+        _check_seed(self.seed)
         if self.parked is not None:
             p = self.parked
             if p.s_max > CROSSWALK.s_min:
@@ -164,7 +172,7 @@ class Scenario:
             _check_range("parked vehicle: s_min", p.s_min, 3.0, CROSSWALK.s_min)
             _check_range("parked vehicle: l_min", p.l_min, EGO_LANE_L[0], EGO_LANE_L[1])
             _check_range("parked vehicle: l_max", p.l_max, EGO_LANE_L[0], OPPOSING_LANE_L[0])
-        ids = [p.id for p in self.standing] + [w.id for w in self.walkers] + [c.id for c in self.oncoming]
+        ids = [p.id for p in self.standing] + [w.id for w in self.walkers] + [c.id for c in self.traffic]
         if len(set(ids)) != len(ids) or any(i in ("ego", "parked") for i in ids):
             raise ScenarioError("actor ids must be unique and not 'ego' or 'parked'")
 
@@ -188,8 +196,7 @@ def make_scenario(name: str, seed: int = 0, flow_params: RandomFlowParams | None
 
 def sample_random(seed: int, params: RandomFlowParams) -> Scenario:
     """One draw of the random family; the same seed and parameters give the same scenario."""
-    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**31:
-        raise ScenarioError(f"seed must be an integer in [0, {2**31 - 1}] (got {seed!r})")
+    _check_seed(seed)
     rng = np.random.default_rng(seed)
     length = rng.uniform(*params.occluder_length_m)
     width = rng.uniform(*params.occluder_width_m)
@@ -211,9 +218,9 @@ def sample_random(seed: int, params: RandomFlowParams) -> Scenario:
             walkers.append(WalkingPedestrian(f"ped_{side}.{k}", float(t), side, start, end, speed, pause_s, pause_l))
     walkers.sort(key=lambda w: (w.depart_s, w.id))
 
-    oncoming = tuple(OncomingCar(f"car.{k}", float(t), float(rng.uniform(*params.oncoming_speed_mps)))
+    oncoming = tuple(TrafficCar(f"car.{k}", float(t), float(rng.uniform(*params.oncoming_speed_mps)))
                      for k, t in enumerate(_poisson_times(rng, params.oncoming_rate_per_s, params.horizon_s)))
-    return Scenario("random", seed, parked=parked, walkers=tuple(walkers), oncoming=oncoming, flow_params=params)
+    return Scenario("random", seed, parked=parked, walkers=tuple(walkers), traffic=oncoming, flow_params=params)
 
 
 def _poisson_times(rng: np.random.Generator, rate_per_s: float, horizon_s: float) -> list[float]:

@@ -229,9 +229,10 @@ class SumoWorld:
             t.person.add(w.id, edge, pos, depart=w.depart_s, typeID=tid)
             t.person.appendWalkingStage(w.id, [edge, end_edge], arrivalPos=end_pos)
             t.person.setSpeed(w.id, w.speed_mps)
-        for car in sc.oncoming:
-            t.vehicle.add(car.id, _ROUTE_EB, typeID="car", depart=f"{car.depart_s:.1f}", departPos="0",
-                          departSpeed=f"{car.speed_mps:.3f}", departLane="1")
+        for car in sc.traffic:
+            t.vehicle.add(car.id, _ROUTE_EB if car.lane == "opposing" else _ROUTE_WB, typeID="car",
+                          depart=f"{car.depart_s:.1f}", departPos="0", departSpeed=f"{car.speed_mps:.3f}",
+                          departLane="1")
             t.vehicle.setMaxSpeed(car.id, max(car.speed_mps, 0.1))
         self._insert_ego(self._initial_ego)
         self._traci.simulationStep()
@@ -326,6 +327,15 @@ class SumoWorld:
         self._collisions.extend(new)
         return new
 
+    def ego_pose_reported(self) -> EgoPose:
+        """The ego's centre-of-gravity pose as SUMO reports it (front bumper and angle converted back)."""
+        t = self._traci
+        fe_m, fn_m = t.vehicle.getPosition(EGO_ID)
+        psi = sumo_angle_to_psi(t.vehicle.getAngle(EGO_ID))
+        ue, un = heading_unit(psi)
+        d = self.config.ego_body.cg_to_front_m
+        return EgoPose(fe_m - d * ue, fn_m - d * un, psi, t.vehicle.getSpeed(EGO_ID))
+
     @property
     def collisions(self) -> tuple[CollisionReport, ...]:
         """Every collision SUMO reported so far."""
@@ -398,7 +408,7 @@ class SumoWorld:
             "lanes": lanes,
             "pedestrians": persons,
             "pedestrians_scheduled": len(self.scenario.walkers),
-            "oncoming_cars_scheduled": len(self.scenario.oncoming),
+            "cars_scheduled": len(self.scenario.traffic),
         }
 
 
