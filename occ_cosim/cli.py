@@ -29,6 +29,37 @@ def _scenario_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _solve_cmd(args: argparse.Namespace) -> int:
+    from dataclasses import fields
+    from pathlib import Path
+
+    from policies.pomdp import CrosswalkPomdp, CrosswalkPomdpParams
+    from policies.qmdp import save_npz, solve_qmdp
+    from policies.speed_policies import QMDP_TOL
+
+    params = CrosswalkPomdpParams(**{f.name: getattr(args, f.name) for f in fields(CrosswalkPomdpParams)})
+    model = CrosswalkPomdp(params)
+    solution = solve_qmdp(model.T, model.R, params.gamma, model.terminal, tol=args.tol)
+    out = Path(args.out) / "qmdp.npz"
+    save_npz(out, model, solution, args.tol)
+    print(f"solved {model.n_states} states x {model.n_actions} actions in {solution.solve_s:.3f} s "
+          f"({solution.iterations} iterations), final Bellman residual {solution.residual:.3g} "
+          f"(tolerance {args.tol:g}); wrote {out}")
+    return 0
+
+
+def _bench_cmd(args: argparse.Namespace) -> int:
+    from occ_cosim import bench
+
+    only = args.only.split(",") if args.only else None
+    unknown = sorted(set(only or []) - set(bench.SECTIONS))
+    if unknown:
+        raise UsageError(f"--only must name sections among {', '.join(bench.SECTIONS)} (got {', '.join(unknown)})")
+    report = bench.run(args.out, only)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="occ-cosim", description=__doc__)
     parser.add_argument("--version", action="version", version=f"occ-cosim {__version__}")
@@ -43,6 +74,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--oncoming-rate", type=float, default=RANDOM_DEFAULTS.oncoming_rate_per_s,
                    help="random family: oncoming cars per second (Poisson; 0 for none)")
     p.set_defaults(func=_scenario_cmd)
+
+    from dataclasses import fields
+
+    from policies.pomdp import CrosswalkPomdpParams
+    from policies.speed_policies import QMDP_TOL
+
+    p = sub.add_parser("solve", help="solve the crosswalk POMDP with QMDP and write qmdp.npz")
+    for f in fields(CrosswalkPomdpParams):
+        p.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=type(f.default), default=f.default,
+                       help=f"model parameter (default {f.default})")
+    p.add_argument("--tol", type=float, default=QMDP_TOL, help="Bellman residual to reach")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_solve_cmd)
+
+    p = sub.add_parser("bench", help="measure speed and write a JSON report")
+    p.add_argument("--only", help="comma-separated sections (default: all)")
+    p.add_argument("--out", required=True, help="report file (JSON)")
+    p.set_defaults(func=_bench_cmd)
     return parser
 
 

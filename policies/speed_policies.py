@@ -1,0 +1,157 @@
+"""Speed policies behind one small interface (SPEC section 8).
+
+A policy turns what the car perceives into a longitudinal speed scale in [0, 1]: ``reset()`` before an episode,
+then ``scale(obs)`` once per decision period. ``knows_ground_truth`` tells the longitudinal controller whether it
+may use SUMO's ground truth about pedestrians on the crosswalk (the oracle) or only detected pedestrians (the
+others). A new policy is one small subclass.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from policies.belief import DiscreteBeliefFilter
+from policies.pomdp import CrosswalkPomdp, CrosswalkPomdpParams
+from policies.qmdp import load_alpha, save_npz, solve_qmdp
+
+QMDP_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class PolicyInput:
+    """What a policy sees at one decision: the ego's speed and station, and the perception's observation."""
+
+    speed_mps: float
+    s_m: float
+    n_unobservable: int
+    ped_detected: bool
+
+
+class SpeedPolicy:
+    name = "base"
+    knows_ground_truth = False
+
+    def reset(self) -> None:
+        """Forget everything from the previous episode."""
+
+    def scale(self, obs: PolicyInput) -> float:
+        raise NotImplementedError
+
+
+class OraclePolicy(SpeedPolicy):
+    """Full speed; the longitudinal controller knows every pedestrian on the crosswalk, seen or not."""
+
+    name = "oracle"
+    knows_ground_truth = True
+
+    def scale(self, obs: PolicyInput) -> float:
+        return 1.0
+
+
+class BaselinePolicy(SpeedPolicy):
+    """Slows in proportion to the uncertainty: the count of unobservable tiles in ``n_bins`` linear bins over
+    [0, count_max], mapped to 1.0 in the lowest bin down to 0.0 in the highest ((n_bins - 1 - bin) / (n_bins - 1))."""
+
+    name = "baseline"
+
+    def __init__(self, count_max: float = 1800.0, n_bins: int = 10) -> None:
+        if not (math.isfinite(count_max) and count_max > 0):
+            raise ValueError(f"count_max must be > 0 (got {count_max!r})")
+        if not (isinstance(n_bins, int) and n_bins >= 2):
+            raise ValueError(f"n_bins must be an integer >= 2 (got {n_bins!r})")
+        self.count_max, self.n_bins = float(count_max), n_bins
+
+    def bin(self, n_unobservable: float) -> int:
+        return int(min(max(math.floor(n_unobservable * self.n_bins / self.count_max), 0), self.n_bins - 1))
+
+    def scale(self, obs: PolicyInput) -> float:
+        return (self.n_bins - 1 - self.bin(obs.n_unobservable)) / (self.n_bins - 1)
+
+
+def default_qmdp_path(params: CrosswalkPomdpParams) -> Path:
+    cache = Path(os.environ.get("OCC_COSIM_CACHE", Path.home() / ".cache" / "occ-cosim"))
+    return cache / f"qmdp-{params.digest()}.npz"
+
+
+def load_or_solve(params: CrosswalkPomdpParams | None = None, path: Path | None = None):
+    """The model and its alpha vectors: read from ``path`` when it was solved for these parameters, otherwise
+    solved now and written there (a missing or stale file is re-solved, never silently used)."""
+    model = CrosswalkPomdp(params)
+    path = Path(path) if path is not None else default_qmdp_path(model.params)
+    alpha = load_alpha(path, model.params.digest())
+    if alpha is None:
+        solution = solve_qmdp(model.T, model.R, model.params.gamma, model.terminal, tol=QMDP_TOL)
+        save_npz(path, model, solution, QMDP_TOL)
+        alpha = solution.alpha
+    return model, alpha
+
+
+class QmdpPolicy(SpeedPolicy):
+    """QMDP over the crosswalk POMDP with the study's discrete belief filter.
+
+    ``kinematics="study"`` runs Algorithm 1 as published: the belief over (V, D, C) starts uniform and only the
+    observations (tile-count bin, detection) update it. ``kinematics="measured"`` (ours) also conditions the
+    belief on the measured speed and station, which the car knows, keeping the filtered belief in C.
+    """
+
+    name = "qmdp"
+
+    def __init__(self, params: CrosswalkPomdpParams | None = None, path: Path | None = None,
+                 kinematics: str = "study") -> None:
+        if kinematics not in ("study", "measured"):
+            raise ValueError(f"kinematics must be one of study, measured (got {kinematics!r})")
+        self.model, self.alpha = load_or_solve(params, path)
+        self.filter = DiscreteBeliefFilter(self.model.T, self.model.O)
+        self.kinematics = kinematics
+        self.reset()
+
+    def reset(self) -> None:
+        self.belief = self.filter.initial()
+        self.last_action: int | None = None
+
+    def observe(self, obs: PolicyInput) -> None:
+        if self.last_action is not None:
+            o = self.model.observation_index(obs.n_unobservable, obs.ped_detected)
+            self.belief = self.filter.update(self.belief, self.last_action, o)
+        if self.kinematics == "measured":
+            self.belief = self._condition_on_kinematics(obs.speed_mps, obs.s_m)
+
+    def scale(self, obs: PolicyInput) -> float:
+        self.observe(obs)
+        self.last_action = int(np.argmax(self.alpha @ self.belief))
+        return float(self.model.actions[self.last_action])
+
+    def crossing_probability(self) -> float:
+        return float(self.belief[1::2].sum())
+
+    def _condition_on_kinematics(self, speed_mps: float, s_m: float) -> np.ndarray:
+        m = self.model
+        p_c = np.array([self.belief[0::2].sum(), self.belief[1::2].sum()])
+        w_v = _grid_weights(speed_mps, 1.0, m.n_v)
+        w_d = _grid_weights(s_m, m.params.d_step_m, m.n_d)
+        return (w_v[:, None, None] * w_d[None, :, None] * p_c[None, None, :]).ravel()
+
+
+def _grid_weights(x: float, step: float, n: int) -> np.ndarray:
+    pos = min(max(x / step, 0.0), n - 1)
+    lo = min(int(math.floor(pos)), n - 1)
+    w = np.zeros(n)
+    if lo == n - 1:
+        w[lo] = 1.0
+    else:
+        w[lo], w[lo + 1] = 1.0 - (pos - lo), pos - lo
+    return w
+
+
+POLICIES = {"oracle": OraclePolicy, "baseline": BaselinePolicy, "qmdp": QmdpPolicy}
+
+
+def make_policy(name: str, **kwargs) -> SpeedPolicy:
+    if name not in POLICIES:
+        raise ValueError(f"policy must be one of {', '.join(POLICIES)} (got {name!r})")
+    return POLICIES[name](**kwargs)
