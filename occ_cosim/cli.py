@@ -29,13 +29,47 @@ def _scenario_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _grid_cmd(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from occ_cosim.occupancy import GridSpec, OcclusionGrid
+    from occ_cosim.scenario import RandomFlowParams, make_scenario
+    from occ_cosim.sumo_world import SumoWorld, start_pose
+
+    grid = OcclusionGrid(GridSpec(align=args.align))
+    scenario = make_scenario(args.scenario, seed=args.seed, flow_params=RandomFlowParams())
+    pose = start_pose(grid.frame, args.s, args.l)
+    with SumoWorld(scenario, pose) as world:
+        footprints = world.step(pose).footprints
+    result = grid.compute(pose.e_m, pose.n_m, pose.psi_rad, footprints)
+    if args.npy:
+        _write_atomic(args.npy, lambda tmp: np.save(tmp, result.tiles))
+    if args.png:
+        from occ_cosim.plots import save_grid_png
+
+        save_grid_png(args.png, result, grid, footprints, pose.psi_rad)
+    print(json.dumps(result.observation.as_dict()))
+    return 0
+
+
+def _write_atomic(path, write) -> None:
+    """Write through a temporary file in the same folder so that the file is complete or absent."""
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        write(fh)
+    tmp.replace(path)
+
+
 def _solve_cmd(args: argparse.Namespace) -> int:
     from dataclasses import fields
     from pathlib import Path
 
     from policies.pomdp import CrosswalkPomdp, CrosswalkPomdpParams
     from policies.qmdp import save_npz, solve_qmdp
-    from policies.speed_policies import QMDP_TOL
 
     params = CrosswalkPomdpParams(**{f.name: getattr(args, f.name) for f in fields(CrosswalkPomdpParams)})
     model = CrosswalkPomdp(params)
@@ -74,6 +108,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--oncoming-rate", type=float, default=RANDOM_DEFAULTS.oncoming_rate_per_s,
                    help="random family: oncoming cars per second (Poisson; 0 for none)")
     p.set_defaults(func=_scenario_cmd)
+
+    p = sub.add_parser("grid", help="the occlusion grid seen from an ego placed at (s, l) in a scenario")
+    p.add_argument("--scenario", required=True, help="empty, hidden, exposed or random")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--s", type=float, required=True, help="ego centre of gravity along the path (m)")
+    p.add_argument("--l", type=float, required=True, help="ego centre of gravity left of the path (m)")
+    p.add_argument("--align", choices=("road", "car"), default="road", help="grid alignment")
+    p.add_argument("--npy", help="write the 210 x 48 int8 tile array (0 free, 1 occupied, 2 unobservable)")
+    p.add_argument("--png", help="write the grid picture")
+    p.set_defaults(func=_grid_cmd)
 
     from dataclasses import fields
 

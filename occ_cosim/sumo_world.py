@@ -20,12 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from occ_cosim import network
+from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, boxes_overlap_crosswalk
 from occ_cosim.geometry import PathFrame, box_corners, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
 from occ_cosim.params import EgoBody
-from occ_cosim.scenario import CROSSWALK, ROAD_S, Scenario, StandingPedestrian, WalkingPedestrian
-
-KIND_VEHICLE = 0
-KIND_PERSON = 1
+from occ_cosim.scenario import CROSSWALK, ROAD_S, Scenario, StandingPedestrian
 
 EGO_ID = "ego"
 PARKED_ID = "parked"
@@ -53,38 +51,6 @@ class EgoPose:
     def __post_init__(self) -> None:
         if not all(math.isfinite(v) for v in (self.e_m, self.n_m, self.psi_rad, self.speed_mps)):
             raise ValueError(f"EgoPose: all fields must be finite (got {self})")
-
-
-@dataclass(frozen=True)
-class Footprints:
-    """The actors other than the ego, as parallel arrays (one entry per actor).
-
-    ``center_e_m``, ``center_n_m``: footprint centre (world); ``psi_rad``: Gerdes heading; ``length_m`` along the
-    heading, ``width_m`` across; ``kind``: KIND_VEHICLE or KIND_PERSON; ``on_crosswalk``: the footprint overlaps the
-    crosswalk's road part.
-    """
-
-    ids: tuple[str, ...]
-    kind: np.ndarray
-    center_e_m: np.ndarray
-    center_n_m: np.ndarray
-    psi_rad: np.ndarray
-    length_m: np.ndarray
-    width_m: np.ndarray
-    on_crosswalk: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.ids)
-
-    def corners(self) -> np.ndarray:
-        """Footprint corners, shape (n, 4, 2), counter-clockwise (front-left, rear-left, rear-right, front-right)."""
-        return box_corners(self.center_e_m, self.center_n_m, self.psi_rad, self.length_m, self.width_m)
-
-    def select(self, mask: np.ndarray) -> "Footprints":
-        idx = np.flatnonzero(mask)
-        return Footprints(tuple(self.ids[i] for i in idx), self.kind[idx], self.center_e_m[idx],
-                          self.center_n_m[idx], self.psi_rad[idx], self.length_m[idx], self.width_m[idx],
-                          self.on_crosswalk[idx])
 
 
 @dataclass(frozen=True)
@@ -416,24 +382,6 @@ def _box_dict(frame: PathFrame, corners_en: np.ndarray) -> dict:
     s, l = frame.to_path(corners_en[:, 0], corners_en[:, 1])
     return {"s_min": round(float(s.min()), 4), "s_max": round(float(s.max()), 4),
             "l_min": round(float(l.min()), 4), "l_max": round(float(l.max()), 4)}
-
-
-def boxes_overlap_crosswalk(frame: PathFrame, corners_en: np.ndarray) -> np.ndarray:
-    """Whether each oriented box (n, 4, 2) overlaps the crosswalk's road part (separating-axis test)."""
-    if len(corners_en) == 0:
-        return np.zeros(0, dtype=bool)
-    s, l = frame.to_path(corners_en[..., 0], corners_en[..., 1])
-    pts = np.stack([s, l], axis=-1)  # (n, 4, 2) in the path frame, where the crosswalk is axis-aligned
-    cw = np.array([[CROSSWALK.s_min, CROSSWALK.l_min], [CROSSWALK.s_max, CROSSWALK.l_min],
-                   [CROSSWALK.s_max, CROSSWALK.l_max], [CROSSWALK.s_min, CROSSWALK.l_max]])
-    overlap = (pts[..., 0].max(1) > CROSSWALK.s_min) & (pts[..., 0].min(1) < CROSSWALK.s_max) \
-        & (pts[..., 1].max(1) > CROSSWALK.l_min) & (pts[..., 1].min(1) < CROSSWALK.l_max)
-    for edge in (pts[:, 1] - pts[:, 0], pts[:, 3] - pts[:, 0]):  # the boxes' own axes
-        axis = np.stack([-edge[:, 1], edge[:, 0]], axis=-1)
-        proj_box = np.einsum("nkd,nd->nk", pts, axis)
-        proj_cw = cw @ axis.T  # (4, n)
-        overlap &= (proj_box.max(1) > proj_cw.min(0)) & (proj_box.min(1) < proj_cw.max(0))
-    return overlap
 
 
 def start_pose(frame: PathFrame | None = None, s_m: float = 0.0, l_m: float = 0.0,

@@ -1,0 +1,280 @@
+"""Perception: the geometric occlusion grid and the observations the policies use (SPEC section 6).
+
+The grid has ``n_ahead`` x ``n_lateral`` square tiles (210 x 48 at 3 tiles per metre: 70 m ahead, 8 m to each
+side). Tile (i, j) has its centre (i + 0.5) / 3 m ahead of the sensor and (j - 23.5) / 3 m to its left; the grid
+is aligned with the road heading (the study) or, as an option, with the car's heading. The sensor is the roof lidar
+above the ego's centre of gravity.
+
+Each tile is decided exactly for its centre from the footprint polygons of every actor except the ego (persons
+occlude too): occupied when the centre lies inside (or on) a footprint, unobservable when the segment from the
+sensor to the centre crosses a footprint, free otherwise.
+
+How it is computed without a per-tile loop: seen from a sensor outside a convex footprint, the set of points whose
+segment from the sensor crosses the footprint (its shadow, the footprint included) is itself convex: strictly inside
+the cone spanned by the footprint's two silhouette corners and strictly beyond each edge that faces the sensor. A
+convex region meets each row of tiles in one interval of columns, found with one division per row and half-plane;
+the union over footprints is a difference array summed along the rows. Cost: O(footprints x rows) plus one pass over
+the tiles, so it grows linearly with the number of occluders.
+
+Pedestrian detection: a person whose footprint overlaps the crosswalk is detected when part of its footprint is
+visible and in range. It is decided on ``detection_samples`` points spread along each edge of the footprint: a point
+is visible when it lies in no other footprint's shadow (if a boundary point is visible, so is the point where its
+ray first meets the person) and in range when it lies in the grid's rectangle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from occ_cosim.footprints import KIND_PERSON, Footprints
+from occ_cosim.geometry import PathFrame
+from occ_cosim.scenario import EGO_LANE_L, OPPOSING_LANE_L, ROAD_S
+
+FREE, OCCUPIED, UNOBSERVABLE = 0, 1, 2
+_NEXT = [1, 2, 3, 0]
+# Corner order of geometry.box_corners (counter-clockwise): front-left, rear-left, rear-right, front-right.
+_CORNER_A = np.array([1.0, -1.0, -1.0, 1.0])
+_CORNER_B = np.array([1.0, 1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    n_ahead: int = 210
+    n_lateral: int = 48
+    tiles_per_m: float = 3.0
+    align: str = "road"          # "road": the study's road-aligned grid; "car": aligned with the ego's heading
+    detection_samples: int = 16  # points per footprint edge for the detection test
+
+    def __post_init__(self) -> None:
+        if self.align not in ("road", "car"):
+            raise ValueError(f"GridSpec.align must be one of road, car (got {self.align!r})")
+        for name, lo, hi in (("n_ahead", 1, 10000), ("n_lateral", 2, 10000), ("detection_samples", 2, 10000)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and lo <= v <= hi):
+                raise ValueError(f"GridSpec.{name} must be an integer in [{lo}, {hi}] (got {v!r})")
+        if not (math.isfinite(self.tiles_per_m) and 0.1 <= self.tiles_per_m <= 100.0):
+            raise ValueError(f"GridSpec.tiles_per_m must be in [0.1, 100] (got {self.tiles_per_m!r})")
+
+    @property
+    def ahead_m(self) -> float:
+        return self.n_ahead / self.tiles_per_m
+
+    @property
+    def half_width_m(self) -> float:
+        return 0.5 * self.n_lateral / self.tiles_per_m
+
+
+@dataclass(frozen=True)
+class Observation:
+    """Tile counts and detection for one grid, as the policies and the log use them."""
+
+    n_free: int
+    n_occupied: int
+    n_unobservable: int           # whole grid (the study)
+    n_unobservable_road: int      # tiles over the drivable road (both lanes)
+    n_unobservable_ego_lane: int
+    ped_detected: bool            # some person on the crosswalk is detected
+    detected_ids: tuple[str, ...]
+
+    def as_dict(self) -> dict:
+        return {"n_free": self.n_free, "n_occupied": self.n_occupied, "n_unobservable": self.n_unobservable,
+                "n_unobservable_road": self.n_unobservable_road,
+                "n_unobservable_ego_lane": self.n_unobservable_ego_lane, "ped_detected": self.ped_detected}
+
+
+@dataclass(frozen=True)
+class GridResult:
+    tiles: np.ndarray             # (n_ahead, n_lateral) int8: FREE, OCCUPIED, UNOBSERVABLE
+    observation: Observation
+    sensor_e_m: float
+    sensor_n_m: float
+    heading_rad: float            # of the grid's "ahead" axis (Gerdes heading)
+
+
+class OcclusionGrid:
+    """Computes grids for one grid spec; build once, call ``compute`` every perception step."""
+
+    def __init__(self, spec: GridSpec | None = None, frame: PathFrame | None = None) -> None:
+        self.spec = spec = spec or GridSpec()
+        self.frame = frame or PathFrame()
+        self._x = (np.arange(spec.n_ahead) + 0.5) / spec.tiles_per_m                       # ahead of the sensor
+        self._y = (np.arange(spec.n_lateral) - 0.5 * (spec.n_lateral - 1)) / spec.tiles_per_m  # left of it
+        self._row_start = np.arange(spec.n_ahead) * (spec.n_lateral + 1)
+        k = spec.detection_samples
+        self._edge_frac = (np.arange(k) + 0.5) / k  # points along each edge, corners excluded (ties)
+
+    # -- frames -----------------------------------------------------------------------------------------------------
+    def grid_heading(self, ego_psi_rad: float) -> float:
+        return self.frame.heading_rad if self.spec.align == "road" else ego_psi_rad
+
+    def to_grid(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float, points_en: np.ndarray) -> np.ndarray:
+        """World points (..., 2) -> grid frame (x ahead, y left of the sensor)."""
+        fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
+        rot = np.array([[fe, -fn], [fn, fe]])  # columns: ahead, left
+        return (points_en - (sensor_e_m, sensor_n_m)) @ rot
+
+    def footprints_in_grid(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float,
+                           footprints: Footprints) -> np.ndarray:
+        """Footprint corners (n, 4, 2) in the grid frame, counter-clockwise."""
+        if len(footprints) == 0:
+            return np.zeros((0, 4, 2))
+        fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
+        de, dn = footprints.center_e_m - sensor_e_m, footprints.center_n_m - sensor_n_m
+        cx, cy = (de * fe + dn * fn)[:, None], (dn * fe - de * fn)[:, None]
+        rel = footprints.psi_rad - heading_rad
+        cos_r, sin_r = np.cos(rel)[:, None], np.sin(rel)[:, None]
+        a = _CORNER_A * (0.5 * footprints.length_m)[:, None]   # along the footprint's heading
+        b = _CORNER_B * (0.5 * footprints.width_m)[:, None]    # to its left
+        out = np.empty((len(footprints), 4, 2))
+        out[..., 0] = cx + a * cos_r - b * sin_r
+        out[..., 1] = cy + a * sin_r + b * cos_r
+        return out
+
+    def tile_path_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
+        """Tile centres in the path frame, each (n_ahead, n_lateral)."""
+        fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
+        x, y = self._x[:, None], self._y[None, :]
+        return self.frame.to_path(sensor_e_m + x * fe - y * fn, sensor_n_m + x * fn + y * fe)
+
+    # -- the grid ---------------------------------------------------------------------------------------------------
+    def tiles(self, polygons_grid: np.ndarray, regions: "_Regions | None" = None) -> np.ndarray:
+        """Tile states for footprints already in the grid frame, shape (n, 4, 2), counter-clockwise."""
+        spec = self.spec
+        if len(polygons_grid) == 0:
+            return np.zeros((spec.n_ahead, spec.n_lateral), dtype=np.int8)
+        r = regions or _Regions(polygons_grid)
+        if r.sensor_inside:  # the sensor is inside a footprint: every segment starts in it
+            cover = self._cover(r.normals[r.n:], r.c[r.n:], r.strict[r.n:], r.weight[r.n:])
+            return np.where(cover > 0.5, np.int8(OCCUPIED), np.int8(UNOBSERVABLE))
+        # One pass for both: each tile's cover is (shadows covering it) + OCCUPIED_WEIGHT x (footprints covering it).
+        cover = self._cover(r.normals, r.c, r.strict, r.weight)
+        tiles = (cover > 0.5).astype(np.int8) * UNOBSERVABLE
+        tiles[cover > _OCCUPIED_WEIGHT - 0.5] = OCCUPIED  # occupied wins over unobservable
+        return tiles
+
+    def _cover(self, normals: np.ndarray, c: np.ndarray, strict: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        """Per tile, the summed weight of the convex regions containing its centre. Each region is an intersection
+        of half-planes n . p >= c (> c where ``strict``), normals (R, K, 2), offsets (R, K)."""
+        spec = self.spec
+        # Half-planes lead the arrays, so reductions over them are element-wise operations on (R, rows) arrays.
+        nx, ny = normals[..., 0].T[:, :, None], normals[..., 1].T[:, :, None]   # (K, R, 1)
+        rhs = c.T[:, :, None] - nx * self._x                                     # (K, R, rows): ny * y >= rhs
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = rhs / ny
+        lo = np.maximum.reduce(np.where(ny > 0, bound, -np.inf), axis=0)         # (R, rows)
+        hi = np.minimum.reduce(np.where(ny < 0, bound, np.inf), axis=0)
+        st = strict[:, None]
+        # A half-plane with ny == 0 holds for a whole row or for none of it.
+        row_ok = np.logical_and.reduce((ny != 0) | (rhs < 0) | ((rhs == 0) & ~st), axis=0)
+        # Column j has y_j = (j - centre) / tiles_per_m: the first and last column inside [lo, hi].
+        centre = 0.5 * (spec.n_lateral - 1)
+        v_lo = np.minimum(np.maximum(lo * spec.tiles_per_m + centre, -1.0), spec.n_lateral)
+        v_hi = np.minimum(np.maximum(hi * spec.tiles_per_m + centre, -1.0), spec.n_lateral)
+        j_lo = np.maximum(np.where(st, np.floor(v_lo) + 1, np.ceil(v_lo)), 0).astype(np.int64)
+        j_hi = np.minimum(np.where(st, np.ceil(v_hi) - 1, np.floor(v_hi)), spec.n_lateral - 1).astype(np.int64)
+        keep = row_ok & (j_lo <= j_hi)
+        width = spec.n_lateral + 1
+        base = self._row_start[None, :].repeat(len(c), axis=0)[keep]
+        w = np.broadcast_to(weight[:, None], keep.shape)[keep]
+        # Difference array: +w where an interval starts, -w just after it ends; a running sum along each row
+        # adds up the regions covering each tile.
+        diff = np.bincount(np.concatenate([base + j_lo[keep], base + j_hi[keep] + 1]),
+                           weights=np.concatenate([w, -w]), minlength=spec.n_ahead * width)
+        return np.cumsum(diff.reshape(spec.n_ahead, width)[:, :-1], axis=1)
+
+    # -- detection --------------------------------------------------------------------------------------------------
+    def detected(self, polygons_grid: np.ndarray, candidates: np.ndarray,
+                 regions: "_Regions | None" = None) -> np.ndarray:
+        """For each candidate index into ``polygons_grid``: is part of that footprint visible and in range?"""
+        candidates = np.asarray(candidates, dtype=int)
+        if candidates.size == 0:
+            return np.zeros(0, dtype=bool)
+        r = regions or _Regions(polygons_grid)
+        if r.sensor_inside:  # a footprint around the sensor hides everything
+            return np.zeros(len(candidates), dtype=bool)
+        cand = polygons_grid[candidates]                                        # (C, 4, 2)
+        edge = cand[:, _NEXT] - cand
+        pts = (cand[:, :, None, :] + self._edge_frac[None, None, :, None] * edge[:, :, None, :]).reshape(
+            len(candidates), -1, 2)                                             # (C, S, 2)
+        in_range = (pts[..., 0] >= 0.0) & (pts[..., 0] <= self.spec.ahead_m) \
+            & (np.abs(pts[..., 1]) <= self.spec.half_width_m)
+        shadow_n, shadow_c = r.normals[:r.n], r.c[:r.n]
+        val = np.einsum("csd,pkd->kcsp", pts, shadow_n) - shadow_c.T[:, None, None, :]
+        hidden_by = np.logical_and.reduce(val > 0.0, axis=0)                    # (C, S, P)
+        hidden_by[np.arange(len(candidates)), :, candidates] = False            # a person does not hide itself
+        visible = ~np.logical_or.reduce(hidden_by, axis=2) & in_range
+        return np.logical_or.reduce(visible, axis=1)
+
+    # -- everything for one step ------------------------------------------------------------------------------------
+    def compute(self, sensor_e_m: float, sensor_n_m: float, ego_psi_rad: float, footprints: Footprints) -> GridResult:
+        heading = self.grid_heading(ego_psi_rad)
+        polys = self.footprints_in_grid(sensor_e_m, sensor_n_m, heading, footprints)
+        regions = _Regions(polys) if len(polys) else None
+        tiles = self.tiles(polys, regions)
+        n_free, n_occupied, n_unobs = np.bincount(tiles.ravel(), minlength=3)
+        unobs = tiles == UNOBSERVABLE
+        n_road, n_lane = self._unobservable_on_road(unobs, sensor_e_m, sensor_n_m, heading)
+        cand = np.flatnonzero((footprints.kind == KIND_PERSON) & footprints.on_crosswalk)
+        seen = self.detected(polys, cand, regions)
+        ids = tuple(footprints.ids[k] for k, v in zip(cand, seen) if v)
+        obs = Observation(int(n_free), int(n_occupied), int(n_unobs), n_road, n_lane, bool(ids), ids)
+        return GridResult(tiles, obs, sensor_e_m, sensor_n_m, heading)
+
+    def _unobservable_on_road(self, unobs: np.ndarray, sensor_e_m: float, sensor_n_m: float, heading: float):
+        """Unobservable tiles over the drivable road and over the ego lane."""
+        if self.spec.align == "road":
+            # Rows and columns map to s and l directly: the road and the lane are rectangles of whole tiles.
+            s0, l0 = self.frame.to_path(sensor_e_m, sensor_n_m)
+            rows = slice(*np.searchsorted(s0 + self._x, [ROAD_S[0], ROAD_S[1]], side="left"))
+            road = unobs[rows]
+            ly = l0 + self._y
+            road_cols = slice(*np.searchsorted(ly, [EGO_LANE_L[0], OPPOSING_LANE_L[1]], side="left"))
+            lane_cols = slice(*np.searchsorted(ly, [EGO_LANE_L[0], EGO_LANE_L[1]], side="left"))
+            return int(np.count_nonzero(road[:, road_cols])), int(np.count_nonzero(road[:, lane_cols]))
+        s, l = self.tile_path_coords(sensor_e_m, sensor_n_m, heading)
+        on_road = (l >= EGO_LANE_L[0]) & (l < OPPOSING_LANE_L[1]) & (s >= ROAD_S[0]) & (s < ROAD_S[1])
+        in_lane = on_road & (l < EGO_LANE_L[1])
+        return int(np.count_nonzero(unobs & on_road)), int(np.count_nonzero(unobs & in_lane))
+
+
+_OCCUPIED_WEIGHT = 1.0e6  # a footprint's weight in the cover sum: more than any number of overlapping shadows
+
+
+class _Regions:
+    """The convex regions of one grid, as half-planes (normal . p >= offset, or > for strict), six per region:
+    rows [0, n) are the footprints' shadows (strict), rows [n, 2n) the footprints themselves (closed), padded with
+    half-planes that always hold.
+
+    A footprint's shadow, seen from a sensor at the origin outside it, is the set of points whose segment from the
+    sensor crosses it: strictly inside the cone spanned by its two silhouette corners and strictly beyond each of its
+    edges that face the sensor (offset > 0). Edges that do not face the sensor get 0 . p > -1, which always holds.
+    """
+
+    def __init__(self, polys: np.ndarray) -> None:
+        self.n = n = len(polys)
+        edges = polys[:, _NEXT] - polys
+        fp_n = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)  # inward normals, counter-clockwise polygons
+        fp_c = np.einsum("nkd,nkd->nk", fp_n, polys)
+        self.sensor_inside = bool(np.any(np.all(fp_c <= 0.0, axis=1)))
+        center = 0.5 * (polys[:, 0] + polys[:, 2])  # midpoint of a diagonal: inside a convex quadrilateral
+        theta_c = np.arctan2(center[:, 1], center[:, 0])
+        rel = np.arctan2(polys[..., 1], polys[..., 0]) - theta_c[:, None]
+        rel = (rel + np.pi) % (2 * np.pi) - np.pi
+        rows = np.arange(n)
+        va = polys[rows, rel.argmin(axis=1)]  # silhouette corners: smallest and largest angle from the sensor
+        vb = polys[rows, rel.argmax(axis=1)]
+        facing = fp_c > 0.0
+        self.normals = np.zeros((2 * n, 6, 2))
+        self.c = np.full((2 * n, 6), -1.0)
+        self.normals[:n, 0, 0], self.normals[:n, 0, 1] = -va[:, 1], va[:, 0]   # cross(va, p) > 0
+        self.normals[:n, 1, 0], self.normals[:n, 1, 1] = vb[:, 1], -vb[:, 0]   # cross(p, vb) > 0
+        self.c[:n, :2] = 0.0
+        self.normals[:n, 2:] = fp_n * facing[..., None]
+        self.c[:n, 2:] = np.where(facing, fp_c, -1.0)
+        self.normals[n:, :4] = fp_n
+        self.c[n:, :4] = fp_c
+        self.strict = np.repeat([True, False], n)
+        self.weight = np.repeat([1.0, _OCCUPIED_WEIGHT], n)
