@@ -102,7 +102,35 @@ def bench_grid() -> dict:
     return report
 
 
-SECTIONS = {"qmdp": bench_qmdp, "grid": bench_grid}
+def bench_mpc() -> dict:
+    """The lateral MPC at the X1's 100 Hz on a realistic drive: from rest round the study's parked vehicle at the
+    full desired speed and on along the road (15 s, 1500 steps). Timed per control step: matrix update plus solve."""
+    from occ_cosim.cosim import LoopConfig
+    from occ_cosim.runner import drive
+    from occ_cosim.vehicle import Vehicle
+
+    res, summary = drive(1.0, False, LoopConfig(mpc_period_s=0.01))
+    solve = res.log["mpc_solve_ms"][np.isfinite(res.log["mpc_solve_ms"])] / 1e3
+    res_stop, summary_stop = drive(1.0, True, LoopConfig(mpc_period_s=0.01))
+    solve_stop = res_stop.log["mpc_solve_ms"][np.isfinite(res_stop.log["mpc_solve_ms"])] / 1e3
+    veh = Vehicle()
+    veh.reset(ux_mps=8.0)
+    samples = []
+    for k in range(3000):
+        t0 = time.perf_counter()
+        veh.step(0.02 * np.sin(0.01 * k), 0.5, 0.01)
+        samples.append(time.perf_counter() - t0)
+    return {
+        "mpc_step_ms": _stats_ms(solve),
+        "mpc_step_ms_stop_at_crosswalk": _stats_ms(solve_stop),
+        "mpc_failures": summary["mpc_failures"] + summary_stop["mpc_failures"],
+        "vehicle_step_us": {k: (round(v * 1e3, 2) if k != "n" else v) for k, v in _stats_ms(samples).items()},
+        "drive_wall_s_100hz_mpc": round(summary["wall_s"], 3),
+        "goals": {"mpc_step_ms.median": "< 1", "mpc_step_ms.p99": "< 5"},
+    }
+
+
+SECTIONS = {"qmdp": bench_qmdp, "grid": bench_grid, "mpc": bench_mpc}
 
 
 def run(out: Path, only: list[str] | None = None) -> dict:

@@ -82,6 +82,42 @@ def _solve_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _loop_config(args: argparse.Namespace):
+    from occ_cosim.cosim import LoopConfig
+
+    kw = {"duration_s": args.duration}
+    for name in ("mpc_period", "decision_period", "count"):
+        v = getattr(args, name, None)
+        if v is not None:
+            kw[name + ("_s" if name.endswith("period") else "")] = v
+    return LoopConfig(**kw)
+
+
+def _drive_cmd(args: argparse.Namespace) -> int:
+    from occ_cosim.runner import drive_to_dir
+
+    if not 0.0 <= args.scale <= 1.0:
+        raise UsageError(f"--scale must be in [0, 1] (got {args.scale:g})")
+    summary = drive_to_dir(args.out, args.scale, args.stop_at_crosswalk, _loop_config(args), args.overwrite)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _run_cmd(args: argparse.Namespace) -> int:
+    from occ_cosim.runner import run_to_dir
+    from occ_cosim.scenario import make_scenario
+    from policies.speed_policies import POLICIES
+
+    if args.policy not in POLICIES:
+        raise UsageError(f"--policy must be one of {', '.join(POLICIES)} (got {args.policy!r})")
+    flow = RandomFlowParams(ped_rate_per_s=args.ped_rate, oncoming_rate_per_s=args.oncoming_rate)
+    scenario = make_scenario(args.scenario, seed=args.seed, flow_params=flow)
+    kwargs = {"kinematics": args.qmdp_kinematics} if args.policy == "qmdp" else {}
+    summary = run_to_dir(args.out, scenario, args.policy, _loop_config(args), args.overwrite, kwargs)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
 def _bench_cmd(args: argparse.Namespace) -> int:
     from occ_cosim import bench
 
@@ -131,6 +167,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", type=float, default=QMDP_TOL, help="Bellman residual to reach")
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_solve_cmd)
+
+    def loop_args(p, duration):
+        p.add_argument("--duration", type=float, default=duration, help="simulated seconds")
+        p.add_argument("--mpc-period", type=float, dest="mpc_period", help="lateral MPC period (s, default 0.02)")
+        p.add_argument("--out", required=True, help="run directory (written complete or not at all)")
+        p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+
+    p = sub.add_parser("drive", help="the vehicle and controllers alone on the study's path (no SUMO)")
+    p.add_argument("--stop-at-crosswalk", action="store_true", help="a known pedestrian: stop before s = 19.5")
+    p.add_argument("--scale", type=float, default=1.0, help="speed scale in [0, 1] (default 1)")
+    loop_args(p, 15.0)
+    p.set_defaults(func=_drive_cmd)
+
+    p = sub.add_parser("run", help="one closed-loop episode in SUMO: log.csv, summary.json, overview.png, FCD")
+    p.add_argument("--scenario", required=True, help="empty, hidden, exposed or random")
+    p.add_argument("--policy", required=True, help="oracle, baseline or qmdp")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--count", choices=("whole", "road", "ego_lane"), help="the unobservable count the policy sees")
+    p.add_argument("--decision-period", type=float, dest="decision_period", help="policy period (s, default 0.5)")
+    p.add_argument("--qmdp-kinematics", choices=("study", "measured"), default="study",
+                   help="QMDP belief: the study's Algorithm 1, or also conditioned on the measured speed and station")
+    p.add_argument("--ped-rate", type=float, default=RANDOM_DEFAULTS.ped_rate_per_s)
+    p.add_argument("--oncoming-rate", type=float, default=RANDOM_DEFAULTS.oncoming_rate_per_s)
+    loop_args(p, 15.0)
+    p.set_defaults(func=_run_cmd)
 
     p = sub.add_parser("bench", help="measure speed and write a JSON report")
     p.add_argument("--only", help="comma-separated sections (default: all)")

@@ -146,3 +146,34 @@ def path_bounds_of_points(frame: PathFrame, points_en: np.ndarray) -> PathBox:
     """Smallest path-frame box around world points (N x 2)."""
     s, l = frame.to_path(points_en[:, 0], points_en[:, 1])
     return PathBox(float(np.min(s)), float(np.max(s)), float(np.min(l)), float(np.max(l)))
+
+
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances from points p (..., 2) to segments a-b (..., 2), broadcast."""
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
+    d = p - (a + t[..., None] * ab)
+    return np.sqrt(np.sum(d * d, axis=-1))
+
+
+def convex_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether convex polygons a (..., k, 2) and b (..., m, 2) overlap (separating-axis test, touching counts)."""
+    overlap = np.ones(np.broadcast_shapes(a.shape[:-2], b.shape[:-2]), dtype=bool)
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=-2) - poly
+        axes = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)            # (..., k, 2)
+        pa = np.einsum("...id,...kd->...ki", a, axes)                        # (..., k axes, points)
+        pb = np.einsum("...id,...kd->...ki", b, axes)
+        sep = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
+        overlap &= ~sep.any(-1)
+    return overlap
+
+
+def convex_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance between convex polygons a (..., k, 2) and b (..., m, 2), broadcast over the leading axes; 0 when
+    they overlap."""
+    a_next, b_next = np.roll(a, -1, axis=-2), np.roll(b, -1, axis=-2)
+    d_ab = _point_segment_distance(a[..., :, None, :], b[..., None, :, :], b_next[..., None, :, :])
+    d_ba = _point_segment_distance(b[..., :, None, :], a[..., None, :, :], a_next[..., None, :, :])
+    d = np.minimum(d_ab.min(axis=(-2, -1)), d_ba.min(axis=(-2, -1)))
+    return np.where(convex_overlap(a, b), 0.0, d)

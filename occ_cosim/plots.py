@@ -77,3 +77,96 @@ def _save(fig, path: Path) -> None:
     fig.savefig(tmp)
     plt.close(fig)
     tmp.replace(path)
+
+
+def _path_poly(frame, s0: float, s1: float, l0: float, l1: float) -> np.ndarray:
+    e, n = frame.to_world(np.array([s0, s1, s1, s0]), np.array([l0, l0, l1, l1]))
+    return np.column_stack([e, n])
+
+
+def overview_instant(res, instant_s: float | None = None) -> float:
+    """The instant the overhead view shows: given, or when the front bumper first reaches 3 m before the parked
+    vehicle (the manoeuvre the study's figures show), or the last plan."""
+    if instant_s is not None:
+        return instant_s
+    log = res.log
+    if res.parked is not None:
+        hit = np.flatnonzero(log["front_s_m"] >= res.parked.s_min - 3.0)
+        if hit.size:
+            return float(log["t_s"][hit[0]])
+    return float(log["t_s"][-1])
+
+
+def save_overview(path: Path, res, title: str = "", instant_s: float | None = None,
+                  ego_body: EgoBody | None = None) -> None:
+    """The study-style overview: overhead view (world frame) with the ego's path, its footprint and MPC horizon at
+    one instant, the parked vehicle and the pedestrians; speed over time; unobservable tiles over time."""
+    from occ_cosim.geometry import PathFrame
+    from occ_cosim.metrics import ego_corners
+    from occ_cosim.scenario import CROSSWALK, SIDEWALK_WIDTH_M
+
+    frame, body, log = PathFrame(), ego_body or EgoBody(), res.log
+    t_show = overview_instant(res, instant_s)
+    k_show = int(np.clip(np.searchsorted(log["t_s"], t_show), 0, len(log["t_s"]) - 1))
+    has_grid = bool(np.isfinite(log["n_unobservable"]).any())
+    fig = plt.figure(figsize=(11, 9 if has_grid else 7), dpi=110)
+    gs = fig.add_gridspec(3 if has_grid else 2, 1, height_ratios=[2.2, 1, 1] if has_grid else [2.2, 1])
+    ax = fig.add_subplot(gs[0])
+    s_lo, s_hi = -5.0, 65.0
+    for (l0, l1), color in (((EGO_LANE_L[0] - SIDEWALK_WIDTH_M, EGO_LANE_L[0]), "0.8"),
+                            ((OPPOSING_LANE_L[1], OPPOSING_LANE_L[1] + SIDEWALK_WIDTH_M), "0.8"),
+                            ((EGO_LANE_L[0], OPPOSING_LANE_L[1]), "0.35")):
+        ax.fill(*_path_poly(frame, s_lo, s_hi, l0, l1).T, color=color, zorder=0)
+    ax.plot(*_path_poly(frame, s_lo, s_hi, EGO_LANE_L[1], EGO_LANE_L[1])[:2].T, color="w", ls="--", lw=0.8)
+    ax.fill(*_path_poly(frame, CROSSWALK.s_min, CROSSWALK.s_max, CROSSWALK.l_min - SIDEWALK_WIDTH_M,
+                        CROSSWALK.l_max + SIDEWALK_WIDTH_M).T, facecolor="none", edgecolor="w", hatch="///", lw=0.5)
+    if res.parked is not None:
+        p = res.parked
+        ax.fill(*_path_poly(frame, p.s_min, p.s_max, p.l_min, p.l_max).T, color="gold", label="parked vehicle")
+    if res.person_tracks:
+        track = min(res.person_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
+        for j, c in enumerate(track["corners"]):
+            ax.fill(*c.T, color="orangered", label="pedestrian" if j == 0 else None)
+    ax.plot(log["E_m"], log["N_m"], color="deepskyblue", lw=1.2, label="ego path (CG)")
+    ego_c = ego_corners({kk: log[kk][k_show:k_show + 1] for kk in ("E_m", "N_m", "psi_rad")}, body)[0]
+    ax.fill(*ego_c.T, facecolor="none", edgecolor="deepskyblue", lw=1.5, label=f"ego at t = {t_show:.1f} s")
+    if res.plans:
+        plan = min(res.plans, key=lambda pl: abs(pl["t_s"] - t_show))
+        e, n = frame.to_world(plan["s_m"], plan["e_m"])
+        ax.plot(e, n, "o-", color="magenta", ms=2.5, lw=1, label="MPC horizon")
+        for key in ("e_min_m", "e_max_m"):
+            e, n = frame.to_world(plan["s_m"], plan[key])
+            ax.plot(e, n, color="magenta", lw=0.6, ls=":")
+    corners = _path_poly(frame, s_lo, s_hi, EGO_LANE_L[0] - SIDEWALK_WIDTH_M, OPPOSING_LANE_L[1] + SIDEWALK_WIDTH_M)
+    ax.set_xlim(corners[:, 0].min() - 2, corners[:, 0].max() + 2)
+    ax.set_ylim(corners[:, 1].min() - 2, corners[:, 1].max() + 2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("East (m)")
+    ax.set_ylabel("North (m)")
+    ax.legend(loc="upper right", fontsize=7, ncol=2)
+    ax.set_title(title, fontsize=10)
+    ax2 = fig.add_subplot(gs[1])
+    ax2.plot(log["t_s"], log["Ux_mps"], label="speed Ux")
+    ax2.plot(log["t_s"], log["v_ref_mps"], ls="--", label="reference scale x v_des")
+    ax2.plot(log["t_s"], 10.0 * log["scale"], lw=0.8, alpha=0.7, label="scale x 10")
+    ax2.axvline(t_show, color="0.6", lw=0.6)
+    ax2.set_ylabel("m/s")
+    ax2.legend(fontsize=7, loc="upper left")
+    ax2.grid(alpha=0.3)
+    if has_grid:
+        ax3 = fig.add_subplot(gs[2], sharex=ax2)
+        for key, lab in (("n_unobservable", "whole grid"), ("n_unobservable_road", "road"),
+                         ("n_unobservable_ego_lane", "ego lane")):
+            ax3.plot(log["t_s"], log[key], label=lab)
+        det = log["ped_detected"] > 0.5
+        if det.any():
+            ax3.plot(log["t_s"][det], np.zeros(det.sum()), "|", color="limegreen", ms=10, label="pedestrian detected")
+        ax3.axhline(1800.0, color="0.5", ls=":", lw=0.8)
+        ax3.set_ylabel("unobservable tiles")
+        ax3.legend(fontsize=7, loc="upper right")
+        ax3.grid(alpha=0.3)
+        ax3.set_xlabel("t (s)")
+    else:
+        ax2.set_xlabel("t (s)")
+    fig.tight_layout()
+    _save(fig, path)

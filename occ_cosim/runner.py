@@ -1,0 +1,109 @@
+"""Single runs: one episode in SUMO (``occ-cosim run``) or the controllers alone (``occ-cosim drive``), written as a
+run directory that is complete or absent: everything is written into a hidden sibling directory first and renamed
+into place at the end."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from pathlib import Path
+
+import pandas as pd
+
+from occ_cosim.cosim import Episode, EpisodeResult, FixedScalePolicy, LoopConfig
+from occ_cosim.metrics import episode_metrics
+from occ_cosim.scenario import Scenario, make_scenario
+from policies.speed_policies import make_policy
+
+
+class RunDirError(ValueError):
+    pass
+
+
+def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = None, fcd_dir: Path | None = None,
+             policy_kwargs: dict | None = None) -> tuple[EpisodeResult, dict]:
+    """One closed-loop episode in SUMO; returns the result and its metrics."""
+    from occ_cosim.sumo_world import SumoWorld, SumoWorldConfig, start_pose
+
+    config = config or LoopConfig()
+    policy = make_policy(policy_name, **(policy_kwargs or {}))
+    wcfg = SumoWorldConfig(step_s=config.sumo_step_s,
+                           fcd_file=fcd_dir / "fcd.xml" if fcd_dir else None,
+                           person_fcd_file=fcd_dir / "person_fcd.xml" if fcd_dir else None,
+                           collision_file=fcd_dir / "collisions.xml" if fcd_dir else None)
+    with SumoWorld(scenario, start_pose(), wcfg) as world:
+        res = Episode(scenario, policy, world, config).run()
+    return res, episode_metrics(res, config.goal_s_m)
+
+
+def drive(scale: float, stop_at_crosswalk: bool, config: LoopConfig | None = None,
+          scenario: Scenario | None = None) -> tuple[EpisodeResult, dict]:
+    """The vehicle and controllers alone on the study's path and parked vehicle (no SUMO, no perception)."""
+    config = config or LoopConfig()
+    scenario = scenario or make_scenario("empty")
+    res = Episode(scenario, FixedScalePolicy(scale), None, config, stop_at_crosswalk=stop_at_crosswalk).run()
+    res.policy = f"fixed {scale:g}"
+    return res, episode_metrics(res, config.goal_s_m)
+
+
+def log_frame(res: EpisodeResult) -> pd.DataFrame:
+    return pd.DataFrame(res.log)
+
+
+class RunDir:
+    """Context manager: yields a staging directory; on success renames it to ``out``, on error removes it."""
+
+    def __init__(self, out: Path, overwrite: bool = False) -> None:
+        self.out = Path(out)
+        self.overwrite = overwrite
+        if self.out.exists() and not overwrite and (not self.out.is_dir() or any(self.out.iterdir())):
+            raise RunDirError(f"out: {self.out} already exists and is not empty (pass --overwrite to replace it)")
+
+    def __enter__(self) -> Path:
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.stage = self.out.parent / f".{self.out.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self.stage.mkdir()
+        return self.stage
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            shutil.rmtree(self.stage, ignore_errors=True)
+            return
+        old = None
+        if self.out.exists():
+            old = self.out.parent / f".{self.out.name}.old-{uuid.uuid4().hex[:8]}"
+            self.out.rename(old)
+        self.stage.rename(self.out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def write_run(stage: Path, res: EpisodeResult, summary: dict, title: str) -> None:
+    from occ_cosim.plots import save_overview
+
+    log_frame(res).to_csv(stage / "log.csv", index=False, float_format="%.9g")
+    (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    save_overview(stage / "overview.png", res, title)
+
+
+def run_to_dir(out: Path, scenario: Scenario, policy_name: str, config: LoopConfig, overwrite: bool = False,
+               policy_kwargs: dict | None = None) -> dict:
+    with RunDir(out, overwrite) as stage:
+        res, summary = simulate(scenario, policy_name, config, fcd_dir=stage, policy_kwargs=policy_kwargs)
+        summary["duration_s"] = config.duration_s
+        write_run(stage, res, summary, f"{scenario.name} pedestrian, {policy_name} policy (seed {scenario.seed})")
+    return summary
+
+
+def drive_to_dir(out: Path, scale: float, stop_at_crosswalk: bool, config: LoopConfig,
+                 overwrite: bool = False) -> dict:
+    with RunDir(out, overwrite) as stage:
+        res, summary = drive(scale, stop_at_crosswalk, config)
+        summary["duration_s"] = config.duration_s
+        summary["scale"] = scale
+        summary["stop_at_crosswalk"] = stop_at_crosswalk
+        write_run(stage, res, summary, f"drive: scale {scale:g}"
+                  + (", stop at the crosswalk" if stop_at_crosswalk else ""))
+    return summary

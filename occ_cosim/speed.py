@@ -1,0 +1,81 @@
+"""Longitudinal control (SPEC section 5): proportional speed control to ``scale x v_des(s)``.
+
+The speed profile ``v_des`` is the desired speed (the speed limit) capped, for every stop the controller knows of
+inside its prediction horizon, by the comfortable-braking curve sqrt(2 a_comf d), d the distance from the front
+bumper to ``stop_margin_m`` before the stop (a crosswalk's near edge with a known pedestrian, or an obstacle the
+lateral plan cannot clear). The command adds the profile's own deceleration as feed-forward, so the car follows the
+curve rather than lagging it. A stop closer than the comfortable curve allows gets v_des = 0, and the P law brakes
+up to the actuator's limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SpeedParams:
+    v_max_mps: float = 10.0        # the desired speed: the road's limit (SPEC section 2)
+    kp_per_s: float = 1.0          # the POMDP's speed-control gain (policies.pomdp)
+    a_comf_mps2: float = 2.5       # comfortable deceleration of the stop profile
+    a_accel_mps2: float = 2.0      # acceleration cap of the command
+    a_brake_mps2: float = 7.0      # the firmest braking the command asks for
+    stop_margin_m: float = 1.0     # the front bumper stops this far before a stop
+    fallback_brake_mps2: float = 3.0  # braking while the lateral MPC is in fallback
+    hold_speed_mps: float = 0.05   # below this with v_ref = 0 the brakes hold the car
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (("v_max_mps", 0.1, 60.0), ("kp_per_s", 0.01, 100.0), ("a_comf_mps2", 0.1, 10.0),
+                             ("a_accel_mps2", 0.1, 10.0), ("a_brake_mps2", 0.1, 15.0), ("stop_margin_m", 0.0, 20.0),
+                             ("fallback_brake_mps2", 0.0, 15.0), ("hold_speed_mps", 0.0, 1.0)):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"SpeedParams.{name} must be in [{lo:g}, {hi:g}] (got {v!r})")
+
+
+class SpeedController:
+    def __init__(self, params: SpeedParams | None = None) -> None:
+        self.p = params or SpeedParams()
+
+    def profile(self, s_front_m: float, stops_s_m, horizon_m: float) -> tuple[float, float]:
+        """(v_des, dv_des/ds) at the front bumper's s, for the stops within ``horizon_m`` ahead of it."""
+        p = self.p
+        v, slope = p.v_max_mps, 0.0
+        for s_stop in stops_s_m:
+            d = s_stop - p.stop_margin_m - s_front_m
+            if s_stop - s_front_m > horizon_m or s_stop < s_front_m - 0.5:
+                continue  # beyond the horizon, or already behind the bumper
+            if d <= 0.0:
+                return 0.0, 0.0
+            vc = math.sqrt(2.0 * p.a_comf_mps2 * d)
+            if vc < v:
+                v, slope = vc, -p.a_comf_mps2 / vc
+        return v, slope
+
+    def command(self, ux_mps: float, s_front_m: float, scale: float, stops_s_m=(), horizon_m: float = math.inf,
+                brake: bool = False) -> tuple[float, float]:
+        """(a_x command, speed reference) for the current state."""
+        p = self.p
+        v_des, slope = self.profile(s_front_m, stops_s_m, horizon_m)
+        v_ref = scale * v_des
+        ff = max(scale * slope * ux_mps, -p.a_brake_mps2)  # the profile's own deceleration
+        ax = p.kp_per_s * (v_ref - ux_mps) + ff
+        if v_ref <= 0.0 and ux_mps < p.hold_speed_mps:
+            ax = -p.a_comf_mps2  # hold at rest
+        if brake:
+            ax = min(ax, -p.fallback_brake_mps2)
+        return min(max(ax, -p.a_brake_mps2), p.a_accel_mps2), v_ref
+
+    def predict(self, ux_mps: float, v_ref_mps: float, dts_s: np.ndarray) -> np.ndarray:
+        """Speeds at the MPC's nodes under the P law towards a constant reference (for the lateral model)."""
+        p = self.p
+        out = np.empty(len(dts_s) + 1)
+        v = out[0] = ux_mps
+        for k, dt in enumerate(dts_s):
+            a = min(max(p.kp_per_s * (v_ref_mps - v), -p.a_brake_mps2), p.a_accel_mps2)
+            v = max(v + a * dt, 0.0)
+            out[k + 1] = v
+        return out

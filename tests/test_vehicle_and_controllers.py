@@ -1,0 +1,271 @@
+"""Vehicle and controllers: Fiala tyres, the single-track model, the lateral MPC on OSQP, the speed profile, and
+``occ-cosim drive`` (no SUMO)."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from occ_cosim.cosim import LoopConfig
+from occ_cosim.mpc import LateralMpc, MpcParams, expm_batch
+from occ_cosim.runner import drive
+from occ_cosim.scenario import STUDY_PARKED, CROSSWALK
+from occ_cosim.speed import SpeedController
+from occ_cosim.vehicle import (UX, Vehicle, VehicleError, VehicleParams, derated_max, fiala_inverse, fiala_lateral,
+                               fiala_stiffness)
+
+P = VehicleParams()
+FZ = 9000.0
+
+
+# -- tyres -----------------------------------------------------------------------------------------------------------
+def test_tyre_slope_at_zero_slip_equals_the_cornering_stiffness():
+    h = 1e-6
+    fy_max = derated_max(P.mu_front, FZ, 0.0)
+    slope = -(fiala_lateral(h, P.c_alpha_front_npr, fy_max) - fiala_lateral(-h, P.c_alpha_front_npr, fy_max)) / (2 * h)
+    assert slope == pytest.approx(P.c_alpha_front_npr, rel=1e-4)
+    assert fiala_stiffness(0.0, P.c_alpha_front_npr, fy_max) == pytest.approx(P.c_alpha_front_npr)
+
+
+@pytest.mark.parametrize("fx_n", [0.0, 3000.0, -5000.0])
+def test_tyre_force_saturates_at_the_derated_maximum(fx_n):
+    fy_max = derated_max(P.mu_front, FZ, fx_n)
+    assert fy_max == pytest.approx(math.sqrt((P.mu_front * FZ) ** 2 - fx_n ** 2))
+    for alpha in (0.3, 0.6, 1.2):
+        assert fiala_lateral(alpha, P.c_alpha_front_npr, fy_max) == pytest.approx(-fy_max)
+        assert fiala_lateral(-alpha, P.c_alpha_front_npr, fy_max) == pytest.approx(fy_max)
+    alphas = np.linspace(-0.5, 0.5, 2001)
+    forces = np.array([fiala_lateral(a, P.c_alpha_front_npr, fy_max) for a in alphas])
+    assert np.max(np.abs(forces)) <= fy_max * (1 + 1e-12)
+    assert np.all(np.diff(forces) <= 1e-9)  # monotone: more slip never gives less force
+    assert derated_max(P.mu_front, FZ, P.mu_front * FZ * 1.01) == 0.0  # all grip used longitudinally
+
+
+def test_the_fiala_inverse_round_trips():
+    fy_max = derated_max(P.mu_rear, FZ, 1000.0)
+    for alpha in np.linspace(-0.15, 0.15, 31):
+        fy = fiala_lateral(alpha, P.c_alpha_rear_npr, fy_max)
+        if abs(fy) < fy_max * (1 - 1e-9):
+            assert fiala_inverse(fy, P.c_alpha_rear_npr, fy_max) == pytest.approx(alpha, abs=1e-9)
+    with pytest.raises(VehicleError, match="fy_max_n"):
+        fiala_inverse(fy_max * 1.1, P.c_alpha_rear_npr, fy_max)
+
+
+# -- the single-track model ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("ux_mps, delta_rad", [(8.0, 0.01), (15.0, 0.005)])
+def test_steady_state_cornering_matches_the_linear_bicycle_with_the_understeer_gradient(ux_mps, delta_rad):
+    veh = Vehicle()
+    veh.reset(ux_mps=ux_mps)
+    veh.delta_rad = delta_rad  # already at the steer: a step, not a slew
+    for _ in range(1500):
+        veh.step(delta_rad, 2.0 * (ux_mps - veh.x[UX]), 0.01)
+    L, K = P.wheelbase_m, P.understeer_gradient_radpmps2
+    u = veh.x[UX]
+    r_linear = u * delta_rad / (L + K * u * u)
+    assert K > 0  # Niki understeers
+    assert veh.x[1] == pytest.approx(r_linear, rel=0.02)
+
+
+def test_from_rest_to_10_mps_and_back_to_a_stop_without_nan_or_reversing():
+    veh = Vehicle()
+    veh.reset()
+    s_prev, ux_min, t = 0.0, 0.0, 0.0
+    braking_seen = False
+    for k in range(3000):
+        t = k * 0.01
+        ax_cmd = 2.0 if t < 6.0 and veh.x[UX] < 10.0 else (-3.0 if t >= 8.0 else 0.0)
+        steer = 0.02 * math.sin(0.5 * t)
+        f = veh.forces(veh.x, veh.delta_rad, veh.ax_mps2)
+        assert f.fxr_n <= 0.0  # front-wheel drive: the rear axle only brakes
+        if f.fxf_n < 0.0:
+            braking_seen = True
+            assert f.fxf_n / (f.fxf_n + f.fxr_n) == pytest.approx(0.70)
+        veh.step(steer, ax_cmd, 0.01)
+        assert all(math.isfinite(v) for v in veh.x)
+        assert veh.x[UX] >= 0.0
+        assert veh.x[6] >= s_prev - 1e-9  # never backwards along the path
+        s_prev = veh.x[6]
+        ux_min = min(ux_min, veh.x[UX])
+    assert braking_seen
+    assert veh.x[UX] == 0.0 and ux_min == 0.0
+    s_stopped = veh.x[6]
+    for _ in range(300):  # held at rest with the brakes on, steering to and fro
+        veh.step(0.2, -1.0, 0.01)
+    assert veh.x[6] == s_stopped and veh.x[UX] == 0.0
+
+
+def test_actuator_limits_and_rates_are_applied():
+    veh = Vehicle()
+    veh.reset(ux_mps=5.0)
+    veh.step(1.0, 50.0, 0.01)
+    assert veh.delta_rad == pytest.approx(P.delta_rate_max_radps * 0.01)
+    assert veh.ax_mps2 == pytest.approx(P.ax_rate_max_mps3 * 0.01)
+    for _ in range(500):
+        veh.step(1.0, 50.0, 0.01)
+    assert veh.delta_rad == pytest.approx(P.delta_max_rad)
+    assert veh.ax_mps2 == pytest.approx(P.ax_max_mps2)
+
+
+def test_non_finite_state_or_inputs_and_unphysical_parameters_are_rejected():
+    veh = Vehicle()
+    veh.reset()
+    with pytest.raises(VehicleError, match="non-finite inputs"):
+        veh.step(float("nan"), 0.0, 0.01)
+    with pytest.raises(VehicleError, match="non-finite state"):
+        veh.reset(ux_mps=float("inf"))
+    with pytest.raises(VehicleError, match=r"VehicleParams.mass_kg must be in \[300, 10000\]"):
+        VehicleParams(mass_kg=-5.0)
+    with pytest.raises(VehicleError, match=r"VehicleParams.mu_front must be in"):
+        VehicleParams(mu_front=3.0)
+    with pytest.raises(VehicleError, match="dt_s must be in"):
+        veh.step(0.0, 0.0, 0.5)
+
+
+# -- the lateral MPC -------------------------------------------------------------------------------------------------
+def test_the_batched_exponential_matches_scipy():
+    import scipy.linalg
+
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(5, 7, 7)) * 20
+    ref = np.stack([scipy.linalg.expm(m) for m in M])
+    assert np.allclose(expm_batch(M), ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+
+
+def test_the_correction_step_keeps_long_nodes_fixed_in_absolute_time():
+    mpc = LateralMpc()
+    grids = []
+    for t in (0.0, 0.01, 0.05, 0.13, 0.2, 0.37):
+        dts = mpc.time_steps(t)
+        nodes = t + np.concatenate([[0.0], np.cumsum(dts)])
+        long_nodes = nodes[mpc.p.n_short + 1:]
+        assert np.allclose(long_nodes / mpc.p.dt_long_s, np.round(long_nodes / mpc.p.dt_long_s))
+        assert mpc.p.dt_short_s - 1e-9 <= dts[mpc.p.n_short] < mpc.p.dt_long_s + mpc.p.dt_short_s
+        grids.append(set(np.round(long_nodes, 9)))
+    assert len(grids[0] & grids[-1]) >= mpc.p.n_long - 3
+
+
+def _track_offset(e0_m: float, ux_mps: float = 10.0, seconds: float = 8.0):
+    veh = Vehicle()
+    veh.reset(e_m=e0_m, ux_mps=ux_mps)
+    mpc, spd = LateralMpc(), SpeedController()
+    es, fails = [], 0
+    for k in range(int(seconds / 0.01)):
+        t = k * 0.01
+        res = mpc.solve(t, veh.x, veh.delta_rad, spd.predict(veh.x[UX], ux_mps, mpc.time_steps(t)))
+        fails += res.fallback
+        veh.step(res.delta_rad, 1.0 * (ux_mps - veh.x[UX]), 0.01)
+        es.append(veh.x[7])
+    return np.array(es), fails
+
+
+def test_from_a_1_m_offset_e_decays_without_overshoot_beyond_0_2_m():
+    es, fails = _track_offset(1.0)
+    assert fails == 0
+    assert es.min() > -0.2          # overshoot past the path stays under 0.2 m
+    assert abs(es[-1]) < 0.05       # and the offset is gone
+    assert es[200] < 0.8            # it does decay (2 s in)
+
+
+def test_round_the_parked_vehicle_with_clearance_and_back_into_the_ego_lane():
+    res, m = drive(1.0, False, LoopConfig(mpc_period_s=0.01))
+    assert m["mpc_failures"] == 0
+    assert m["min_parked_clearance_m"] >= 0.3
+    assert m["peak_abs_e_m"] > STUDY_PARKED.l_max + 0.9  # it did pass through the opposing lane
+    assert abs(m["final_l_m"]) < 0.3                      # and came back to the ego lane's centre
+    assert m["reached_goal"] and not m["collision"]
+    # The car's body never leaves the road.
+    assert np.all(res.log["e_m"] < 5.4 - 0.9)
+
+
+def test_stop_at_crosswalk_stops_the_front_bumper_before_the_crosswalk():
+    res, m = drive(1.0, True, LoopConfig(mpc_period_s=0.01))
+    assert m["final_front_s_m"] < CROSSWALK.s_min
+    assert m["final_front_s_m"] > CROSSWALK.s_min - 3.0   # and close to it, not far short
+    assert m["final_speed_mps"] < 0.05
+    assert np.all(res.log["front_s_m"] < CROSSWALK.s_min)
+    assert m["peak_decel_mps2"] <= 3.5                    # within comfortable deceleration
+    assert m["min_parked_clearance_m"] >= 0.3
+
+
+def test_a_low_speed_cap_makes_the_horizon_too_short_to_plan_round_the_parked_vehicle():
+    """The study's QMDP failure (SPEC section 9): at 1 m/s the 4.1 s horizon covers about 4 m, the parked vehicle
+    enters it too late to steer round, and the car stops behind it. At 2 m/s the car, kinematic at that speed and
+    with 18 degrees of steer, still gets round (see the README)."""
+    _, slow = drive(0.1, False, LoopConfig(mpc_period_s=0.05, duration_s=25.0))
+    assert slow["final_front_s_m"] < STUDY_PARKED.s_min
+    assert not slow["reached_goal"] and not slow["collision"]
+    assert slow["min_parked_clearance_m"] > 0.0
+    _, faster = drive(0.2, False, LoopConfig(mpc_period_s=0.05, duration_s=25.0))
+    assert faster["final_s_m"] > STUDY_PARKED.s_max + 5.0
+
+
+def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():
+    """max_iter=10: OSQP stops before convergence on most steps. Nothing crashes, no unsolved solution is applied
+    (each step is a fallback) and the speed controller brakes while in fallback."""
+    from occ_cosim.cosim import Episode, FixedScalePolicy
+    from occ_cosim.scenario import make_scenario
+
+    ep = Episode(make_scenario("empty"), FixedScalePolicy(1.0), None, LoopConfig(mpc_period_s=0.01, duration_s=3.0),
+                 mpc=MpcParams(max_iter=10))
+    res = ep.run()
+    fb = res.log["mpc_fallback"] > 0.5
+    assert fb.sum() > 0
+    assert np.all(res.log["ax_cmd_mps2"][fb] <= -ep.speed.p.fallback_brake_mps2 + 1e-9)
+    assert np.all(np.isfinite(res.log["delta_rad"]))
+
+
+def test_mpc_params_out_of_range_are_rejected():
+    with pytest.raises(ValueError, match=r"MpcParams.n_long must be an integer in \[1, 100\]"):
+        MpcParams(n_long=0)
+    with pytest.raises(ValueError, match=r"MpcParams.dt_long_s must be in"):
+        MpcParams(dt_long_s=-1.0)
+
+
+# -- the speed profile -----------------------------------------------------------------------------------------------
+def test_the_speed_profile_stops_before_a_known_stop_at_comfortable_deceleration():
+    spd = SpeedController()
+    p = spd.p
+    v, _ = spd.profile(0.0, [50.0], horizon_m=100.0)
+    assert v == p.v_max_mps
+    d = 10.0
+    v, slope = spd.profile(50.0 - p.stop_margin_m - d, [50.0], horizon_m=100.0)
+    assert v == pytest.approx(math.sqrt(2 * p.a_comf_mps2 * d))
+    assert v * slope == pytest.approx(-p.a_comf_mps2)
+    assert spd.profile(50.0 - p.stop_margin_m + 0.1, [50.0], 100.0)[0] == 0.0
+    assert spd.profile(0.0, [50.0], horizon_m=30.0)[0] == p.v_max_mps  # beyond the horizon: not yet known
+
+
+# -- the command -----------------------------------------------------------------------------------------------------
+def test_drive_cli_writes_a_complete_run_directory(tmp_path):
+    out = tmp_path / "drive"
+    proc = subprocess.run([sys.executable, "-m", "occ_cosim.cli", "drive", "--stop-at-crosswalk", "--duration", "8",
+                           "--out", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["log.csv", "overview.png", "summary.json"]
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("min_parked_clearance_m", "final_s_m", "final_front_s_m", "peak_abs_e_m", "mpc_failures",
+                "mpc_solve_ms_median", "mpc_solve_ms_p99"):
+        assert key in summary
+    assert summary["final_front_s_m"] < CROSSWALK.s_min
+    import pandas as pd
+
+    log = pd.read_csv(out / "log.csv")
+    assert len(log) == 800 and {"t_s", "E_m", "N_m", "psi_rad", "Ux_mps", "s_m", "e_m", "delta_rad",
+                                "ax_mps2", "scale"} <= set(log.columns)
+    # An existing run directory is not overwritten without --overwrite.
+    again = subprocess.run([sys.executable, "-m", "occ_cosim.cli", "drive", "--out", str(out)],
+                           capture_output=True, text=True)
+    assert again.returncode == 2 and "already exists" in again.stderr
+    assert json.loads((out / "summary.json").read_text()) == summary
+
+
+def test_drive_cli_rejects_a_bad_scale_and_leaves_nothing(tmp_path):
+    out = tmp_path / "bad"
+    proc = subprocess.run([sys.executable, "-m", "occ_cosim.cli", "drive", "--scale", "1.5", "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "--scale must be in [0, 1]" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not out.exists() and not list(tmp_path.iterdir())
