@@ -110,9 +110,9 @@ def bench_mpc() -> dict:
     from occ_cosim.vehicle import Vehicle
 
     res, summary = drive(1.0, False, LoopConfig(mpc_period_s=0.01))
-    solve = res.log["mpc_solve_ms"][np.isfinite(res.log["mpc_solve_ms"])] / 1e3
+    solve = res.mpc_solve_ms / 1e3
     res_stop, summary_stop = drive(1.0, True, LoopConfig(mpc_period_s=0.01))
-    solve_stop = res_stop.log["mpc_solve_ms"][np.isfinite(res_stop.log["mpc_solve_ms"])] / 1e3
+    solve_stop = res_stop.mpc_solve_ms / 1e3
     veh = Vehicle()
     veh.reset(ux_mps=8.0)
     samples = []
@@ -130,7 +130,70 @@ def bench_mpc() -> dict:
     }
 
 
-SECTIONS = {"qmdp": bench_qmdp, "grid": bench_grid, "mpc": bench_mpc}
+def bench_episode() -> dict:
+    """A 15 s hidden-pedestrian QMDP run in SUMO, where its time goes, and bare libsumo stepping of the scene."""
+    from occ_cosim.cosim import LoopConfig
+    from occ_cosim.runner import simulate
+    from occ_cosim.scenario import make_scenario
+    from occ_cosim.sumo_world import SumoWorld, start_pose
+
+    scenario = make_scenario("hidden")
+    simulate(scenario, "qmdp", LoopConfig(duration_s=2.0))  # warm: imports, the solved QMDP file
+    walls, loops, stages = [], [], []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        res, _ = simulate(scenario, "qmdp", LoopConfig())
+        walls.append(time.perf_counter() - t0)
+        loops.append(res.wall_s)
+        stages.append(res.timing_s)
+    k = int(np.argsort(walls)[len(walls) // 2])
+    pose = start_pose()
+    steps = []
+    with SumoWorld(scenario, pose) as world:
+        for _ in range(1500):
+            t0 = time.perf_counter()
+            world.step(pose)
+            steps.append(time.perf_counter() - t0)
+    wall = float(np.median(walls))
+    return {
+        "episode_wall_s": round(wall, 4),
+        "episode_loop_s": round(float(np.median(loops)), 4),
+        "realtime_factor": round(15.0 / wall, 1),
+        "episode_profile_s": {name: round(v, 4) for name, v in stages[k].items()},
+        "episode_profile_note": "one episode, median of 5: SUMO steps (with reading footprints back), perception "
+                                "(grid and detection), policy, lateral MPC (update and solve), vehicle; rest is "
+                                "the loop (speed control, logging); episode_wall_s adds SUMO start and close",
+        "sumo_step_ms": _stats_ms(steps),
+        "goals": {"episode_wall_s": "< 0.3", "realtime_factor": ">= 50"},
+    }
+
+
+def bench_batch(n_episodes: int = 24) -> dict:
+    """Throughput of the batch's local process pool with 1 and 2 workers: over the whole batch (pool start
+    included), and steady (after each worker's first episode, so process start and imports are left out)."""
+    from occ_cosim.batch import BatchSpec, _local
+    from policies.speed_policies import load_or_solve
+
+    load_or_solve()
+    spec = BatchSpec("random", n_episodes, ("qmdp",), seed=100, duration_s=15.0)
+    whole, steady = {}, {}
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        arrivals = [time.perf_counter() - t0 for _ in _local(spec.manifest(), spec.tasks(), workers)]
+        whole[workers] = n_episodes / arrivals[-1]
+        steady[workers] = (n_episodes - workers) / (arrivals[-1] - arrivals[workers - 1])
+    return {
+        "batch_episodes_per_s": {"1_worker": round(whole[1], 3), "2_workers": round(whole[2], 3)},
+        "batch_episodes_per_s_steady": {"1_worker": round(steady[1], 3), "2_workers": round(steady[2], 3)},
+        "speedup_2_workers": round(whole[2] / whole[1], 3),
+        "speedup_2_workers_steady": round(steady[2] / steady[1], 3),
+        "episodes": n_episodes,
+        "goals": {"speedup_2_workers": ">= 1.8"},
+    }
+
+
+SECTIONS = {"qmdp": bench_qmdp, "grid": bench_grid, "mpc": bench_mpc, "episode": bench_episode,
+            "batch": bench_batch}
 
 
 def run(out: Path, only: list[str] | None = None) -> dict:

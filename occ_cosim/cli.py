@@ -106,15 +106,31 @@ def _drive_cmd(args: argparse.Namespace) -> int:
 def _run_cmd(args: argparse.Namespace) -> int:
     from occ_cosim.runner import run_to_dir
     from occ_cosim.scenario import make_scenario
-    from policies.speed_policies import POLICIES
+    from policies.speed_policies import parse_policy_spec
 
-    if args.policy not in POLICIES:
-        raise UsageError(f"--policy must be one of {', '.join(POLICIES)} (got {args.policy!r})")
+    try:
+        name, _, _ = parse_policy_spec(args.policy)
+    except ValueError as exc:
+        raise UsageError(f"--policy: {exc}") from None
     flow = RandomFlowParams(ped_rate_per_s=args.ped_rate, oncoming_rate_per_s=args.oncoming_rate)
     scenario = make_scenario(args.scenario, seed=args.seed, flow_params=flow)
-    kwargs = {"kinematics": args.qmdp_kinematics} if args.policy == "qmdp" else {}
+    kwargs = {"kinematics": args.qmdp_kinematics} if name == "qmdp" and args.qmdp_kinematics else {}
     summary = run_to_dir(args.out, scenario, args.policy, _loop_config(args), args.overwrite, kwargs)
     print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _batch_cmd(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from occ_cosim.batch import BatchSpec, run_batch
+
+    flow = RandomFlowParams(ped_rate_per_s=args.ped_rate, oncoming_rate_per_s=args.oncoming_rate)
+    policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
+    spec = BatchSpec(args.scenario, args.episodes, policies, args.seed, args.duration, flow)
+    result = run_batch(spec, Path(args.out), args.workers, args.executor, args.ray_address, args.resume,
+                       progress=not args.quiet)
+    print(json.dumps(result))
     return 0
 
 
@@ -182,16 +198,34 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="one closed-loop episode in SUMO: log.csv, summary.json, overview.png, FCD")
     p.add_argument("--scenario", required=True, help="empty, hidden, exposed or random")
-    p.add_argument("--policy", required=True, help="oracle, baseline or qmdp")
+    p.add_argument("--policy", required=True,
+                   help="oracle, baseline or qmdp, with optional settings: baseline:count_max=6000")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--count", choices=("whole", "road", "ego_lane"), help="the unobservable count the policy sees")
     p.add_argument("--decision-period", type=float, dest="decision_period", help="policy period (s, default 0.5)")
-    p.add_argument("--qmdp-kinematics", choices=("study", "measured"), default="study",
-                   help="QMDP belief: the study's Algorithm 1, or also conditioned on the measured speed and station")
+    p.add_argument("--qmdp-kinematics", choices=("study", "measured"),
+                   help="QMDP belief (default study): the study's Algorithm 1, or also conditioned on the measured "
+                        "speed and station")
     p.add_argument("--ped-rate", type=float, default=RANDOM_DEFAULTS.ped_rate_per_s)
     p.add_argument("--oncoming-rate", type=float, default=RANDOM_DEFAULTS.oncoming_rate_per_s)
     loop_args(p, 15.0)
     p.set_defaults(func=_run_cmd)
+
+    p = sub.add_parser("batch", help="episodes x policies over seeded scenarios: episodes.csv, summary.csv/.md")
+    p.add_argument("--scenario", default="random", help="scenario family (default random)")
+    p.add_argument("--episodes", type=int, required=True)
+    p.add_argument("--policies", default="oracle,baseline,qmdp", help="comma-separated policy names")
+    p.add_argument("--seed", type=int, default=0, help="episode i uses scenario seed SEED + i")
+    p.add_argument("--duration", type=float, default=15.0, help="simulated seconds per episode")
+    p.add_argument("--workers", type=int, help="processes or Ray tasks at once (default: all local cores)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address", help="Ray cluster address (default: start a local Ray for the run)")
+    p.add_argument("--ped-rate", type=float, default=RANDOM_DEFAULTS.ped_rate_per_s)
+    p.add_argument("--oncoming-rate", type=float, default=RANDOM_DEFAULTS.oncoming_rate_per_s)
+    p.add_argument("--out", required=True, help="batch directory")
+    p.add_argument("--resume", action="store_true", help="continue a batch in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_batch_cmd)
 
     p = sub.add_parser("bench", help="measure speed and write a JSON report")
     p.add_argument("--only", help="comma-separated sections (default: all)")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
-from occ_cosim.geometry import PathBox, PathFrame, box_corners, convex_distance, path_bounds_of_points
+from occ_cosim.geometry import PathBox, PathFrame, box_corners, box_distance_to_polygons, path_bounds_of_points
 from occ_cosim.mpc import LateralMpc, MpcParams
 from occ_cosim.occupancy import GridSpec, OcclusionGrid
 from occ_cosim.params import EgoBody
@@ -78,6 +78,9 @@ class EpisodeResult:
     policy: str
     wall_s: float
     person_tracks: list[dict] = field(default_factory=list)  # persons' footprints at each SUMO step (figures)
+    timing_s: dict = field(default_factory=dict)  # wall time per stage of the loop (where the time goes)
+    # Wall times are kept out of the log, so that the log depends on the seed only.
+    mpc_solve_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 class FixedScalePolicy(SpeedPolicy):
@@ -133,7 +136,9 @@ class Episode:
 
     # -- the loop -----------------------------------------------------------------------------------------------------
     def run(self) -> EpisodeResult:
-        wall0 = time.perf_counter()
+        clock = time.perf_counter
+        wall0 = clock()
+        timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
         cfg, veh, body = self.cfg, self.vehicle, self.body
         veh.reset()
         self.policy.reset()
@@ -145,9 +150,10 @@ class Episode:
             "t_s", "E_m", "N_m", "psi_rad", "Ux_mps", "Uy_mps", "r_radps", "s_m", "e_m", "front_s_m",
             "delta_rad", "ax_mps2", "ax_cmd_mps2", "v_ref_mps", "scale", "n_unobservable", "n_unobservable_road",
             "n_unobservable_ego_lane", "ped_detected", "ped_on_crosswalk", "known_ped", "p_crossing",
-            "mpc_fallback", "mpc_solve_ms", "env_slack_m", "min_person_distance_m", "ego_person_overlap",
+            "mpc_fallback", "mpc_solved", "env_slack_m", "min_person_distance_m", "ego_person_overlap",
             "blocked_s_m")}
-        plans, person_tracks = [], []
+        cols["mpc_solved"][:] = 0.0
+        plans, person_tracks, solve_ms = [], [], []
         parked = self.scenario.parked if self.scenario is not None else None
         fp: Footprints | None = None
         obs = None
@@ -162,10 +168,14 @@ class Episode:
             x = veh.x
             # SUMO and perception.
             if self.world is not None and k % every_sumo == 0:
+                c0 = clock()
                 snap = self.world.step(self._ego_pose())
+                c1 = clock()
+                timing["sumo"] += c1 - c0
                 fp = snap.footprints
                 sumo_collisions.extend(c for c in snap.collisions)
                 obs = self.grid.compute(x[5], x[4], x[PSI], fp).observation
+                timing["perception"] += clock() - c1
                 persons = fp.kind == KIND_PERSON
                 on_cw_mask = persons & fp.on_crosswalk
                 on_cw = bool(on_cw_mask.any())
@@ -176,19 +186,21 @@ class Episode:
                     known = (known | set(obs.detected_ids)) & cw_ids
                 person_dist, overlap = math.inf, False
                 if persons.any():
-                    ego_c = box_corners(x[5] + body.cg_to_center_m * -math.sin(x[PSI]),
-                                        x[4] + body.cg_to_center_m * math.cos(x[PSI]), x[PSI], body.length_m,
-                                        body.width_m)[0]
-                    d = convex_distance(ego_c, fp.corners()[persons])
+                    corners = fp.corners()[persons]
+                    off = body.cg_to_center_m
+                    d = box_distance_to_polygons(x[5] - off * math.sin(x[PSI]), x[4] + off * math.cos(x[PSI]),
+                                                 x[PSI], body.length_m, body.width_m, corners)
                     person_dist, overlap = float(d.min()), bool((d <= 0.0).any())
-                    person_tracks.append({"t_s": t, "corners": fp.corners()[persons]})
+                    person_tracks.append({"t_s": t, "corners": corners})
             # Policy.
             if k % every_dec == 0:
                 if obs is not None:
                     pin = PolicyInput(x[UX], x[6], getattr(obs, count_field), obs.ped_detected)
                 else:
                     pin = PolicyInput(x[UX], x[6], 0, False)
+                c0 = clock()
                 scale = float(self.policy.scale(pin))
+                timing["policy"] += clock() - c0
                 p_cross = getattr(self.policy, "crossing_probability", lambda: math.nan)()
             # Controllers.
             s_front = x[6] + body.cg_to_front_m
@@ -198,10 +210,13 @@ class Episode:
             if k % every_mpc == 0:
                 _, v_ref = self.speed.command(x[UX], s_front, scale, stops)
                 ux_nodes = self.speed.predict(x[UX], v_ref, self.mpc.time_steps(t))
+                c0 = clock()
                 mpc_res = self.mpc.solve(t, x, veh.delta_rad, ux_nodes, self._obstacles(fp))
+                timing["mpc"] += clock() - c0
                 blocked = mpc_res.blocked_s_m
                 delta_cmd = mpc_res.delta_rad
-                cols["mpc_solve_ms"][k] = mpc_res.solve_ms
+                cols["mpc_solved"][k] = 1.0
+                solve_ms.append(mpc_res.solve_ms)
                 if k % every_plan == 0:
                     plans.append({"t_s": t, "s_m": mpc_res.s_nodes_m, "e_m": mpc_res.e_plan_m,
                                   "e_min_m": mpc_res.e_min_m, "e_max_m": mpc_res.e_max_m})
@@ -229,7 +244,11 @@ class Episode:
             row["ego_person_overlap"][k] = overlap
             row["blocked_s_m"][k] = blocked if blocked is not None else math.nan
             # Vehicle.
+            c0 = clock()
             veh.step(delta_cmd, ax_cmd, cfg.control_dt_s)
+            timing["vehicle"] += clock() - c0
             row["delta_rad"][k], row["ax_mps2"][k] = veh.delta_rad, veh.ax_mps2
-        return EpisodeResult(cols, plans, sumo_collisions, parked, self.scenario, self.policy.name,
-                             time.perf_counter() - wall0, person_tracks)
+        wall = clock() - wall0
+        timing["rest"] = wall - sum(timing.values())  # the loop itself: speed control, logging, bookkeeping
+        return EpisodeResult(cols, plans, sumo_collisions, parked, self.scenario, self.policy.name, wall,
+                             person_tracks, timing, np.asarray(solve_ms))

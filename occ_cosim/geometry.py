@@ -177,3 +177,30 @@ def convex_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d_ba = _point_segment_distance(b[..., :, None, :], a[..., None, :, :], a_next[..., None, :, :])
     d = np.minimum(d_ab.min(axis=(-2, -1)), d_ba.min(axis=(-2, -1)))
     return np.where(convex_overlap(a, b), 0.0, d)
+
+
+def box_distance_to_polygons(center_e_m: float, center_n_m: float, psi_rad: float, length_m: float, width_m: float,
+                             polys_en: np.ndarray) -> np.ndarray:
+    """Distance from one oriented box to each convex polygon (n, k, 2), 0 when they overlap: ``convex_distance``
+    specialised for the loop, where it runs every SUMO step (the box's own frame makes half the work trivial)."""
+    fe, fn = -math.sin(psi_rad), math.cos(psi_rad)
+    d = polys_en - (center_e_m, center_n_m)
+    x = d[..., 0] * fe + d[..., 1] * fn          # along the box's heading
+    y = d[..., 1] * fe - d[..., 0] * fn          # to its left
+    hl, hw = 0.5 * length_m, 0.5 * width_m
+    # Polygon vertices to the box: exact for an axis-aligned box.
+    dx, dy = np.maximum(np.abs(x) - hl, 0.0), np.maximum(np.abs(y) - hw, 0.0)
+    d_vert = np.sqrt(dx * dx + dy * dy).min(axis=-1)
+    # Box corners to the polygon's edges.
+    pts = np.stack([x, y], axis=-1)
+    box = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+    d_edge = _point_segment_distance(box[None, :, None, :], pts[:, None, :, :],
+                                     np.roll(pts, -1, axis=-2)[:, None, :, :]).min(axis=(-2, -1))
+    # Overlap (separating axes): the box's axes, then the polygon's edge normals.
+    sep = (x.min(-1) > hl) | (x.max(-1) < -hl) | (y.min(-1) > hw) | (y.max(-1) < -hw)
+    edges = np.roll(pts, -1, axis=-2) - pts
+    normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)                 # (n, k, 2)
+    pp = np.einsum("nid,nkd->nki", pts, normals)                                  # polygon on its normals
+    pb = np.einsum("id,nkd->nki", box, normals)                                   # box on them
+    sep |= ((pp.max(-1) < pb.min(-1)) | (pb.max(-1) < pp.min(-1))).any(-1)
+    return np.where(sep, np.minimum(d_vert, d_edge), 0.0)

@@ -58,7 +58,7 @@ def episode_metrics(res: EpisodeResult, goal_s_m: float = 60.0, body: EgoBody | 
         e, n = frame.to_world(*p.center)
         parked_c = box_corners(e, n, frame.heading_rad, p.length_m, p.width_m)[0]
         clearance = float(convex_distance(ego_corners(log, body), parked_c[None]).min())
-    solve = log["mpc_solve_ms"][np.isfinite(log["mpc_solve_ms"])]
+    solve = res.mpc_solve_ms
     pd = log["min_person_distance_m"]
     pd = pd[np.isfinite(pd)]
     sc = res.scenario
@@ -82,7 +82,7 @@ def episode_metrics(res: EpisodeResult, goal_s_m: float = 60.0, body: EgoBody | 
         "rms_jerk_mps3": _num(np.sqrt(np.mean(jerk ** 2))),
         "peak_abs_e_m": _num(np.max(np.abs(log["e_m"]))),
         "min_parked_clearance_m": clearance,
-        "mpc_failures": int(np.nansum(log["mpc_fallback"][np.isfinite(log["mpc_solve_ms"])])),
+        "mpc_failures": int(np.nansum(log["mpc_fallback"][log["mpc_solved"] > 0.5])),
         "mpc_solves": int(solve.size),
         "mpc_solve_ms_median": _num(np.median(solve)) if solve.size else None,
         "mpc_solve_ms_p99": _num(np.percentile(solve, 99)) if solve.size else None,

@@ -8,6 +8,7 @@ import json
 import os
 import shutil
 import uuid
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -15,7 +16,7 @@ import pandas as pd
 from occ_cosim.cosim import Episode, EpisodeResult, FixedScalePolicy, LoopConfig
 from occ_cosim.metrics import episode_metrics
 from occ_cosim.scenario import Scenario, make_scenario
-from policies.speed_policies import make_policy
+from policies.speed_policies import make_policy, parse_policy_spec
 
 
 class RunDirError(ValueError):
@@ -27,14 +28,16 @@ def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = N
     """One closed-loop episode in SUMO; returns the result and its metrics."""
     from occ_cosim.sumo_world import SumoWorld, SumoWorldConfig, start_pose
 
-    config = config or LoopConfig()
-    policy = make_policy(policy_name, **(policy_kwargs or {}))
+    name, spec_kwargs, loop = parse_policy_spec(policy_name)
+    config = replace(config or LoopConfig(), **loop)
+    policy = make_policy(name, **{**spec_kwargs, **(policy_kwargs or {})})
     wcfg = SumoWorldConfig(step_s=config.sumo_step_s,
                            fcd_file=fcd_dir / "fcd.xml" if fcd_dir else None,
                            person_fcd_file=fcd_dir / "person_fcd.xml" if fcd_dir else None,
                            collision_file=fcd_dir / "collisions.xml" if fcd_dir else None)
     with SumoWorld(scenario, start_pose(), wcfg) as world:
         res = Episode(scenario, policy, world, config).run()
+    res.policy = policy_name
     return res, episode_metrics(res, config.goal_s_m)
 
 

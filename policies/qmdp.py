@@ -9,6 +9,7 @@ in terminal states until the Bellman residual max|V_k+1 - V_k| falls below ``tol
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,7 +78,7 @@ def save_npz(path: Path, model, solution: QmdpSolution, tol: float) -> None:
     T = model.T
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
+    tmp = path.with_name(f"{path.stem}.tmp-{os.getpid()}.npz")  # unique: workers may solve at once
     np.savez(tmp, alpha=solution.alpha, gamma=np.float64(model.params.gamma), R=model.R, O=model.O,
              T_data=T.data, T_indices=T.indices, T_indptr=T.indptr, T_shape=np.array(T.shape, dtype=np.int64),
              states=model.states, actions=model.actions, terminal=model.terminal,

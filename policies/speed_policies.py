@@ -155,3 +155,36 @@ def make_policy(name: str, **kwargs) -> SpeedPolicy:
     if name not in POLICIES:
         raise ValueError(f"policy must be one of {', '.join(POLICIES)} (got {name!r})")
     return POLICIES[name](**kwargs)
+
+
+def parse_policy_spec(spec: str) -> tuple[str, dict, dict]:
+    """``name[:key=value[:key=value...]]`` -> (name, policy keyword arguments, loop settings).
+
+    Keys: ``count`` (whole, road, ego_lane: which unobservable count the policy sees; a loop setting) for any
+    policy; ``count_max``, ``n_bins`` for the baseline; ``kinematics`` and any CrosswalkPomdpParams field for QMDP.
+    Examples: ``baseline:count_max=6000``, ``qmdp:kinematics=measured:p_cross=0.001``, ``baseline:count=ego_lane``.
+    """
+    from dataclasses import fields
+
+    name, *pairs = spec.strip().split(":")
+    if name not in POLICIES:
+        raise ValueError(f"policy must be one of {', '.join(POLICIES)} (got {name!r})")
+    kwargs, loop, pomdp = {}, {}, {}
+    pomdp_fields = {f.name: type(f.default) for f in fields(CrosswalkPomdpParams)}
+    allowed = {"baseline": {"count_max": float, "n_bins": int}, "qmdp": {"kinematics": str}, "oracle": {}}[name]
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise ValueError(f"policy {spec!r}: settings are key=value (got {pair!r})")
+        if key == "count":
+            loop["count"] = value
+        elif key in allowed:
+            kwargs[key] = allowed[key](value)
+        elif name == "qmdp" and key in pomdp_fields:
+            pomdp[key] = pomdp_fields[key](value)
+        else:
+            keys = sorted(set(allowed) | ({"count"}) | (set(pomdp_fields) if name == "qmdp" else set()))
+            raise ValueError(f"policy {spec!r}: unknown setting {key!r} (allowed: {', '.join(keys)})")
+    if pomdp:
+        kwargs["params"] = CrosswalkPomdpParams(**pomdp)
+    return name, kwargs, loop

@@ -1,0 +1,347 @@
+"""Batch evaluation over seeded scenarios (SPEC sections 11 and 12): episodes x policies on local processes or Ray
+tasks, rows appended as episodes finish, resumable, with Wilson 95 % intervals per policy.
+
+Episode ``i`` of a batch with seed ``S`` runs the scenario drawn with seed ``S + i``, the same for every policy
+(paired comparison). libsumo holds one simulation per process, so parallel episodes run in processes: a local
+process pool (the default, all cores) or Ray tasks on a cluster (``executor="ray"``), each task one episode.
+
+Files in the output directory:
+- ``batch.json``: what the batch is (scenario, episodes, policies, seed, loop and flow settings); a directory holding
+  another batch's rows is refused.
+- ``episodes.csv``: one row per (episode, policy). Appended, flushed and synced as each episode finishes, so a killed
+  batch loses at most the episodes in flight; ``resume`` skips the rows present (a torn last line is dropped).
+  When the batch completes, the file is rewritten sorted by (episode, policy), so its bytes do not depend on the
+  number of workers or the executor. Failed episodes are rows with ``status = failed`` and the error.
+- ``timings.csv``: wall time per episode (kept apart: it differs from run to run).
+- ``summary.csv``, ``summary.md``: per scenario family and policy, the rates with Wilson 95 % intervals and means
+  with spread.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from occ_cosim.cosim import LoopConfig
+from occ_cosim.scenario import SCENARIO_NAMES, RandomFlowParams, make_scenario
+
+KEY_COLUMNS = ["episode", "policy", "scenario", "seed", "status", "error"]
+METRIC_COLUMNS = ["collision", "collision_sumo_reported", "yield_violation", "min_person_distance_m", "reached_goal",
+                  "time_to_goal_s", "deadlock", "final_s_m", "final_l_m", "final_front_s_m", "final_speed_mps",
+                  "peak_decel_mps2", "rms_jerk_mps3", "peak_abs_e_m", "min_parked_clearance_m", "mpc_failures",
+                  "n_persons", "parked_s_min_m", "parked_length_m"]
+COLUMNS = KEY_COLUMNS + METRIC_COLUMNS
+RATES = ["collision", "yield_violation", "reached_goal", "deadlock"]
+MEANS = ["time_to_goal_s", "min_person_distance_m", "peak_decel_mps2", "rms_jerk_mps3", "min_parked_clearance_m"]
+
+
+class BatchError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class BatchSpec:
+    scenario: str = "random"
+    episodes: int = 20
+    policies: tuple[str, ...] = ("oracle", "baseline", "qmdp")
+    seed: int = 0
+    duration_s: float = 15.0
+    flow: RandomFlowParams = field(default_factory=RandomFlowParams)
+
+    def __post_init__(self) -> None:
+        from policies.speed_policies import parse_policy_spec
+
+        if self.scenario not in SCENARIO_NAMES:
+            raise BatchError(f"scenario must be one of {', '.join(SCENARIO_NAMES)} (got {self.scenario!r})")
+        if not (isinstance(self.episodes, int) and 1 <= self.episodes <= 10_000_000):
+            raise BatchError(f"episodes must be an integer in [1, 10000000] (got {self.episodes!r})")
+        if not self.policies:
+            raise BatchError("policies must name at least one policy")
+        for p in self.policies:
+            try:
+                _, _, loop = parse_policy_spec(p)
+                LoopConfig(**loop)
+            except ValueError as exc:
+                raise BatchError(f"policies: {exc}") from None
+        if len(set(self.policies)) != len(self.policies):
+            raise BatchError(f"policies must not repeat (got {','.join(self.policies)})")
+        if not (isinstance(self.seed, int) and 0 <= self.seed <= 2 ** 31 - 1 - self.episodes):
+            raise BatchError(f"seed must be an integer in [0, {2 ** 31 - 1 - self.episodes}] (got {self.seed!r})")
+        LoopConfig(duration_s=self.duration_s)  # validates the duration
+
+    def manifest(self) -> dict:
+        d = asdict(self)
+        d["policies"] = list(self.policies)
+        return {"format": 1, **d}
+
+    @classmethod
+    def from_manifest(cls, d: dict) -> "BatchSpec":
+        d = dict(d)
+        d.pop("format", None)
+        return cls(scenario=d["scenario"], episodes=d["episodes"], policies=tuple(d["policies"]), seed=d["seed"],
+                   duration_s=d["duration_s"], flow=RandomFlowParams(**d["flow"]))
+
+    def tasks(self) -> list[tuple[int, str]]:
+        return [(i, p) for i in range(self.episodes) for p in self.policies]
+
+
+# -- one episode (runs in a worker process) ----------------------------------------------------------------------------
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""
+    return str(v)
+
+
+def run_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, float]:
+    """One episode as a row of strings, and its wall time. Errors become a failed row, never an exception."""
+    from occ_cosim.runner import simulate
+
+    seed = int(manifest["seed"]) + episode
+    row = {c: "" for c in COLUMNS}
+    row.update(episode=str(episode), policy=policy, scenario=manifest["scenario"], seed=str(seed))
+    t0 = time.perf_counter()
+    try:
+        spec = BatchSpec.from_manifest(manifest)
+        scenario = make_scenario(spec.scenario, seed=seed, flow_params=spec.flow)
+        _, m = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s))
+        m["n_persons"] = len(scenario.persons)
+        m["parked_s_min_m"] = scenario.parked.s_min if scenario.parked else None
+        m["parked_length_m"] = scenario.parked.length_m if scenario.parked else None
+        row.update({c: _cell(m.get(c)) for c in METRIC_COLUMNS})
+        row["status"] = "ok"
+    except Exception as exc:  # recorded, the batch goes on
+        row["status"] = "failed"
+        row["error"] = f"{type(exc).__name__}: {exc}".replace("\n", " ")[:500]
+    return row, time.perf_counter() - t0
+
+
+# -- files ---------------------------------------------------------------------------------------------------------------
+def read_rows(path: Path) -> list[dict]:
+    """Rows of an episodes file; a torn last line (a batch killed mid-write) is dropped from the file."""
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        cut = data.rfind(b"\n") + 1
+        with open(path, "r+b") as fh:
+            fh.truncate(cut)
+        data = data[:cut]
+    rows = list(csv.DictReader(io.StringIO(data.decode())))
+    return [r for r in rows if r.get("status") in ("ok", "failed")]
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _csv_text(rows: list[dict], columns: list[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+class _Appender:
+    """Appends rows to a CSV file, each flushed and synced to disk before the next."""
+
+    def __init__(self, path: Path, columns: list[str]) -> None:
+        new = not path.exists() or path.stat().st_size == 0
+        self.fh = open(path, "a", newline="")
+        self.w = csv.DictWriter(self.fh, fieldnames=columns, lineterminator="\n")
+        if new:
+            self.w.writeheader()
+            self._sync()
+
+    def _sync(self) -> None:
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+
+    def add(self, row: dict) -> None:
+        self.w.writerow(row)
+        self._sync()
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+# -- executors -----------------------------------------------------------------------------------------------------------
+def _local(manifest: dict, tasks, workers: int):
+    """Yields (row, wall_s) as episodes finish, from a pool of ``workers`` processes."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    # spawn: every worker starts clean (libsumo, OSQP), whatever the parent has loaded.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        pending = set()
+        it = iter(tasks)
+        for task in it:  # keep the queue short so a killed batch has few episodes in flight
+            pending.add(pool.submit(run_episode, manifest, *task))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                yield f.result()
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending.add(pool.submit(run_episode, manifest, *nxt))
+
+
+def _ray(manifest: dict, tasks, workers: int, address: str | None):
+    try:
+        import ray
+    except ImportError as exc:
+        raise BatchError("executor ray needs the ray package: pip install 'occ-cosim[ray]'") from exc
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:  # a local Ray for this run
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_episode)
+        pending = [remote.remote(manifest, *t) for t in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+# -- the batch -----------------------------------------------------------------------------------------------------------
+def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
+    """Check the output directory before anything is written to it."""
+    manifest_path = out / "batch.json"
+    holds_rows = (out / "episodes.csv").exists()
+    if manifest_path.exists() or holds_rows:
+        if not resume:
+            raise BatchError(f"out: {out} already holds a batch (pass --resume to continue it, or choose another "
+                             f"directory)")
+        try:
+            old = json.loads(manifest_path.read_text())
+        except (OSError, ValueError):
+            raise BatchError(f"out: {out} holds episode rows without a readable batch.json; refusing to mix batches")
+        mine = json.loads(json.dumps(spec.manifest()))  # as it reads back from batch.json (tuples -> lists)
+        diff = sorted(k for k in set(old) | set(mine) if old.get(k) != mine.get(k))
+        if diff:
+            raise BatchError(f"out: {out} holds another batch's rows (it differs in {', '.join(diff)}); choose another "
+                             f"directory")
+    elif resume and out.exists() and any(out.iterdir()):
+        raise BatchError(f"out: {out} holds files but no batch to resume")
+
+
+def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: str = "local",
+              ray_address: str | None = None, resume: bool = False, progress: bool = True) -> dict:
+    out = Path(out)
+    if executor not in ("local", "ray"):
+        raise BatchError(f"executor must be one of local, ray (got {executor!r})")
+    workers = workers or os.cpu_count() or 1
+    if not (isinstance(workers, int) and 1 <= workers <= 4096):
+        raise BatchError(f"workers must be an integer in [1, 4096] (got {workers!r})")
+    prepare_out(spec, out, resume)
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "batch.json").exists():
+        _write_atomic(out / "batch.json", json.dumps(spec.manifest(), indent=2) + "\n")
+    from policies.speed_policies import load_or_solve, parse_policy_spec
+
+    for p in spec.policies:  # solve each QMDP once here, so workers only read the cached file
+        name, kwargs, _ = parse_policy_spec(p)
+        if name == "qmdp":
+            load_or_solve(kwargs.get("params"))
+    episodes_path = out / "episodes.csv"
+    done = {(int(r["episode"]), r["policy"]) for r in read_rows(episodes_path)}
+    todo = [t for t in spec.tasks() if t not in done]
+    manifest = spec.manifest()
+    rows_out = _Appender(episodes_path, COLUMNS)
+    times_out = _Appender(out / "timings.csv", ["episode", "policy", "wall_s"])
+    t0 = time.perf_counter()
+    try:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(spec.tasks()), initial=len(done), unit="episode", disable=not progress,
+                   desc=f"batch {spec.scenario}")
+        source = _local(manifest, todo, workers) if executor == "local" else _ray(manifest, todo, workers,
+                                                                                  ray_address)
+        for row, wall_s in source:
+            rows_out.add(row)
+            times_out.add({"episode": row["episode"], "policy": row["policy"], "wall_s": f"{wall_s:.4f}"})
+            bar.update(1)
+        bar.close()
+    finally:
+        rows_out.close()
+        times_out.close()
+    elapsed = time.perf_counter() - t0
+    rows = read_rows(episodes_path)
+    keys = [(int(r["episode"]), r["policy"]) for r in rows]
+    if len(set(keys)) != len(keys):
+        raise BatchError(f"episodes.csv in {out} holds a repeated episode; it was written by more than one batch")
+    order = {p: k for k, p in enumerate(spec.policies)}
+    rows.sort(key=lambda r: (int(r["episode"]), order[r["policy"]]))
+    _write_atomic(episodes_path, _csv_text(rows, COLUMNS))
+    table = summarize(rows)
+    _write_atomic(out / "summary.csv", table.to_csv(index=False))
+    _write_atomic(out / "summary.md", summary_markdown(table, spec))
+    return {"episodes_run": len(todo), "rows": len(rows), "wall_s": elapsed,
+            "failed": sum(r["status"] == "failed" for r in rows)}
+
+
+# -- tables --------------------------------------------------------------------------------------------------------------
+def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    from scipy.stats import binomtest
+
+    if n == 0:
+        return math.nan, math.nan
+    ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def summarize(rows: list[dict]):
+    import numpy as np
+    import pandas as pd
+
+    out = []
+    by = {}
+    for r in rows:
+        by.setdefault((r["scenario"], r["policy"]), []).append(r)
+    for (scenario, policy), rs in by.items():
+        ok = [r for r in rs if r["status"] == "ok"]
+        rec = {"scenario": scenario, "policy": policy, "episodes": len(ok), "failed": len(rs) - len(ok)}
+        for name in RATES:
+            k = sum(r[name] == "True" for r in ok)
+            lo, hi = wilson(k, len(ok))
+            rec[f"{name}_rate"], rec[f"{name}_lo95"], rec[f"{name}_hi95"] = (k / len(ok) if ok else math.nan), lo, hi
+        for name in MEANS:
+            vals = np.array([float(r[name]) for r in ok if r[name] != ""])
+            rec[f"{name}_mean"] = float(vals.mean()) if vals.size else math.nan
+            rec[f"{name}_std"] = float(vals.std(ddof=1)) if vals.size > 1 else math.nan
+            rec[f"{name}_n"] = int(vals.size)
+        out.append(rec)
+    return pd.DataFrame(out)
+
+
+def summary_markdown(table, spec: BatchSpec) -> str:
+    lines = [f"# Batch: {spec.scenario}, {spec.episodes} episodes x {len(spec.policies)} policies, seed {spec.seed}",
+             "", f"Episode i uses scenario seed {spec.seed} + i; {spec.duration_s:g} s each. Rates with Wilson 95 % "
+             "intervals; means +- standard deviation over the episodes where the value exists (n).", "",
+             "| policy | episodes | failed | " + " | ".join(RATES) + " | " + " | ".join(MEANS) + " |",
+             "|---|---|---|" + "---|" * (len(RATES) + len(MEANS))]
+    for _, r in table.iterrows():
+        rates = [f"{100 * r[f'{n}_rate']:.1f} % [{100 * r[f'{n}_lo95']:.1f}, {100 * r[f'{n}_hi95']:.1f}]"
+                 if r["episodes"] else "-" for n in RATES]
+        means = [f"{r[f'{n}_mean']:.2f} +- {r[f'{n}_std']:.2f} (n={r[f'{n}_n']})" if r[f"{n}_n"] > 1
+                 else (f"{r[f'{n}_mean']:.2f} (n=1)" if r[f"{n}_n"] == 1 else "-") for n in MEANS]
+        lines.append(f"| {r['policy']} | {r['episodes']} | {r['failed']} | " + " | ".join(rates) + " | "
+                     + " | ".join(means) + " |")
+    return "\n".join(lines) + "\n"

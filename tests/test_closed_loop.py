@@ -1,0 +1,198 @@
+"""The closed loop in real headless libsumo: single runs, the study's outcomes, batches on processes and on a real
+local Ray, resume after a kill, and bad input."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from occ_cosim.batch import BatchError, BatchSpec, read_rows, run_batch, run_episode, wilson
+from occ_cosim.cosim import LoopConfig
+from occ_cosim.runner import RunDir, simulate
+from occ_cosim.scenario import CROSSWALK, STUDY_PARKED, make_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+SPEC11 = ["collision", "yield_violation", "min_person_distance_m", "reached_goal", "time_to_goal_s", "deadlock",
+          "final_s_m", "final_l_m", "final_front_s_m", "peak_decel_mps2", "rms_jerk_mps3", "peak_abs_e_m",
+          "min_parked_clearance_m", "mpc_failures", "mpc_solve_ms_median", "mpc_solve_ms_p99", "wall_s", "scenario",
+          "policy", "seed"]
+
+
+def cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "occ_cosim.cli", *map(str, args)], capture_output=True, text=True,
+                          **kw)
+
+
+# -- single runs ---------------------------------------------------------------------------------------------------------
+def test_run_writes_a_complete_run_directory_and_the_oracle_yields_to_the_hidden_pedestrian(tmp_path):
+    out = tmp_path / "run"
+    proc = cli("run", "--scenario", "hidden", "--policy", "oracle", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    names = {p.name for p in out.iterdir()}
+    assert {"log.csv", "summary.json", "overview.png", "fcd.xml", "person_fcd.xml"} <= names
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left behind
+    s = json.loads((out / "summary.json").read_text())
+    assert set(SPEC11) <= set(s)
+    assert s["scenario"] == "hidden" and s["policy"] == "oracle" and s["seed"] == 0
+    assert not s["collision"] and not s["yield_violation"]
+    assert s["final_front_s_m"] < CROSSWALK.s_min and s["final_l_m"] > STUDY_PARKED.l_max  # round it, then stops
+    assert s["min_parked_clearance_m"] >= 0.3 and s["mpc_failures"] == 0
+    import pandas as pd
+
+    log = pd.read_csv(out / "log.csv")
+    assert len(log) == 1500
+    assert {"t_s", "E_m", "N_m", "psi_rad", "Ux_mps", "s_m", "e_m", "delta_rad", "ax_mps2", "scale",
+            "n_unobservable", "ped_detected"} <= set(log.columns)
+    fcd = (out / "fcd.xml").read_text()
+    assert 'id="ego"' in fcd and 'id="parked"' in fcd  # the ego is in SUMO's record, for replay
+
+
+def test_the_same_seed_gives_the_same_log_bit_for_bit(tmp_path):
+    for k in (1, 2):
+        proc = cli("run", "--scenario", "random", "--seed", 7, "--policy", "baseline", "--duration", 6,
+                   "--out", tmp_path / f"r{k}")
+        assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "r1" / "log.csv").read_bytes() == (tmp_path / "r2" / "log.csv").read_bytes()
+
+
+def test_the_baseline_fails_to_yield_to_the_hidden_pedestrian_and_yields_to_the_exposed_one():
+    """The study's baseline outcomes, with the bin range widened to 6000 tiles (the README explains why)."""
+    _, hidden = simulate(make_scenario("hidden"), "baseline:count_max=6000")
+    assert hidden["yield_violation"]
+    _, exposed = simulate(make_scenario("exposed"), "baseline:count_max=6000")
+    assert not exposed["yield_violation"] and not exposed["collision"]
+    assert exposed["final_front_s_m"] < CROSSWALK.s_min and exposed["final_speed_mps"] < 0.1
+
+
+def test_the_studys_qmdp_is_too_conservative_within_the_studys_15_s():
+    res, m = simulate(make_scenario("hidden"), "qmdp")
+    assert not m["yield_violation"] and not m["collision"]
+    assert m["final_front_s_m"] < CROSSWALK.s_min  # it never reaches the crosswalk in 15 s
+    moving = np.flatnonzero(res.log["Ux_mps"] > 0.1)
+    assert moving.size == 0 or res.log["t_s"][moving[0]] > 5.0  # waits for its belief in a crossing to decay
+
+
+def test_run_rejects_bad_input_with_one_line_and_leaves_nothing(tmp_path):
+    proc = cli("run", "--scenario", "hidden", "--policy", "psychic", "--out", tmp_path / "x")
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "policy must be one of oracle, baseline, qmdp" in proc.stderr
+    proc = cli("run", "--scenario", "nowhere", "--policy", "oracle", "--out", tmp_path / "x")
+    assert proc.returncode == 2 and "scenario must be one of" in proc.stderr
+    proc = cli("run", "--scenario", "hidden", "--policy", "baseline:colour=red", "--out", tmp_path / "x")
+    assert proc.returncode == 2 and "unknown setting 'colour'" in proc.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_run_that_fails_midway_leaves_no_run_directory(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(RuntimeError):
+        with RunDir(out) as stage:
+            (stage / "log.csv").write_text("half")
+            raise RuntimeError("killed")
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+# -- batches -------------------------------------------------------------------------------------------------------------
+BATCH = ["--episodes", 20, "--policies", "oracle,baseline,qmdp", "--seed", 11, "--duration", 5, "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def batch_one_worker(tmp_path_factory):
+    out = tmp_path_factory.mktemp("b1") / "batch"
+    proc = cli("batch", *BATCH, "--workers", 1, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_a_batch_writes_one_row_per_episode_and_policy_and_the_tables(batch_one_worker):
+    rows = read_rows(batch_one_worker / "episodes.csv")
+    assert len(rows) == 60
+    assert [(int(r["episode"]), r["policy"]) for r in rows] == \
+        [(i, p) for i in range(20) for p in ("oracle", "baseline", "qmdp")]
+    assert all(r["status"] == "ok" for r in rows)
+    assert len({r["seed"] for r in rows}) == 20  # one scenario per episode, shared by the policies
+    with open(batch_one_worker / "summary.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert [t["policy"] for t in table] == ["oracle", "baseline", "qmdp"]
+    for t in table:
+        k = sum(r["collision"] == "True" for r in rows if r["policy"] == t["policy"])
+        lo, hi = wilson(k, 20)
+        assert float(t["collision_lo95"]) == pytest.approx(lo) and float(t["collision_hi95"]) == pytest.approx(hi)
+    assert "| oracle | 20 | 0 |" in (batch_one_worker / "summary.md").read_text()
+
+
+def test_wilson_intervals_match_the_closed_form():
+    z = 1.959963984540054
+    for k, n in ((0, 20), (3, 20), (20, 20), (7, 50)):
+        p = k / n
+        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+        half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+        assert wilson(k, n) == pytest.approx((centre - half, centre + half), abs=1e-9)
+
+
+def test_two_workers_give_the_same_episodes_file(batch_one_worker, tmp_path):
+    proc = cli("batch", *BATCH, "--workers", 2, "--out", tmp_path / "b2")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "b2" / "episodes.csv").read_bytes() == (batch_one_worker / "episodes.csv").read_bytes()
+
+
+def test_the_ray_executor_gives_the_same_episodes_file(batch_one_worker, tmp_path):
+    pytest.importorskip("ray")
+    proc = cli("batch", *BATCH, "--workers", 2, "--executor", "ray", "--out", tmp_path / "br")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "br" / "episodes.csv").read_bytes() == (batch_one_worker / "episodes.csv").read_bytes()
+
+
+def test_a_batch_killed_midway_resumes_without_losing_or_repeating_an_episode(batch_one_worker, tmp_path):
+    out = tmp_path / "bk"
+    cmd = [sys.executable, "-m", "occ_cosim.cli", "batch", *map(str, BATCH), "--workers", "1", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline:
+            rows = read_rows(out / "episodes.csv") if (out / "episodes.csv").exists() else []
+            if len(rows) >= 15:
+                break
+            time.sleep(0.1)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    n_before = len(read_rows(out / "episodes.csv"))
+    assert 15 <= n_before < 60
+    with open(out / "episodes.csv", "a") as fh:  # a torn line, as a kill during a write leaves it
+        fh.write("99,oracle,random,1")
+    resumed = cli("batch", *BATCH, "--workers", 2, "--out", out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads(resumed.stdout.strip().splitlines()[-1])["episodes_run"] == 60 - n_before
+    assert (out / "episodes.csv").read_bytes() == (batch_one_worker / "episodes.csv").read_bytes()
+
+
+def test_a_failed_episode_is_recorded_with_its_error_not_raised():
+    manifest = BatchSpec(episodes=1, policies=("oracle",)).manifest()
+    manifest["flow"]["ped_rate_per_s"] = -1.0  # invalid: make_scenario refuses it inside the worker
+    row, _ = run_episode(manifest, 0, "oracle")
+    assert row["status"] == "failed" and "ped_rate_per_s" in row["error"]
+
+
+def test_batch_rejects_bad_input_and_leaves_existing_results_untouched(batch_one_worker, tmp_path):
+    proc = cli("batch", "--episodes", 3, "--policies", "oracle,psychic", "--out", tmp_path / "x")
+    assert proc.returncode == 2 and "policies: policy must be one of" in proc.stderr
+    proc = cli("batch", "--episodes", 0, "--out", tmp_path / "x")
+    assert proc.returncode == 2 and "episodes must be an integer in [1, 10000000]" in proc.stderr
+    assert not (tmp_path / "x").exists()
+    before = {p.name: p.read_bytes() for p in batch_one_worker.iterdir()}
+    other = [a if a != 11 else 12 for a in BATCH]  # another seed: another batch
+    proc = cli("batch", *other, "--out", batch_one_worker, "--resume")
+    assert proc.returncode == 2 and "holds another batch's rows (it differs in seed)" in proc.stderr
+    proc = cli("batch", *BATCH, "--out", batch_one_worker)
+    assert proc.returncode == 2 and "already holds a batch" in proc.stderr
+    assert {p.name: p.read_bytes() for p in batch_one_worker.iterdir()} == before
+    with pytest.raises(BatchError, match="executor must be one of local, ray"):
+        run_batch(BatchSpec(episodes=1), tmp_path / "y", executor="slurm")
