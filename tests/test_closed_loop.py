@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from occ_cosim.batch import BatchError, BatchSpec, read_rows, run_batch, run_episode, wilson
-from occ_cosim.cosim import LoopConfig
 from occ_cosim.runner import RunDir, simulate
 from occ_cosim.scenario import CROSSWALK, STUDY_PARKED, make_scenario
 
