@@ -78,6 +78,10 @@ class MpcParams:
     eps_rel: float = 1e-3
     max_iter: int = 4000
     check_termination: int = 10                # OSQP: test convergence every this many iterations
+    shift_warm_start: bool = True              # warm-start from the last solution moved to the new node times
+    # OSQP's default (0) picks the rho-update interval from the measured setup time, which would make the
+    # solution, and so the log, depend on the machine's load: a fixed interval keeps runs reproducible.
+    adaptive_rho_interval: int = 25
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("n_short", 1, 100), ("n_long", 1, 100), ("max_iter", 10, 100000)):
@@ -392,9 +396,12 @@ class LateralMpc:
             A = self._A_pattern.copy(); A.data = a_vals
             self._solver.setup(P, q, A, lo, hi, warm_starting=True, polishing=False, verbose=False,
                                eps_abs=p.eps_abs, eps_rel=p.eps_rel, max_iter=p.max_iter,
-                               check_termination=p.check_termination)
+                               check_termination=p.check_termination,
+                               adaptive_rho_interval=p.adaptive_rho_interval)
         else:
             self._solver.update(Px=p_vals, Ax=a_vals, q=q, l=lo, u=hi)
+            if self._plan is not None and p.shift_warm_start:
+                self._solver.warm_start(x=self._shifted_primal(t_nodes), y=self._plan.y)
         res = self._solver.solve(raise_error=False)
         ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.all(np.isfinite(res.x))
         solve_ms = 1e3 * (time.perf_counter() - t0)
@@ -426,6 +433,18 @@ class LateralMpc:
         s_bad = s_nodes[bad[0]] + self.body.cg_to_front_m + self.p.obstacle_s_buffer_m
         ahead = [ob.s_min for ob in obstacles if ob.s_max >= s_nodes[0] and ob.s_min <= s_bad + 1e-9]
         return min(ahead) if ahead else None
+
+    def _shifted_primal(self, t_nodes: np.ndarray) -> np.ndarray:
+        """The last solution moved to the new nodes' times (states, steer and slacks interpolated in time): a
+        better start than the unshifted one when the MPC runs slower than its short steps."""
+        plan, N = self._plan, self.N
+        z = plan.z
+        per_node = np.concatenate([z[:NQ * (N + 1)].reshape(N + 1, NQ),
+                                   z[self.i_delta:].reshape(4, N + 1).T], axis=1)      # (N + 1, 8)
+        idx = np.clip(np.searchsorted(plan.t_s, t_nodes, side="right") - 1, 0, N - 1)
+        w = np.clip((t_nodes - plan.t_s[idx]) / (plan.t_s[idx + 1] - plan.t_s[idx]), 0.0, 1.0)[:, None]
+        moved = (1.0 - w) * per_node[idx] + w * per_node[idx + 1]
+        return np.concatenate([moved[:, :NQ].ravel(), moved[:, NQ:].T.ravel()])
 
     def _shifted_plan(self, t_nodes: np.ndarray, delta_applied_rad: float) -> np.ndarray:
         if self._plan is None:
