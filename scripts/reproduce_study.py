@@ -3,7 +3,7 @@
 directory, a figure comparing their speeds, and ``results.md``: each run's outcome next to the study's.
 
 The baseline runs twice: with the study's bin range (1800 tiles over 10 bins: our whole-grid count starts at 3264,
-so the scale is 0 and the car never moves) and with the range widened to 6000 tiles, which reproduces the study's
+so the scale is 0 and the car never moves) and with the range widened to 8000 tiles, which reproduces the study's
 behaviour. The QMDP is the study's model and Algorithm 1 with our default parameters.
 
     python scripts/reproduce_study.py --out study_runs
@@ -28,13 +28,15 @@ RUNS = [  # (label, policy spec, what the study reports)
     ("baseline (study's range, 1800)", "baseline",
      {"hidden": "slows near the occluder, speeds up again and passes the pedestrian without yielding",
       "exposed": "pedestrian seen early: stops at the crosswalk like the oracle"}),
-    ("baseline (range 6000)", "baseline:count_max=6000",
+    ("baseline (range 8000)", "baseline:count_max=8000",
      {"hidden": "slows near the occluder, speeds up again and passes the pedestrian without yielding",
       "exposed": "pedestrian seen early: stops at the crosswalk like the oracle"}),
     ("QMDP (study)", "qmdp",
      {"hidden": "slows to about 2 m/s; the horizon becomes too short to plan round the parked vehicle; ends stuck "
                 "behind it: too conservative",
       "exposed": "barely gets round the parked vehicle, speed varies, then stops at the crosswalk"}),
+    ("QMDP (belief also conditioned on the measured speed and station)", "qmdp:kinematics=measured",
+     {"hidden": "(not in the study: compared with its QMDP)", "exposed": "(not in the study: compared with its QMDP)"}),
 ]
 # The study's outcome class per (policy label, scenario): yield, no_yield or conservative (never reaches the
 # crosswalk within the run).

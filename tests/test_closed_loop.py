@@ -62,12 +62,15 @@ def test_the_same_seed_gives_the_same_log_bit_for_bit(tmp_path):
 
 
 def test_the_baseline_fails_to_yield_to_the_hidden_pedestrian_and_yields_to_the_exposed_one():
-    """The study's baseline outcomes, with the bin range widened to 6000 tiles (the README explains why)."""
-    _, hidden = simulate(make_scenario("hidden"), "baseline:count_max=6000")
+    """The study's baseline outcomes, with the bin range widened to 8000 tiles (the README explains why)."""
+    _, hidden = simulate(make_scenario("hidden"), "baseline:count_max=8000")
     assert hidden["yield_violation"]
-    _, exposed = simulate(make_scenario("exposed"), "baseline:count_max=6000")
+    _, exposed = simulate(make_scenario("exposed"), "baseline:count_max=8000")
     assert not exposed["yield_violation"] and not exposed["collision"]
-    assert exposed["final_front_s_m"] < CROSSWALK.s_min and exposed["final_speed_mps"] < 0.1
+    # Round the parked vehicle, then stopped just before the crosswalk (not stalled behind the parked vehicle).
+    assert exposed["final_l_m"] > STUDY_PARKED.l_max + 0.9
+    assert CROSSWALK.s_min - 3.0 < exposed["final_front_s_m"] < CROSSWALK.s_min
+    assert exposed["final_speed_mps"] < 0.1
 
 
 def test_the_studys_qmdp_is_too_conservative_within_the_studys_15_s():
