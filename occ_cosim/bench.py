@@ -147,6 +147,11 @@ def bench_episode() -> dict:
         loops.append(res.wall_s)
         stages.append(res.timing_s)
     k = int(np.argsort(walls)[len(walls) // 2])
+    oracle_walls = []  # an episode that drives all the time (round the parked vehicle, then the stop)
+    for _ in range(3):
+        t0 = time.perf_counter()
+        simulate(scenario, "oracle", LoopConfig())
+        oracle_walls.append(time.perf_counter() - t0)
     pose = start_pose()
     steps = []
     with SumoWorld(scenario, pose) as world:
@@ -159,6 +164,7 @@ def bench_episode() -> dict:
         "episode_wall_s": round(wall, 4),
         "episode_loop_s": round(float(np.median(loops)), 4),
         "realtime_factor": round(15.0 / wall, 1),
+        "episode_wall_s_hidden_oracle": round(float(np.median(oracle_walls)), 4),
         "episode_profile_s": {name: round(v, 4) for name, v in stages[k].items()},
         "episode_profile_note": "one episode, median of 5: SUMO steps (with reading footprints back), perception "
                                 "(grid and detection), policy, lateral MPC (update and solve), vehicle; rest is "

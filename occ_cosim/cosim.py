@@ -2,9 +2,10 @@
 vehicle integration -> ego pose back into SUMO. The loop owns time.
 
 Rates (``LoopConfig``): the vehicle and the speed controller run every ``control_dt_s`` (0.01 s); the lateral MPC
-every ``mpc_period_s`` (0.02 s; between solves the plan's steer is followed in time); SUMO steps every
-``sumo_step_s`` (0.1 s) and perception runs on each SUMO step; the speed policy decides every
-``decision_period_s`` (0.5 s, the POMDP's decision period, the same for every policy so they are compared fairly).
+every ``mpc_period_s`` (0.1 s; between solves the plan's steer is followed in time; paused while the car is held
+at rest); SUMO steps every ``sumo_step_s`` (0.1 s) and perception runs on each SUMO step; the speed policy decides
+every ``decision_period_s`` (0.5 s, the POMDP's decision period, the same for every policy so they are compared
+fairly).
 
 Without a world (``occ-cosim drive``) the same loop runs the controllers and the vehicle alone: the obstacles are
 the scenario's parked vehicle, the policy a fixed scale, and an optional stop at the crosswalk stands in for a known
@@ -42,11 +43,13 @@ class LoopConfig:
     goal_s_m: float = 60.0            # the POMDP path's end
     count: str = "whole"              # which unobservable count the policy sees: whole, road, ego_lane
     plan_record_period_s: float = 0.1  # MPC plans kept for the overview figure
+    pause_mpc_below_mps: float = 0.05  # the MPC pauses while the car is held at rest below this speed
 
     def __post_init__(self) -> None:
         if self.count not in COUNT_FIELDS:
             raise ValueError(f"LoopConfig.count must be one of {', '.join(COUNT_FIELDS)} (got {self.count!r})")
-        for name, lo, hi in (("duration_s", 0.01, 3600.0), ("control_dt_s", 0.001, 0.1), ("goal_s_m", 1.0, 99.0)):
+        for name, lo, hi in (("duration_s", 0.01, 3600.0), ("control_dt_s", 0.001, 0.1), ("goal_s_m", 1.0, 99.0),
+                             ("pause_mpc_below_mps", 0.0, 1.0)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"LoopConfig.{name} must be in [{lo:g}, {hi:g}] (got {v!r})")
@@ -159,7 +162,7 @@ class Episode:
         obs = None
         known: set[str] = set()
         scale, p_cross = 1.0, math.nan
-        mpc_res = None
+        mpc_res, paused = None, False
         blocked: float | None = None
         person_dist, overlap, on_cw = math.inf, False, False
         sumo_collisions = []
@@ -209,21 +212,30 @@ class Episode:
                 stops.append(blocked)
             if k % every_mpc == 0:
                 _, v_ref = self.speed.command(x[UX], s_front, scale, stops)
-                ux_nodes = self.speed.predict(x[UX], v_ref, self.mpc.time_steps(t))
-                c0 = clock()
-                mpc_res = self.mpc.solve(t, x, veh.delta_rad, ux_nodes, self._obstacles(fp))
-                timing["mpc"] += clock() - c0
-                blocked = mpc_res.blocked_s_m
+                # Held at rest with nothing to drive to: the MPC pauses and the steer is held (Pigeon.jl pauses
+                # the X1's MPC while stopped); it resumes, warm-started, as soon as the reference is positive.
+                paused = x[UX] < cfg.pause_mpc_below_mps and v_ref <= 0.0
+                if not paused:
+                    ux_nodes = self.speed.predict(x[UX], v_ref, self.mpc.time_steps(t))
+                    c0 = clock()
+                    mpc_res = self.mpc.solve(t, x, veh.delta_rad, ux_nodes, self._obstacles(fp))
+                    timing["mpc"] += clock() - c0
+                    blocked = mpc_res.blocked_s_m
+                    cols["mpc_solved"][k] = 1.0
+                    solve_ms.append(mpc_res.solve_ms)
+                    if k % every_plan == 0:
+                        plans.append({"t_s": t, "s_m": mpc_res.s_nodes_m, "e_m": mpc_res.e_plan_m,
+                                      "e_min_m": mpc_res.e_min_m, "e_max_m": mpc_res.e_max_m})
+            if paused or mpc_res is None:
+                delta_cmd = veh.delta_rad
+            elif k % every_mpc == 0 or mpc_res.fallback:
                 delta_cmd = mpc_res.delta_rad
-                cols["mpc_solved"][k] = 1.0
-                solve_ms.append(mpc_res.solve_ms)
-                if k % every_plan == 0:
-                    plans.append({"t_s": t, "s_m": mpc_res.s_nodes_m, "e_m": mpc_res.e_plan_m,
-                                  "e_min_m": mpc_res.e_min_m, "e_max_m": mpc_res.e_max_m})
             else:
-                delta_cmd = mpc_res.delta_rad if mpc_res.fallback else self.mpc.planned_delta(t)
-            horizon_m = float(mpc_res.s_nodes_m[-1] - mpc_res.s_nodes_m[0]) + body.cg_to_front_m
-            ax_cmd, v_ref = self.speed.command(x[UX], s_front, scale, stops, horizon_m, brake=mpc_res.fallback)
+                delta_cmd = self.mpc.planned_delta(t)
+            fallback = mpc_res is not None and mpc_res.fallback and not paused
+            horizon_m = body.cg_to_front_m + (float(mpc_res.s_nodes_m[-1] - mpc_res.s_nodes_m[0])
+                                              if mpc_res is not None else 0.0)
+            ax_cmd, v_ref = self.speed.command(x[UX], s_front, scale, stops, horizon_m, brake=fallback)
             # Log the state at t with the commands chosen at t.
             row = cols
             row["t_s"][k], row["E_m"][k], row["N_m"][k], row["psi_rad"][k] = t, x[5], x[4], x[PSI]
@@ -238,8 +250,8 @@ class Episode:
             row["ped_on_crosswalk"][k] = on_cw
             row["known_ped"][k] = bool(known)
             row["p_crossing"][k] = p_cross
-            row["mpc_fallback"][k] = mpc_res.fallback
-            row["env_slack_m"][k] = mpc_res.env_slack_max_m
+            row["mpc_fallback"][k] = fallback
+            row["env_slack_m"][k] = mpc_res.env_slack_max_m if mpc_res is not None else math.nan
             row["min_person_distance_m"][k] = person_dist
             row["ego_person_overlap"][k] = overlap
             row["blocked_s_m"][k] = blocked if blocked is not None else math.nan

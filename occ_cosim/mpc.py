@@ -23,6 +23,7 @@ current time, is used instead and the result says ``fallback``, so the speed con
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -38,6 +39,40 @@ from occ_cosim.vehicle import G_MPS2, R, UX, UY, VehicleParams, derated_max, fia
 
 NQ = 4  # Uy, r, dpsi, e
 _DEG10 = math.radians(10.0)
+
+
+_TABLE_DU = 0.05      # m/s between the speeds of the long-step table
+_TABLE_UMAX = 40.0    # m/s, the table's top speed
+
+
+def _augmented(v: VehicleParams, U, cf, cr, fy0f, fy0r, dt) -> np.ndarray:
+    """The augmented matrices (n, 7, 7) over [Uy, r, dpsi, e | delta, delta ramp, 1] of n steps, scaled by each
+    step's length, whose exponentials give Phi, the zero- and first-order-hold input columns and the offset."""
+    m, iz, a, b = v.mass_kg, v.iz_kgm2, v.a_m, v.b_m
+    M = np.zeros((len(U), 7, 7))
+    M[:, 0, 0] = -(cf + cr) / (m * U)
+    M[:, 0, 1] = -(a * cf - b * cr) / (m * U) - U
+    M[:, 1, 0] = -(a * cf - b * cr) / (iz * U)
+    M[:, 1, 1] = -(a * a * cf + b * b * cr) / (iz * U)
+    M[:, 2, 1] = 1.0
+    M[:, 3, 0] = 1.0
+    M[:, 3, 2] = U
+    M[:, 0, 4] = cf / m
+    M[:, 1, 4] = a * cf / iz
+    M[:, 0, 6] = (fy0f + fy0r) / m
+    M[:, 1, 6] = (a * fy0f - b * fy0r) / iz
+    M[:, :4, :] *= np.asarray(dt)[:, None, None]
+    M[:, 4, 5] = 1.0  # delta ramps by (delta_{k+1} - delta_k) over the normalised step
+    return M
+
+
+@functools.lru_cache(maxsize=8)
+def _long_step_table(v: VehicleParams, dt_long_s: float, ux_min_mps: float) -> tuple[np.ndarray, np.ndarray]:
+    u = np.arange(ux_min_mps, _TABLE_UMAX + _TABLE_DU, _TABLE_DU)
+    n = len(u)
+    M = _augmented(v, u, np.full(n, v.c_alpha_front_npr), np.full(n, v.c_alpha_rear_npr), np.zeros(n), np.zeros(n),
+                   np.full(n, dt_long_s))
+    return u, np.concatenate([expm_batch(M[i:i + 64]) for i in range(0, n, 64)])
 
 
 def expm_batch(M: np.ndarray, order: int = 10) -> np.ndarray:
@@ -222,6 +257,7 @@ class LateralMpc:
         self._pvals = np.zeros(len(prow))
         self._foh = np.arange(N) >= self.p.n_short
         self._init_values()
+        self._init_bounds()
 
     # -- the time grid ----------------------------------------------------------------------------------------------
     def time_steps(self, t_s: float) -> np.ndarray:
@@ -238,21 +274,23 @@ class LateralMpc:
     def _discretise(self, ux_nodes: np.ndarray, dts: np.ndarray, x_meas) -> tuple:
         """Phi (N,4,4), G0, G1 (N,4), gamma_c (N,4) for each step."""
         v, p, N = self.v, self.p, self.N
-        m, iz, a, b = v.mass_kg, v.iz_kgm2, v.a_m, v.b_m
+        m, a, b = v.mass_kg, v.a_m, v.b_m
         L = v.wheelbase_m
         fzf, fzr = m * G_MPS2 * b / L, m * G_MPS2 * a / L
         ns = p.n_short
-        # The short steps share one model (the current speed and slips, as Pigeon does), so one exponential
-        # serves them all: row 0 of the stack is the short step, rows 1.. the long steps.
         nl = N - ns
+        # Rows of the stack: 0 the short step (all short steps share it: the current speed and slips, as Pigeon
+        # does), 1 the correction step, 2.. the fixed long steps. Long steps are linearised about straight-ahead
+        # steady state (cornering stiffness C_alpha, no force offset), so they depend on the speed only and come
+        # from a table over the speed, interpolated linearly (0.05 m/s apart: the error is far below OSQP's
+        # tolerance); the short and the correction step are exponentiated here.
         U = np.empty(nl + 1)
         U[0] = max(x_meas[UX], p.ux_min_mps)
         U[1:] = np.maximum(ux_nodes[ns:N], p.ux_min_mps)
-        cf = np.full(nl + 1, v.c_alpha_front_npr)
-        cr = np.full(nl + 1, v.c_alpha_rear_npr)
-        fy0f = np.zeros(nl + 1)  # constant parts of the affine tyre forces: Fy = fy0 - C alpha
-        fy0r = np.zeros(nl + 1)
-        # Short steps: the tyres linearised about the current slip angles (measured state, applied steer).
+        cf = np.full(2, v.c_alpha_front_npr)
+        cr = np.full(2, v.c_alpha_rear_npr)
+        fy0f = np.zeros(2)  # constant parts of the affine tyre forces: Fy = fy0 - C alpha
+        fy0r = np.zeros(2)
         u0 = U[0]
         af = math.atan2(x_meas[UY] + a * x_meas[R], u0) - self._delta_applied
         ar = math.atan2(x_meas[UY] - b * x_meas[R], u0)
@@ -261,21 +299,20 @@ class LateralMpc:
         cr[0] = max(fiala_stiffness(ar, v.c_alpha_rear_npr, fmax_r), 0.05 * v.c_alpha_rear_npr)
         fy0f[0] = fiala_lateral(af, v.c_alpha_front_npr, fmax_f) + cf[0] * af
         fy0r[0] = fiala_lateral(ar, v.c_alpha_rear_npr, fmax_r) + cr[0] * ar
-        M = np.zeros((nl + 1, 7, 7))
-        M[:, 0, 0] = -(cf + cr) / (m * U)
-        M[:, 0, 1] = -(a * cf - b * cr) / (m * U) - U
-        M[:, 1, 0] = -(a * cf - b * cr) / (iz * U)
-        M[:, 1, 1] = -(a * a * cf + b * b * cr) / (iz * U)
-        M[:, 2, 1] = 1.0
-        M[:, 3, 0] = 1.0
-        M[:, 3, 2] = U
-        M[:, 0, 4] = cf / m
-        M[:, 1, 4] = a * cf / iz
-        M[:, 0, 6] = (fy0f + fy0r) / m
-        M[:, 1, 6] = (a * fy0f - b * fy0r) / iz
-        M[:, :4, :] *= np.concatenate([[p.dt_short_s], dts[ns:]])[:, None, None]
-        M[:, 4, 5] = 1.0  # delta ramps by (delta_{k+1} - delta_k) over the normalised step
-        E = expm_batch(M)
+        E = np.empty((nl + 1, 7, 7))
+        E[:2] = expm_batch(_augmented(v, U[:2], cf, cr, fy0f, fy0r, np.array([p.dt_short_s, dts[ns]])))
+        if nl > 1:
+            u_grid, table = _long_step_table(v, p.dt_long_s, p.ux_min_mps)
+            pos = (U[2:] - u_grid[0]) / _TABLE_DU
+            if pos.max() < len(u_grid) - 1:
+                i0 = pos.astype(np.int64)
+                w = (pos - i0)[:, None, None]
+                E[2:] = (1.0 - w) * table[i0] + w * table[i0 + 1]
+            else:  # beyond the table: exact
+                m = len(U) - 2
+                E[2:] = expm_batch(_augmented(v, U[2:], np.full(m, v.c_alpha_front_npr),
+                                              np.full(m, v.c_alpha_rear_npr), np.zeros(m), np.zeros(m),
+                                              np.full(m, p.dt_long_s)))
         idx = np.concatenate([np.zeros(ns, dtype=np.int64), np.arange(1, nl + 1)])
         E = E[idx]
         phi, g1, g2, gc = E[:, :4, :4], E[:, :4, 4], E[:, :4, 5], E[:, :4, 6]
@@ -300,6 +337,19 @@ class LateralMpc:
             else:
                 e_max = np.where(hit, np.minimum(e_max, ob.l_min - half_w), e_max)
         return e_min, e_max
+
+    def _init_bounds(self) -> None:
+        """Constraint bounds in row order with the constant parts filled (``solve`` fills the rest)."""
+        v, N = self.v, self.N
+        lo, hi = np.full(self.n_con, -np.inf), np.full(self.n_con, np.inf)
+        lo[self.r_delta:self.r_slew], hi[self.r_delta:self.r_slew] = -v.delta_max_rad, v.delta_max_rad
+        fzr = v.mass_kg * G_MPS2 * v.a_m / v.wheelbase_m
+        alpha_sl = math.atan(3.0 * v.mu_rear * fzr / v.c_alpha_rear_npr)
+        lo[self.r_hand + 4:self.r_slack:4] = -alpha_sl   # rows per node: slip low, slip high, yaw low, yaw high
+        hi[self.r_hand + 5:self.r_slack:4] = alpha_sl    # (node 0 unbounded)
+        lo[self.r_slack:] = 0.0
+        self._lo, self._hi = lo, hi
+        assert self.r_hand + 4 * (N + 1) == self.r_slack
 
     def _init_values(self) -> None:
         """The constraint values in pattern order, constants filled once; ``_values`` fills the rest."""
@@ -356,35 +406,19 @@ class LateralMpc:
         a_vals, p_vals = self._values(phi, g_now, g_next, Un, dts)
         e_min, e_max = self.envelope(s_nodes, x[7], list(obstacles))
         dpsi = wrap_angle(x[3] - self._path_heading)
-        q_meas = np.array([x[UY], x[R], dpsi, x[7]])
-        lo = np.empty(self.n_con)
-        hi = np.empty(self.n_con)
-        lo[:NQ] = hi[:NQ] = q_meas
+        lo, hi = self._lo, self._hi  # constant parts set once in _init_bounds; the rest filled here
+        lo[:NQ] = hi[:NQ] = (x[UY], x[R], dpsi, x[7])
         lo[self.r_dyn:self.r_delta] = hi[self.r_dyn:self.r_delta] = -gc.ravel()
-        dmax = v.delta_max_rad
-        lo[self.r_delta:self.r_slew] = -dmax
-        hi[self.r_delta:self.r_slew] = dmax
-        slew0 = v.delta_rate_max_radps * p.dt_short_s
+        dmax, slew0 = v.delta_max_rad, v.delta_rate_max_radps * p.dt_short_s
         lo[self.r_delta] = max(-dmax, delta_applied_rad - slew0)
         hi[self.r_delta] = min(dmax, delta_applied_rad + slew0)
-        lo[self.r_slew:self.r_env] = -v.delta_rate_max_radps * dts
-        hi[self.r_slew:self.r_env] = v.delta_rate_max_radps * dts
-        env_lo = np.column_stack([e_min, np.full(N + 1, -np.inf)])
-        env_hi = np.column_stack([np.full(N + 1, np.inf), e_max])
-        env_lo[0], env_hi[0] = -np.inf, np.inf  # node 0 is the measurement
-        lo[self.r_env:self.r_hand], hi[self.r_env:self.r_hand] = env_lo.ravel(), env_hi.ravel()
-        L = v.wheelbase_m
-        fzr = v.mass_kg * G_MPS2 * v.a_m / L
-        alpha_sl = math.atan(3.0 * v.mu_rear * fzr / v.c_alpha_rear_npr)
-        r_max = v.mu_rear * G_MPS2 / Un
-        hand_lo = np.column_stack([np.full(N + 1, -alpha_sl), np.full(N + 1, -np.inf), -r_max,
-                                   np.full(N + 1, -np.inf)])
-        hand_hi = np.column_stack([np.full(N + 1, np.inf), np.full(N + 1, alpha_sl), np.full(N + 1, np.inf),
-                                   r_max])
-        hand_lo[0], hand_hi[0] = -np.inf, np.inf
-        lo[self.r_hand:self.r_slack], hi[self.r_hand:self.r_slack] = hand_lo.ravel(), hand_hi.ravel()
-        lo[self.r_slack:] = 0.0
-        hi[self.r_slack:] = np.inf
+        np.multiply(dts, -v.delta_rate_max_radps, out=lo[self.r_slew:self.r_env])
+        np.multiply(dts, v.delta_rate_max_radps, out=hi[self.r_slew:self.r_env])
+        lo[self.r_env + 2:self.r_hand:2] = e_min[1:]  # node 0 is the measurement: unbounded
+        hi[self.r_env + 3:self.r_hand:2] = e_max[1:]
+        r_max = (v.mu_rear * G_MPS2) / Un[1:]
+        lo[self.r_hand + 6:self.r_slack:4] = -r_max
+        hi[self.r_hand + 7:self.r_slack:4] = r_max
         w_node = np.concatenate([[0.0], dts])
         q = np.zeros(self.n_var)
         q[self.i_senv:self.i_sbeta] = p.w_env * np.maximum(w_node, p.dt_short_s)

@@ -134,6 +134,22 @@ def test_the_batched_exponential_matches_scipy():
     assert np.allclose(expm_batch(M), ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
 
 
+def test_the_long_step_table_matches_the_exact_discretisation():
+    from occ_cosim.mpc import _TABLE_DU, _augmented, _long_step_table
+
+    u_grid, table = _long_step_table(P, 0.2, 1.0)
+    U = np.random.default_rng(0).uniform(1.0, 39.0, 100)
+    pos = (U - u_grid[0]) / _TABLE_DU
+    i0 = pos.astype(int)
+    w = (pos - i0)[:, None, None]
+    interpolated = (1 - w) * table[i0] + w * table[i0 + 1]
+    n = len(U)
+    exact = expm_batch(_augmented(P, U, np.full(n, P.c_alpha_front_npr), np.full(n, P.c_alpha_rear_npr),
+                                  np.zeros(n), np.zeros(n), np.full(n, 0.2)))
+    scale = np.abs(exact).max(axis=(1, 2))[:, None, None]
+    assert np.all(np.abs(interpolated - exact) <= 1e-4 * scale)
+
+
 def test_the_correction_step_keeps_long_nodes_fixed_in_absolute_time():
     mpc = LateralMpc()
     grids = []
