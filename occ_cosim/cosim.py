@@ -213,8 +213,9 @@ class Episode:
             if k % every_mpc == 0:
                 _, v_ref = self.speed.command(x[UX], s_front, scale, stops)
                 # Held at rest with nothing to drive to: the MPC pauses and the steer is held (Pigeon.jl pauses
-                # the X1's MPC while stopped); it resumes, warm-started, as soon as the reference is positive.
-                paused = x[UX] < cfg.pause_mpc_below_mps and v_ref <= 0.0
+                # the X1's MPC while stopped); it resumes, warm-started, as soon as the reference is positive. A stop
+                # the MPC itself asked for (an obstacle it cannot clear) keeps it solving, so it can clear it.
+                paused = x[UX] < cfg.pause_mpc_below_mps and v_ref <= 0.0 and blocked is None
                 if not paused:
                     ux_nodes = self.speed.predict(x[UX], v_ref, self.mpc.time_steps(t))
                     c0 = clock()

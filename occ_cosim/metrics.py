@@ -37,7 +37,7 @@ def episode_metrics(res: EpisodeResult, goal_s_m: float = 60.0, body: EgoBody | 
     sumo_hit = any(c.collider == EGO_ID and c.victim_is_person for c in res.sumo_collisions)
     overlap = bool(np.nansum(log["ego_person_overlap"]) > 0)
     front = log["front_s_m"]
-    in_cw = (front >= CROSSWALK.s_min) & (log["s_m"] - (body.length_m - body.cg_to_front_m) <= CROSSWALK.s_max)
+    in_cw = (front >= CROSSWALK.s_min) & (front <= CROSSWALK.s_max)  # the front bumper on the crosswalk
     yield_violation = bool(np.any(in_cw & (log["ped_on_crosswalk"] > 0.5)))
     reached = np.flatnonzero(log["s_m"] >= goal_s_m)
     time_to_goal = float(t[reached[0]]) if reached.size else None

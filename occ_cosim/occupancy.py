@@ -102,7 +102,6 @@ class OcclusionGrid:
         self.frame = frame or PathFrame()
         self._x = (np.arange(spec.n_ahead) + 0.5) / spec.tiles_per_m                       # ahead of the sensor
         self._y = (np.arange(spec.n_lateral) - 0.5 * (spec.n_lateral - 1)) / spec.tiles_per_m  # left of it
-        self._row_start = np.arange(spec.n_ahead) * (spec.n_lateral + 1)
         k = spec.detection_samples
         self._edge_frac = (np.arange(k) + 0.5) / k  # points along each edge, corners excluded (ties)
 
@@ -175,15 +174,14 @@ class OcclusionGrid:
         v_hi = np.minimum(np.maximum(hi * spec.tiles_per_m + centre, -1.0), spec.n_lateral)
         j_lo = np.maximum(np.where(st, np.floor(v_lo) + 1, np.ceil(v_lo)), 0).astype(np.int64)
         j_hi = np.minimum(np.where(st, np.ceil(v_hi) - 1, np.floor(v_hi)), spec.n_lateral - 1).astype(np.int64)
-        keep = row_ok & (j_lo <= j_hi)
-        width = spec.n_lateral + 1
-        base = self._row_start[None, :].repeat(len(c), axis=0)[keep]
-        w = np.broadcast_to(weight[:, None], keep.shape)[keep]
+        ri, ci = np.nonzero(row_ok & (j_lo <= j_hi))  # (region, row) pairs with a non-empty interval
+        base = ci * (spec.n_lateral + 1)
+        w = weight[ri]
         # Difference array: +w where an interval starts, -w just after it ends; a running sum along each row
         # adds up the regions covering each tile.
-        diff = np.bincount(np.concatenate([base + j_lo[keep], base + j_hi[keep] + 1]),
-                           weights=np.concatenate([w, -w]), minlength=spec.n_ahead * width)
-        return np.cumsum(diff.reshape(spec.n_ahead, width)[:, :-1], axis=1)
+        diff = np.bincount(np.concatenate([base + j_lo[ri, ci], base + j_hi[ri, ci] + 1]),
+                           weights=np.concatenate([w, -w]), minlength=spec.n_ahead * (spec.n_lateral + 1))
+        return np.cumsum(diff.reshape(spec.n_ahead, spec.n_lateral + 1), axis=1)[:, :-1]
 
     # -- detection --------------------------------------------------------------------------------------------------
     def detected(self, polygons_grid: np.ndarray, candidates: np.ndarray,

@@ -126,7 +126,9 @@ class RandomFlowParams:
     start_distance_max_m: float = 15.0  # appear up to this far along the sidewalk from the crosswalk
     occluder_length_m: tuple[float, float] = (4.2, 6.0)
     occluder_width_m: tuple[float, float] = (1.8, 2.3)
-    occluder_gap_m: tuple[float, float] = (0.5, 8.0)   # crosswalk near edge minus occluder front
+    # Crosswalk near edge minus occluder front. At most 4.5 m: with the longest occluder its rear is then >= 9 m
+    # ahead of the ego's start, room enough to pull out round it from rest (7 m is about the least that works).
+    occluder_gap_m: tuple[float, float] = (0.5, 4.5)
     occluder_kerb_offset_m: tuple[float, float] = (0.3, 0.7)  # road edge to occluder's right side
     oncoming_rate_per_s: float = 0.0   # Poisson rate of oncoming cars (0: none)
     oncoming_speed_mps: tuple[float, float] = (7.0, 10.0)

@@ -40,29 +40,36 @@ class SpeedController:
     def __init__(self, params: SpeedParams | None = None) -> None:
         self.p = params or SpeedParams()
 
-    def profile(self, s_front_m: float, stops_s_m, horizon_m: float) -> tuple[float, float]:
-        """(v_des, dv_des/ds) at the front bumper's s, for the stops within ``horizon_m`` ahead of it."""
+    def profile(self, s_front_m: float, stops_s_m, horizon_m: float) -> tuple[float, float, float]:
+        """(v_des, dv_des/ds, distance from the bumper to the nearest stop) at the front bumper's s, for the stops
+        within ``horizon_m`` ahead of it."""
         p = self.p
-        v, slope = p.v_max_mps, 0.0
+        v, slope, nearest = p.v_max_mps, 0.0, math.inf
         for s_stop in stops_s_m:
-            d = s_stop - p.stop_margin_m - s_front_m
             if s_stop - s_front_m > horizon_m or s_stop < s_front_m - 0.5:
                 continue  # beyond the horizon, or already behind the bumper
+            nearest = min(nearest, s_stop - s_front_m)
+            d = s_stop - p.stop_margin_m - s_front_m
             if d <= 0.0:
-                return 0.0, 0.0
+                v, slope = 0.0, 0.0
+                continue
             vc = math.sqrt(2.0 * p.a_comf_mps2 * d)
             if vc < v:
                 v, slope = vc, -p.a_comf_mps2 / vc
-        return v, slope
+        return v, slope, nearest
 
     def command(self, ux_mps: float, s_front_m: float, scale: float, stops_s_m=(), horizon_m: float = math.inf,
                 brake: bool = False) -> tuple[float, float]:
         """(a_x command, speed reference) for the current state."""
         p = self.p
-        v_des, slope = self.profile(s_front_m, stops_s_m, horizon_m)
+        v_des, slope, d_stop = self.profile(s_front_m, stops_s_m, horizon_m)
         v_ref = scale * v_des
         ff = max(scale * slope * ux_mps, -p.a_brake_mps2)  # the profile's own deceleration
         ax = p.kp_per_s * (v_ref - ux_mps) + ff
+        if ux_mps > v_ref and d_stop < math.inf:
+            # Above the profile near a stop (it became known late): brake at least as hard as stopping before the
+            # stop needs, up to the limit; the P law alone would creep on into it.
+            ax = min(ax, -ux_mps * ux_mps / (2.0 * max(d_stop, 0.05)))
         if v_ref <= 0.0 and ux_mps < p.hold_speed_mps:
             ax = -p.a_comf_mps2  # hold at rest
         if brake:

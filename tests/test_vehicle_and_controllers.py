@@ -244,14 +244,24 @@ def test_mpc_params_out_of_range_are_rejected():
 def test_the_speed_profile_stops_before_a_known_stop_at_comfortable_deceleration():
     spd = SpeedController()
     p = spd.p
-    v, _ = spd.profile(0.0, [50.0], horizon_m=100.0)
+    v, _, _ = spd.profile(0.0, [50.0], horizon_m=100.0)
     assert v == p.v_max_mps
     d = 10.0
-    v, slope = spd.profile(50.0 - p.stop_margin_m - d, [50.0], horizon_m=100.0)
+    v, slope, nearest = spd.profile(50.0 - p.stop_margin_m - d, [50.0], horizon_m=100.0)
+    assert nearest == pytest.approx(d + p.stop_margin_m)
     assert v == pytest.approx(math.sqrt(2 * p.a_comf_mps2 * d))
     assert v * slope == pytest.approx(-p.a_comf_mps2)
     assert spd.profile(50.0 - p.stop_margin_m + 0.1, [50.0], 100.0)[0] == 0.0
     assert spd.profile(0.0, [50.0], horizon_m=30.0)[0] == p.v_max_mps  # beyond the horizon: not yet known
+
+
+def test_a_stop_known_late_is_braked_for_harder_than_the_comfortable_profile():
+    spd = SpeedController()
+    ax, v_ref = spd.command(5.0, 48.0, 1.0, [50.0], horizon_m=100.0)  # 2 m before the stop at 5 m/s
+    assert v_ref == pytest.approx(math.sqrt(2 * spd.p.a_comf_mps2 * (2.0 - spd.p.stop_margin_m)))
+    assert ax <= -5.0 ** 2 / (2 * 2.0) + 1e-9          # enough to stop before it, beyond the comfortable 2.5
+    ax_past, _ = spd.command(2.0, 50.2, 1.0, [50.0], horizon_m=100.0)  # the bumper already past the stop line
+    assert ax_past == -spd.p.a_brake_mps2
 
 
 # -- the command -----------------------------------------------------------------------------------------------------
