@@ -174,7 +174,7 @@ def bench_episode() -> dict:
     }
 
 
-def bench_batch(n_episodes: int = 24) -> dict:
+def bench_batch(n_episodes: int = 40) -> dict:
     """Throughput of the batch's local process pool with 1 and 2 workers: over the whole batch (pool start
     included), and steady (after each worker's first episode, so process start and imports are left out)."""
     from occ_cosim.batch import BatchSpec, _local
@@ -206,10 +206,21 @@ def run(out: Path, only: list[str] | None = None) -> dict:
     names = only or list(SECTIONS)
     report = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                           "processor": platform.processor() or platform.machine()}}
+    all_cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     for name in names:
+        # Single-process sections run pinned to one core ("on one core", and no migration between cores, which
+        # here adds up to 30 % of noise); the batch section uses them all.
+        pinned = all_cpus is not None and name != "batch"
+        if pinned:
+            os.sched_setaffinity(0, {max(all_cpus)})
         t0 = time.perf_counter()
-        report[name] = SECTIONS[name]()
+        try:
+            report[name] = SECTIONS[name]()
+        finally:
+            if pinned:
+                os.sched_setaffinity(0, all_cpus)
         report[name]["section_wall_s"] = round(time.perf_counter() - t0, 3)
+        report[name]["pinned_to_one_core"] = pinned
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")

@@ -11,8 +11,6 @@ import uuid
 from dataclasses import replace
 from pathlib import Path
 
-import pandas as pd
-
 from occ_cosim.cosim import Episode, EpisodeResult, FixedScalePolicy, LoopConfig
 from occ_cosim.metrics import episode_metrics
 from occ_cosim.scenario import Scenario, make_scenario
@@ -51,7 +49,9 @@ def drive(scale: float, stop_at_crosswalk: bool, config: LoopConfig | None = Non
     return res, episode_metrics(res, config.goal_s_m)
 
 
-def log_frame(res: EpisodeResult) -> pd.DataFrame:
+def log_frame(res: EpisodeResult):
+    import pandas as pd  # here, not at import: batch workers never write logs and start faster without it
+
     return pd.DataFrame(res.log)
 
 
