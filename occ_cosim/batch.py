@@ -176,13 +176,23 @@ class _Appender:
 
 
 # -- executors -----------------------------------------------------------------------------------------------------------
+_SINGLE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def _local(manifest: dict, tasks, workers: int):
     """Yields (row, wall_s) as episodes finish, from a pool of ``workers`` processes."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    # spawn: every worker starts clean (libsumo, OSQP), whatever the parent has loaded.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    # forkserver: a clean server process (not a fork of this one, whatever it has loaded or started) imports the
+    # heavy modules once and forks each worker from itself, so workers start in milliseconds, not in the second
+    # the imports take. One BLAS thread per worker: the workers are the parallelism.
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["occ_cosim.batch", "occ_cosim.runner", "occ_cosim.sumo_world",
+                                "policies.speed_policies", "libsumo"])
+    for var in _SINGLE_THREAD_ENV:
+        os.environ.setdefault(var, "1")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         pending = set()
         it = iter(tasks)
         for task in it:  # keep the queue short so a killed batch has few episodes in flight
@@ -205,10 +215,11 @@ def _ray(manifest: dict, tasks, workers: int, address: str | None):
         raise BatchError("executor ray needs the ray package: pip install 'occ-cosim[ray]'") from exc
     started = not ray.is_initialized()
     if started:
+        env = {"env_vars": {var: "1" for var in _SINGLE_THREAD_ENV}}
         if address:
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False, runtime_env=env)
         else:  # a local Ray for this run
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=env)
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_episode)
         pending = [remote.remote(manifest, *t) for t in tasks]
