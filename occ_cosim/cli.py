@@ -147,7 +147,10 @@ def _bench_cmd(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="occ-cosim", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="occ-cosim", description="SUMO co-simulation of an autonomous car at a crosswalk hidden by a parked "
+        "vehicle: scripted runs, random-flow batches, the controllers alone, the occlusion grid, the QMDP solve "
+        "and the benchmark.")
     parser.add_argument("--version", action="version", version=f"occ-cosim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
