@@ -198,3 +198,32 @@ def test_batch_rejects_bad_input_and_leaves_existing_results_untouched(batch_one
     assert {p.name: p.read_bytes() for p in batch_one_worker.iterdir()} == before
     with pytest.raises(BatchError, match="executor must be one of local, ray"):
         run_batch(BatchSpec(episodes=1), tmp_path / "y", executor="slurm")
+
+
+def test_reproduce_study_writes_the_six_runs_and_the_comparison(tmp_path):
+    out = tmp_path / "study"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "reproduce_study.py"), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    results = json.loads((out / "results.json").read_text())
+    assert len(results) == 10 and (out / "results.md").exists() and (out / "speeds.png").exists()
+    same = {(r["scenario"], r["policy"]): r["same_outcome"] for r in results}
+    for scenario in ("hidden", "exposed"):
+        assert same[(scenario, "oracle")] and same[(scenario, "baseline (range 8000)")]
+        assert not same[(scenario, "baseline (study's range, 1800)")]  # the README says why
+    assert same[("hidden", "QMDP (study)")]
+    for r in results:
+        assert (out / r["run"] / "summary.json").exists() and (out / r["run"] / "overview.png").exists()
+
+
+@pytest.mark.slow
+def test_study_the_oracle_reaches_the_goal_in_random_flows(tmp_path):
+    """A slow study (pytest -m slow): 100 random-flow episodes; the oracle reaches the goal in at least 95 %,
+    never deadlocks and collides in at most 2."""
+    spec = BatchSpec(episodes=100, policies=("oracle",), seed=1000)
+    run_batch(spec, tmp_path / "b", progress=False)
+    rows = read_rows(tmp_path / "b" / "episodes.csv")
+    assert len(rows) == 100 and all(r["status"] == "ok" for r in rows)
+    assert sum(r["reached_goal"] == "True" for r in rows) >= 95
+    assert not any(r["deadlock"] == "True" for r in rows)
+    assert sum(r["collision"] == "True" for r in rows) <= 2
