@@ -27,6 +27,7 @@ from occ_cosim.occupancy import GridSpec, OcclusionGrid
 from occ_cosim.params import EgoBody
 from occ_cosim.scenario import CROSSWALK, Scenario
 from occ_cosim.speed import SpeedController, SpeedParams
+from occ_cosim.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
 from occ_cosim.vehicle import PSI, UX, Vehicle, VehicleParams
 from policies.speed_policies import PolicyInput, SpeedPolicy
 
@@ -121,13 +122,13 @@ class Episode:
         self.stop_at_crosswalk = stop_at_crosswalk
 
     # -- helpers ------------------------------------------------------------------------------------------------------
-    def _ego_pose(self):
-        from occ_cosim.sumo_world import EgoPose  # the pose type of the bridge (plain data)
+    def _ego_pose(self) -> EgoPose:
         x = self.vehicle.x
         return EgoPose(x[5], x[4], x[PSI], max(x[UX], 0.0))
 
     def _obstacles(self, fp: Footprints | None) -> list[PathBox]:
-        """Vehicles the lateral MPC plans round: SUMO's vehicles ahead on the road, or the scenario's parked car."""
+        """Vehicles the lateral MPC plans round, as path-frame boxes at their current pose: every vehicle SUMO holds
+        (the MPC keeps those its horizon reaches), or without SUMO the scenario's parked vehicle."""
         if fp is None:
             return [self.scenario.parked] if self.scenario is not None and self.scenario.parked else []
         idx = np.flatnonzero(fp.kind == KIND_VEHICLE)
@@ -176,7 +177,7 @@ class Episode:
                 c1 = clock()
                 timing["sumo"] += c1 - c0
                 fp = snap.footprints
-                sumo_collisions.extend(c for c in snap.collisions)
+                sumo_collisions.extend(snap.collisions)
                 obs = self.grid.compute(x[5], x[4], x[PSI], fp).observation
                 timing["perception"] += clock() - c1
                 persons = fp.kind == KIND_PERSON
@@ -238,7 +239,7 @@ class Episode:
                                               if mpc_res is not None else 0.0)
             ax_cmd, v_ref = self.speed.command(x[UX], s_front, scale, stops, horizon_m, brake=fallback)
             # Log the state at t with the commands chosen at t.
-            row = cols
+            row = cols  # column arrays, written at index k
             row["t_s"][k], row["E_m"][k], row["N_m"][k], row["psi_rad"][k] = t, x[5], x[4], x[PSI]
             row["Ux_mps"][k], row["Uy_mps"][k], row["r_radps"][k] = x[UX], x[0], x[1]
             row["s_m"][k], row["e_m"][k], row["front_s_m"][k] = x[6], x[7], s_front
