@@ -98,7 +98,8 @@ def _drive_cmd(args: argparse.Namespace) -> int:
 
     if not 0.0 <= args.scale <= 1.0:
         raise UsageError(f"--scale must be in [0, 1] (got {args.scale:g})")
-    summary = drive_to_dir(args.out, args.scale, args.stop_at_crosswalk, _loop_config(args), args.overwrite)
+    summary = drive_to_dir(args.out, args.scale, args.stop_at_crosswalk, _loop_config(args), args.overwrite,
+                           args.overview_at)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -115,7 +116,8 @@ def _run_cmd(args: argparse.Namespace) -> int:
     flow = RandomFlowParams(ped_rate_per_s=args.ped_rate, oncoming_rate_per_s=args.oncoming_rate)
     scenario = make_scenario(args.scenario, seed=args.seed, flow_params=flow)
     kwargs = {"kinematics": args.qmdp_kinematics} if name == "qmdp" and args.qmdp_kinematics else {}
-    summary = run_to_dir(args.out, scenario, args.policy, _loop_config(args), args.overwrite, kwargs)
+    summary = run_to_dir(args.out, scenario, args.policy, _loop_config(args), args.overwrite, kwargs,
+                         args.overview_at)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -189,7 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     def loop_args(p, duration):
         p.add_argument("--duration", type=float, default=duration, help="simulated seconds")
-        p.add_argument("--mpc-period", type=float, dest="mpc_period", help="lateral MPC period (s, default 0.02)")
+        p.add_argument("--mpc-period", type=float, dest="mpc_period", help="lateral MPC period (s, default 0.1)")
+        p.add_argument("--overview-at", type=float, dest="overview_at",
+                       help="the instant (s) the overview's overhead view shows (default: when the car reaches "
+                            "the parked vehicle)")
         p.add_argument("--out", required=True, help="run directory (written complete or not at all)")
         p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
 

@@ -83,30 +83,39 @@ class RunDir:
             shutil.rmtree(old, ignore_errors=True)
 
 
-def write_run(stage: Path, res: EpisodeResult, summary: dict, title: str) -> None:
+def write_run(stage: Path, res: EpisodeResult, summary: dict, title: str, overview_at_s: float | None = None) -> None:
     from occ_cosim.plots import save_overview
 
     log_frame(res).to_csv(stage / "log.csv", index=False, float_format="%.9g")
     (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    save_overview(stage / "overview.png", res, title)
+    save_overview(stage / "overview.png", res, title, instant_s=overview_at_s)
+
+
+def _check_instant(overview_at_s: float | None, config: LoopConfig) -> None:
+    if overview_at_s is not None and not (0.0 <= overview_at_s <= config.duration_s):
+        raise RunDirError(f"overview_at_s (--overview-at) must be in [0, {config.duration_s:g}] s, the run's duration "
+                          f"(got {overview_at_s:g})")
 
 
 def run_to_dir(out: Path, scenario: Scenario, policy_name: str, config: LoopConfig, overwrite: bool = False,
-               policy_kwargs: dict | None = None) -> dict:
+               policy_kwargs: dict | None = None, overview_at_s: float | None = None) -> dict:
+    _check_instant(overview_at_s, config)
     with RunDir(out, overwrite) as stage:
         res, summary = simulate(scenario, policy_name, config, fcd_dir=stage, policy_kwargs=policy_kwargs)
         summary["duration_s"] = config.duration_s
-        write_run(stage, res, summary, f"{scenario.name} pedestrian, {policy_name} policy (seed {scenario.seed})")
+        write_run(stage, res, summary, f"{scenario.name} pedestrian, {policy_name} policy (seed {scenario.seed})",
+                  overview_at_s)
     return summary
 
 
 def drive_to_dir(out: Path, scale: float, stop_at_crosswalk: bool, config: LoopConfig,
-                 overwrite: bool = False) -> dict:
+                 overwrite: bool = False, overview_at_s: float | None = None) -> dict:
+    _check_instant(overview_at_s, config)
     with RunDir(out, overwrite) as stage:
         res, summary = drive(scale, stop_at_crosswalk, config)
         summary["duration_s"] = config.duration_s
         summary["scale"] = scale
         summary["stop_at_crosswalk"] = stop_at_crosswalk
         write_run(stage, res, summary, f"drive: scale {scale:g}"
-                  + (", stop at the crosswalk" if stop_at_crosswalk else ""))
+                  + (", stop at the crosswalk" if stop_at_crosswalk else ""), overview_at_s)
     return summary

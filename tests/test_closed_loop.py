@@ -89,6 +89,8 @@ def test_run_rejects_bad_input_with_one_line_and_leaves_nothing(tmp_path):
     assert proc.returncode == 2 and "scenario must be one of" in proc.stderr
     proc = cli("run", "--scenario", "hidden", "--policy", "baseline:colour=red", "--out", tmp_path / "x")
     assert proc.returncode == 2 and "unknown setting 'colour'" in proc.stderr
+    proc = cli("run", "--scenario", "hidden", "--policy", "oracle", "--overview-at", 50, "--out", tmp_path / "x")
+    assert proc.returncode == 2 and "--overview-at) must be in [0, 15] s" in proc.stderr
     assert not list(tmp_path.iterdir())
 
 
