@@ -258,7 +258,8 @@ def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: 
     out = Path(out)
     if executor not in ("local", "ray"):
         raise BatchError(f"executor must be one of local, ray (got {executor!r})")
-    workers = workers or os.cpu_count() or 1
+    if workers is None:
+        workers = os.cpu_count() or 1
     if not (isinstance(workers, int) and 1 <= workers <= 4096):
         raise BatchError(f"workers must be an integer in [1, 4096] (got {workers!r})")
     prepare_out(spec, out, resume)

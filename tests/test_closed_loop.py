@@ -198,6 +198,8 @@ def test_batch_rejects_bad_input_and_leaves_existing_results_untouched(batch_one
     proc = cli("batch", *BATCH, "--out", batch_one_worker)
     assert proc.returncode == 2 and "already holds a batch" in proc.stderr
     assert {p.name: p.read_bytes() for p in batch_one_worker.iterdir()} == before
+    with pytest.raises(BatchError, match=r"workers must be an integer in \[1, 4096\]"):
+        run_batch(BatchSpec(episodes=1), tmp_path / "y", workers=0)
     with pytest.raises(BatchError, match="executor must be one of local, ray"):
         run_batch(BatchSpec(episodes=1), tmp_path / "y", executor="slurm")
 
