@@ -208,27 +208,36 @@ def _local(manifest: dict, tasks, workers: int):
                     pending.add(pool.submit(run_episode, manifest, *nxt))
 
 
-def _ray(manifest: dict, tasks, workers: int, address: str | None):
+def _ray_connect(workers: int, address: str | None) -> bool:
+    """Connect to the Ray cluster at ``address``, or start a local Ray of ``workers`` CPUs; True if we started it
+    (and so must shut it down). Done before anything is written, so a failed connection leaves nothing behind."""
     try:
         import ray
     except ImportError as exc:
         raise BatchError("executor ray needs the ray package: pip install 'occ-cosim[ray]'") from exc
-    started = not ray.is_initialized()
-    if started:
-        env = {"env_vars": {var: "1" for var in _SINGLE_THREAD_ENV}}
+    if ray.is_initialized():
+        return False
+    env = {"env_vars": {var: "1" for var in _SINGLE_THREAD_ENV}}
+    try:
         if address:
             ray.init(address=address, log_to_driver=False, runtime_env=env)
         else:  # a local Ray for this run
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=env)
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_episode)
-        pending = [remote.remote(manifest, *t) for t in tasks]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
-    finally:
-        if started:
-            ray.shutdown()
+    except Exception as exc:
+        raise BatchError(f"ray-address: cannot start or reach Ray at {address or 'a local instance'} "
+                         f"({type(exc).__name__}: {exc})".replace("\n", " ")[:400]) from None
+    return True
+
+
+def _ray(manifest: dict, tasks):
+    """Yields (row, wall_s) as the episodes' Ray tasks finish (one task per episode)."""
+    import ray
+
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_episode)
+    pending = [remote.remote(manifest, *t) for t in tasks]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
 
 
 # -- the batch -----------------------------------------------------------------------------------------------------------
@@ -263,6 +272,18 @@ def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: 
     if not (isinstance(workers, int) and 1 <= workers <= 4096):
         raise BatchError(f"workers must be an integer in [1, 4096] (got {workers!r})")
     prepare_out(spec, out, resume)
+    started_ray = _ray_connect(workers, ray_address) if executor == "ray" else False
+    try:
+        return _run(spec, out, workers, executor, progress)
+    finally:
+        if started_ray:
+            import ray
+
+            ray.shutdown()
+
+
+def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool) -> dict:
+    """The batch proper, once the output directory has been checked (and Ray reached)."""
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "batch.json").exists():
         _write_atomic(out / "batch.json", json.dumps(spec.manifest(), indent=2) + "\n")
@@ -284,8 +305,7 @@ def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: 
 
         bar = tqdm(total=len(spec.tasks()), initial=len(done), unit="episode", disable=not progress,
                    desc=f"batch {spec.scenario}")
-        source = _local(manifest, todo, workers) if executor == "local" else _ray(manifest, todo, workers,
-                                                                                  ray_address)
+        source = _local(manifest, todo, workers) if executor == "local" else _ray(manifest, todo)
         for row, wall_s in source:
             rows_out.add(row)
             times_out.add({"episode": row["episode"], "policy": row["policy"], "wall_s": f"{wall_s:.4f}"})
