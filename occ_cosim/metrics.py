@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from occ_cosim.cosim import EpisodeResult
-from occ_cosim.geometry import box_corners, convex_distance
+from occ_cosim.geometry import PathFrame, box_corners, convex_distance
 from occ_cosim.params import EgoBody
 from occ_cosim.scenario import CROSSWALK
 from occ_cosim.sumo_world import EGO_ID
@@ -53,7 +53,6 @@ def episode_metrics(res: EpisodeResult, goal_s_m: float = 60.0, body: EgoBody | 
     clearance = None
     if res.parked is not None:
         p = res.parked
-        from occ_cosim.geometry import PathFrame
         frame = PathFrame()
         e, n = frame.to_world(*p.center)
         parked_c = box_corners(e, n, frame.heading_rad, p.length_m, p.width_m)[0]
