@@ -8,8 +8,9 @@ straight), as StanfordASL/Pigeon.jl does on the X1.
 Time grid: ``n_short`` steps of ``dt_short_s`` (zero-order hold on delta) then ``n_long`` steps of ``dt_long_s``
 (first-order hold); the first long step is Erlien's correction step, which keeps the long-step nodes at fixed
 absolute times between solves. The horizon is fixed in time (about 4.1 s), so its length in metres grows with the
-speed: the study's speed-dependent horizon. Each step is discretised exactly by the exponential of its augmented
-hold matrix; the fixed long steps depend on the speed only, so theirs come from a table over the speed.
+speed: the study's speed-dependent horizon. Each step is discretised by the exponential of its augmented hold matrix:
+computed for the short and the correction step; interpolated in a table over the speed for the fixed long steps,
+which depend on the speed only.
 
 Constraints: the stable handling envelope (rear slip within the sliding slip, yaw rate within mu g / Ux, each
 softened by a slack), the environmental envelope (e between the road edges and the obstacles' sides, widened by half
