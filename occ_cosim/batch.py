@@ -100,13 +100,26 @@ def _cell(v) -> str:
     return str(v)
 
 
+# Fault injection for the tests: episodes listed here (comma-separated) kill their worker process, as a crash in
+# native code (libsumo, OSQP) would.
+CRASH_ENV = "OCC_COSIM_CRASH_EPISODES"
+
+
+def _row(manifest: dict, episode: int, policy: str, status: str = "", error: str = "") -> dict:
+    row = {c: "" for c in COLUMNS}
+    row.update(episode=str(episode), policy=policy, scenario=manifest["scenario"],
+               seed=str(int(manifest["seed"]) + episode), status=status, error=error)
+    return row
+
+
 def run_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, float]:
     """One episode as a row of strings, and its wall time. Errors become a failed row, never an exception."""
     from occ_cosim.runner import simulate
 
+    if str(episode) in os.environ.get(CRASH_ENV, "").split(","):
+        os._exit(70)
     seed = int(manifest["seed"]) + episode
-    row = {c: "" for c in COLUMNS}
-    row.update(episode=str(episode), policy=policy, scenario=manifest["scenario"], seed=str(seed))
+    row = _row(manifest, episode, policy)
     t0 = time.perf_counter()
     try:
         spec = BatchSpec.from_manifest(manifest)
@@ -183,6 +196,7 @@ def _local(manifest: dict, tasks, workers: int):
     """Yields (row, wall_s) as episodes finish, from a pool of ``workers`` processes."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     # forkserver: a clean server process (not a fork of this one, whatever it has loaded or started) imports the
     # heavy modules once and forks each worker from itself, so workers start in milliseconds, not in the second
@@ -192,20 +206,43 @@ def _local(manifest: dict, tasks, workers: int):
                                 "policies.speed_policies", "libsumo"])
     for var in _SINGLE_THREAD_ENV:
         os.environ.setdefault(var, "1")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        pending = set()
-        it = iter(tasks)
-        for task in it:  # keep the queue short so a killed batch has few episodes in flight
-            pending.add(pool.submit(run_episode, manifest, *task))
-            if len(pending) >= 2 * workers:
-                break
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for f in done:
-                yield f.result()
-                nxt = next(it, None)
-                if nxt is not None:
-                    pending.add(pool.submit(run_episode, manifest, *nxt))
+    queue = list(tasks)
+    queue.reverse()  # pop() from the end takes them in order
+    suspects: list = []
+    while queue or suspects:
+        if suspects:
+            # The pool broke: a worker died. Each episode that was in flight runs again alone in a fresh process;
+            # the one that kills its process again is recorded as failed, the others as they come.
+            task = suspects.pop(0)
+            with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+                try:
+                    yield pool.submit(run_episode, manifest, *task).result()
+                except BrokenProcessPool:
+                    yield _row(manifest, *task, status="failed",
+                               error="the worker process died running this episode (a crash or a kill)"), 0.0
+            continue
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            pending: dict = {}
+            while queue and len(pending) < 2 * workers:  # a short queue: a killed batch has few in flight
+                task = queue.pop()
+                pending[pool.submit(run_episode, manifest, *task)] = task
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    task = pending.pop(f)
+                    try:
+                        result = f.result()
+                    except BrokenProcessPool:
+                        suspects.append(task)
+                        continue
+                    yield result
+                    if queue and not suspects:
+                        nxt = queue.pop()
+                        try:
+                            pending[pool.submit(run_episode, manifest, *nxt)] = nxt
+                        except BrokenProcessPool:  # it broke meanwhile: the failed future is still to come
+                            queue.append(nxt)
+        suspects.sort()
 
 
 def _ray_connect(workers: int, address: str | None) -> bool:
@@ -234,10 +271,15 @@ def _ray(manifest: dict, tasks):
     import ray
 
     remote = ray.remote(num_cpus=1, max_retries=0)(run_episode)
-    pending = [remote.remote(manifest, *t) for t in tasks]
+    task_of = {remote.remote(manifest, *t): t for t in tasks}
+    pending = list(task_of)
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(done[0])
+        try:
+            yield ray.get(done[0])
+        except (ray.exceptions.RayError, OSError) as exc:  # the task's worker died: recorded, the batch goes on
+            error = f"the Ray task failed ({type(exc).__name__}): {exc}".replace("\n", " ")[:500]
+            yield _row(manifest, *task_of[done[0]], status="failed", error=error), 0.0
 
 
 # -- the batch -----------------------------------------------------------------------------------------------------------

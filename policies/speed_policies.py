@@ -171,7 +171,7 @@ def parse_policy_spec(spec: str) -> tuple[str, dict, dict]:
         raise ValueError(f"policy must be one of {', '.join(POLICIES)} (got {name!r})")
     kwargs, loop, pomdp = {}, {}, {}
     pomdp_fields = {f.name: type(f.default) for f in fields(CrosswalkPomdpParams)}
-    allowed = {"baseline": {"count_max": float, "n_bins": int}, "qmdp": {"kinematics": str}, "oracle": {}}[name]
+    allowed = {"baseline": {"count_max": float, "n_bins": int}, "qmdp": {"kinematics": str}}.get(name, {})
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep:

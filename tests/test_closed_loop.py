@@ -231,3 +231,25 @@ def test_study_the_oracle_reaches_the_goal_in_random_flows(tmp_path):
     assert sum(r["reached_goal"] == "True" for r in rows) >= 95
     assert not any(r["deadlock"] == "True" for r in rows)
     assert sum(r["collision"] == "True" for r in rows) <= 2
+
+
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_a_worker_that_dies_fails_its_episode_only(tmp_path, executor):
+    """A crash in native code kills the worker process (injected here through CRASH_ENV): that episode is recorded
+    as failed and every other episode runs as it would have."""
+    if executor == "ray":
+        pytest.importorskip("ray")
+    from occ_cosim.batch import CRASH_ENV
+
+    args = ["--episodes", 6, "--policies", "oracle", "--seed", 5, "--duration", 3, "--quiet", "--workers", 2,
+            "--executor", executor]
+    ok = cli("batch", *args, "--out", tmp_path / "ok")
+    assert ok.returncode == 0, ok.stderr
+    crashed = cli("batch", *args, "--out", tmp_path / "crash", env={**os.environ, CRASH_ENV: "2"})
+    assert crashed.returncode == 0, crashed.stderr
+    good = {r["episode"]: r for r in read_rows(tmp_path / "ok" / "episodes.csv")}
+    rows = {r["episode"]: r for r in read_rows(tmp_path / "crash" / "episodes.csv")}
+    assert sorted(rows) == sorted(good) and len(rows) == 6
+    assert rows["2"]["status"] == "failed" and rows["2"]["error"]
+    assert all(rows[k] == good[k] for k in rows if k != "2")
+    assert "| oracle | 5 | 1 |" in (tmp_path / "crash" / "summary.md").read_text()
