@@ -253,3 +253,19 @@ def test_a_worker_that_dies_fails_its_episode_only(tmp_path, executor):
     assert rows["2"]["status"] == "failed" and rows["2"]["error"]
     assert all(rows[k] == good[k] for k in rows if k != "2")
     assert "| oracle | 5 | 1 |" in (tmp_path / "crash" / "summary.md").read_text()
+
+
+def test_a_new_policy_is_one_small_class(monkeypatch):
+    from policies import speed_policies
+    from policies.speed_policies import SpeedPolicy
+
+    class HalfSpeed(SpeedPolicy):
+        name = "half"
+
+        def scale(self, obs):
+            return 0.5
+
+    monkeypatch.setitem(speed_policies.POLICIES, "half", HalfSpeed)
+    res, m = simulate(make_scenario("empty"), "half")
+    assert m["policy"] == "half" and np.all(res.log["scale"] == 0.5)
+    assert res.log["Ux_mps"].max() < 5.05 and m["final_s_m"] > 40.0
