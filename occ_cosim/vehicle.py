@@ -100,14 +100,18 @@ def derated_max(mu: float, fz_n: float, fx_n: float) -> float:
     return math.sqrt(cap * cap - fx_n * fx_n) if abs(fx_n) < cap else 0.0
 
 
+def _fiala_slip(alpha_rad: float, c_alpha_npr: float, fy_max_n: float) -> tuple[float, float]:
+    """(tan a, x = |tan a| / tan(a_sl)) with tan(a_sl) = 3 Fy_max / C: x >= 1 is sliding."""
+    t = math.tan(alpha_rad)
+    return t, abs(t) * c_alpha_npr / (3.0 * fy_max_n)
+
+
 def fiala_lateral(alpha_rad: float, c_alpha_npr: float, fy_max_n: float) -> float:
     """Fiala brush model: Fy = -C tan(a) (1 - x + x^2/3), x = |tan a| / tan(a_sl), tan(a_sl) = 3 Fy_max / C;
     -Fy_max sgn(a) beyond the sliding slip."""
     if fy_max_n <= 0.0:
         return 0.0
-    t = math.tan(alpha_rad)
-    tan_sl = 3.0 * fy_max_n / c_alpha_npr
-    x = abs(t) / tan_sl
+    t, x = _fiala_slip(alpha_rad, c_alpha_npr, fy_max_n)
     if x >= 1.0:
         return -math.copysign(fy_max_n, alpha_rad)
     return -c_alpha_npr * t * (1.0 - x + x * x / 3.0)
@@ -125,9 +129,7 @@ def fiala_stiffness(alpha_rad: float, c_alpha_npr: float, fy_max_n: float) -> fl
     """-dFy/dalpha, the local cornering stiffness (0 when saturated): the MPC linearises the tyres with it."""
     if fy_max_n <= 0.0:
         return 0.0
-    t = math.tan(alpha_rad)
-    tan_sl = 3.0 * fy_max_n / c_alpha_npr
-    x = abs(t) / tan_sl
+    t, x = _fiala_slip(alpha_rad, c_alpha_npr, fy_max_n)
     if x >= 1.0:
         return 0.0
     return c_alpha_npr * (1.0 - x) ** 2 * (1.0 + t * t)
