@@ -329,12 +329,11 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "batch.json").exists():
         _write_atomic(out / "batch.json", json.dumps(spec.manifest(), indent=2) + "\n")
-    from policies.speed_policies import load_or_solve, parse_policy_spec
+    from policies.speed_policies import make_policy, parse_policy_spec
 
-    for p in spec.policies:  # solve each QMDP once here, so workers only read the cached file
-        name, kwargs, _ = parse_policy_spec(p)
-        if name == "qmdp":
-            load_or_solve(kwargs.get("params"))
+    for p in spec.policies:  # build each policy once here: a QMDP solves into the cache, workers only read it
+        name, settings, _ = parse_policy_spec(p)
+        make_policy(name, **settings)
     episodes_path = out / "episodes.csv"
     done = {(int(r["episode"]), r["policy"]) for r in read_rows(episodes_path)}
     todo = [t for t in spec.tasks() if t not in done]

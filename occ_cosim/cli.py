@@ -110,14 +110,12 @@ def _run_cmd(args: argparse.Namespace) -> int:
     from policies.speed_policies import parse_policy_spec
 
     try:
-        name, _, _ = parse_policy_spec(args.policy)
+        parse_policy_spec(args.policy)
     except ValueError as exc:
         raise UsageError(f"--policy: {exc}") from None
     flow = RandomFlowParams(ped_rate_per_s=args.ped_rate, oncoming_rate_per_s=args.oncoming_rate)
     scenario = make_scenario(args.scenario, seed=args.seed, flow_params=flow)
-    kwargs = {"kinematics": args.qmdp_kinematics} if name == "qmdp" and args.qmdp_kinematics else {}
-    summary = run_to_dir(args.out, scenario, args.policy, _loop_config(args), args.overwrite, kwargs,
-                         args.overview_at)
+    summary = run_to_dir(args.out, scenario, args.policy, _loop_config(args), args.overwrite, args.overview_at)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -211,9 +209,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--count", choices=("whole", "road", "ego_lane"), help="the unobservable count the policy sees")
     p.add_argument("--decision-period", type=float, dest="decision_period", help="policy period (s, default 0.5)")
-    p.add_argument("--qmdp-kinematics", choices=("study", "measured"),
-                   help="QMDP belief (default study): the study's Algorithm 1, or also conditioned on the measured "
-                        "speed and station")
     p.add_argument("--ped-rate", type=float, default=RANDOM_DEFAULTS.ped_rate_per_s)
     p.add_argument("--oncoming-rate", type=float, default=RANDOM_DEFAULTS.oncoming_rate_per_s)
     loop_args(p, 15.0)

@@ -21,14 +21,15 @@ class RunDirError(ValueError):
     pass
 
 
-def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = None, fcd_dir: Path | None = None,
-             policy_kwargs: dict | None = None) -> tuple[EpisodeResult, dict]:
-    """One closed-loop episode in SUMO; returns the result and its metrics."""
+def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = None,
+             fcd_dir: Path | None = None) -> tuple[EpisodeResult, dict]:
+    """One closed-loop episode in SUMO; returns the result and its metrics. ``policy_name`` is a policy spec
+    (``name[:key=value...]``)."""
     from occ_cosim.sumo_world import SumoWorld, SumoWorldConfig, start_pose
 
-    name, spec_kwargs, loop = parse_policy_spec(policy_name)
+    name, settings, loop = parse_policy_spec(policy_name)
     config = replace(config or LoopConfig(), **loop)
-    policy = make_policy(name, **{**spec_kwargs, **(policy_kwargs or {})})
+    policy = make_policy(name, **settings)
     wcfg = SumoWorldConfig(step_s=config.sumo_step_s,
                            fcd_file=fcd_dir / "fcd.xml" if fcd_dir else None,
                            person_fcd_file=fcd_dir / "person_fcd.xml" if fcd_dir else None,
@@ -98,10 +99,10 @@ def _check_instant(overview_at_s: float | None, config: LoopConfig) -> None:
 
 
 def run_to_dir(out: Path, scenario: Scenario, policy_name: str, config: LoopConfig, overwrite: bool = False,
-               policy_kwargs: dict | None = None, overview_at_s: float | None = None) -> dict:
+               overview_at_s: float | None = None) -> dict:
     _check_instant(overview_at_s, config)
     with RunDir(out, overwrite) as stage:
-        res, summary = simulate(scenario, policy_name, config, fcd_dir=stage, policy_kwargs=policy_kwargs)
+        res, summary = simulate(scenario, policy_name, config, fcd_dir=stage)
         summary["duration_s"] = config.duration_s
         write_run(stage, res, summary, f"{scenario.name} pedestrian, {policy_name} policy (seed {scenario.seed})",
                   overview_at_s)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +35,17 @@ class PolicyInput:
 class SpeedPolicy:
     name = "base"
     knows_ground_truth = False
+    settings: dict[str, type] = {}  # what ``name:key=value`` may set, with each value's type
+
+    @classmethod
+    def from_settings(cls, **settings) -> "SpeedPolicy":
+        """The policy for settings parsed from a spec (by default: the constructor's keywords)."""
+        return cls(**settings)
+
+    @classmethod
+    def validate(cls, **settings) -> None:
+        """Raise ValueError for settings out of range (by default: build the policy, which is cheap)."""
+        cls.from_settings(**settings)
 
     def reset(self) -> None:
         """Forget everything from the previous episode."""
@@ -58,6 +69,7 @@ class BaselinePolicy(SpeedPolicy):
     [0, count_max], mapped to 1.0 in the lowest bin down to 0.0 in the highest ((n_bins - 1 - bin) / (n_bins - 1))."""
 
     name = "baseline"
+    settings = {"count_max": float, "n_bins": int}
 
     def __init__(self, count_max: float = 1800.0, n_bins: int = 10) -> None:
         if not (math.isfinite(count_max) and count_max > 0):
@@ -100,11 +112,27 @@ class QmdpPolicy(SpeedPolicy):
     """
 
     name = "qmdp"
+    # The belief mode and any field of the POMDP's parameters.
+    settings = {"kinematics": str, **{f.name: type(f.default) for f in fields(CrosswalkPomdpParams)}}
+
+    @classmethod
+    def from_settings(cls, **settings) -> "QmdpPolicy":
+        model = {k: settings.pop(k) for k in list(settings) if k != "kinematics"}
+        return cls(CrosswalkPomdpParams(**model) if model else None, **settings)
+
+    @classmethod
+    def validate(cls, **settings) -> None:  # without solving the model
+        CrosswalkPomdpParams(**{k: v for k, v in settings.items() if k != "kinematics"})
+        cls._check_kinematics(settings.get("kinematics", "study"))
+
+    @staticmethod
+    def _check_kinematics(kinematics: str) -> None:
+        if kinematics not in ("study", "measured"):
+            raise ValueError(f"kinematics must be one of study, measured (got {kinematics!r})")
 
     def __init__(self, params: CrosswalkPomdpParams | None = None, path: Path | None = None,
                  kinematics: str = "study") -> None:
-        if kinematics not in ("study", "measured"):
-            raise ValueError(f"kinematics must be one of study, measured (got {kinematics!r})")
+        self._check_kinematics(kinematics)
         self.model, self.alpha = load_or_solve(params, path)
         self.filter = DiscreteBeliefFilter(self.model.T, self.model.O)
         self.kinematics = kinematics
@@ -151,27 +179,25 @@ def _grid_weights(x: float, step: float, n: int) -> np.ndarray:
 POLICIES = {"oracle": OraclePolicy, "baseline": BaselinePolicy, "qmdp": QmdpPolicy}
 
 
-def make_policy(name: str, **kwargs) -> SpeedPolicy:
+def make_policy(name: str, **settings) -> SpeedPolicy:
     if name not in POLICIES:
         raise ValueError(f"policy must be one of {', '.join(POLICIES)} (got {name!r})")
-    return POLICIES[name](**kwargs)
+    return POLICIES[name].from_settings(**settings)
 
 
 def parse_policy_spec(spec: str) -> tuple[str, dict, dict]:
-    """``name[:key=value[:key=value...]]`` -> (name, policy keyword arguments, loop settings).
+    """``name[:key=value[:key=value...]]`` -> (name, the policy's settings, loop settings).
 
     Keys: ``count`` (whole, road, ego_lane: which unobservable count the policy sees; a loop setting) for any
-    policy; ``count_max``, ``n_bins`` for the baseline; ``kinematics`` and any CrosswalkPomdpParams field for QMDP.
-    Examples: ``baseline:count_max=6000``, ``qmdp:kinematics=measured:p_cross=0.001``, ``baseline:count=ego_lane``.
+    policy, and those the policy class declares in ``settings``: ``count_max``, ``n_bins`` for the baseline;
+    ``kinematics`` and any CrosswalkPomdpParams field for QMDP. Examples: ``baseline:count_max=6000``,
+    ``qmdp:kinematics=measured:p_cross=0.001``, ``baseline:count=ego_lane``.
     """
-    from dataclasses import fields
-
     name, *pairs = spec.strip().split(":")
     if name not in POLICIES:
         raise ValueError(f"policy must be one of {', '.join(POLICIES)} (got {name!r})")
-    kwargs, loop, pomdp = {}, {}, {}
-    pomdp_fields = {f.name: type(f.default) for f in fields(CrosswalkPomdpParams)}
-    allowed = {"baseline": {"count_max": float, "n_bins": int}, "qmdp": {"kinematics": str}}.get(name, {})
+    allowed = POLICIES[name].settings
+    settings, loop = {}, {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep:
@@ -179,12 +205,9 @@ def parse_policy_spec(spec: str) -> tuple[str, dict, dict]:
         if key == "count":
             loop["count"] = value
         elif key in allowed:
-            kwargs[key] = allowed[key](value)
-        elif name == "qmdp" and key in pomdp_fields:
-            pomdp[key] = pomdp_fields[key](value)
+            settings[key] = allowed[key](value)
         else:
-            keys = sorted(set(allowed) | ({"count"}) | (set(pomdp_fields) if name == "qmdp" else set()))
+            keys = sorted(set(allowed) | {"count"})
             raise ValueError(f"policy {spec!r}: unknown setting {key!r} (allowed: {', '.join(keys)})")
-    if pomdp:
-        kwargs["params"] = CrosswalkPomdpParams(**pomdp)
-    return name, kwargs, loop
+    POLICIES[name].validate(**settings)
+    return name, settings, loop
