@@ -28,6 +28,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from occ_cosim.atomic import write_text
 from occ_cosim.cosim import LoopConfig
 from occ_cosim.scenario import SCENARIO_NAMES, RandomFlowParams, make_scenario
 
@@ -149,12 +150,6 @@ def read_rows(path: Path) -> list[dict]:
         data = data[:cut]
     rows = list(csv.DictReader(io.StringIO(data.decode())))
     return [r for r in rows if r.get("status") in ("ok", "failed")]
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def _csv_text(rows: list[dict], columns: list[str]) -> str:
@@ -328,7 +323,7 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
     """The batch proper, once the output directory has been checked (and Ray reached)."""
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "batch.json").exists():
-        _write_atomic(out / "batch.json", json.dumps(spec.manifest(), indent=2) + "\n")
+        write_text(out / "batch.json", json.dumps(spec.manifest(), indent=2) + "\n")
     from policies.speed_policies import make_policy, parse_policy_spec
 
     for p in spec.policies:  # build each policy once here: a QMDP solves into the cache, workers only read it
@@ -362,10 +357,10 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
         raise BatchError(f"episodes.csv in {out} holds a repeated episode; it was written by more than one batch")
     order = {p: k for k, p in enumerate(spec.policies)}
     rows.sort(key=lambda r: (int(r["episode"]), order[r["policy"]]))
-    _write_atomic(episodes_path, _csv_text(rows, COLUMNS))
+    write_text(episodes_path, _csv_text(rows, COLUMNS))
     table = summarize(rows)
-    _write_atomic(out / "summary.csv", table.to_csv(index=False))
-    _write_atomic(out / "summary.md", summary_markdown(table, spec))
+    write_text(out / "summary.csv", table.to_csv(index=False))
+    write_text(out / "summary.md", summary_markdown(table, spec))
     return {"episodes_run": len(todo), "rows": len(rows), "wall_s": elapsed,
             "failed": sum(r["status"] == "failed" for r in rows)}
 

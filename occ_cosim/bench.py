@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from occ_cosim.atomic import write_text
+
 
 def _stats_ms(samples_s) -> dict:
     a = np.asarray(samples_s) * 1e3
@@ -221,9 +223,5 @@ def run(out: Path, only: list[str] | None = None) -> dict:
                 os.sched_setaffinity(0, all_cpus)
         report[name]["section_wall_s"] = round(time.perf_counter() - t0, 3)
         report[name]["pinned_to_one_core"] = pinned
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(out)
+    write_text(out, json.dumps(report, indent=2) + "\n")
     return report

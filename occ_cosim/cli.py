@@ -43,25 +43,16 @@ def _grid_cmd(args: argparse.Namespace) -> int:
         footprints = world.step(pose).footprints
     result = grid.compute(pose.e_m, pose.n_m, pose.psi_rad, footprints)
     if args.npy:
-        _write_atomic(args.npy, lambda tmp: np.save(tmp, result.tiles))
+        from occ_cosim.atomic import atomic_path
+
+        with atomic_path(args.npy) as tmp, open(tmp, "wb") as fh:
+            np.save(fh, result.tiles)
     if args.png:
         from occ_cosim.plots import save_grid_png
 
         save_grid_png(args.png, result, grid, footprints, pose.psi_rad)
     print(json.dumps(result.observation.as_dict()))
     return 0
-
-
-def _write_atomic(path, write) -> None:
-    """Write through a temporary file in the same folder so that the file is complete or absent."""
-    from pathlib import Path
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        write(fh)
-    tmp.replace(path)
 
 
 def _solve_cmd(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 
+from occ_cosim.atomic import atomic_path  # noqa: E402
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints  # noqa: E402
 from occ_cosim.geometry import heading_unit  # noqa: E402
 from occ_cosim.occupancy import FREE, GridResult, OcclusionGrid  # noqa: E402
@@ -71,12 +72,11 @@ def save_grid_png(path: Path, result: GridResult, grid: OcclusionGrid, footprint
 
 
 def _save(fig, path: Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp)
+    finally:
+        plt.close(fig)
 
 
 def _path_poly(frame, s0: float, s1: float, l0: float, l1: float) -> np.ndarray:
