@@ -156,33 +156,10 @@ def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
     return np.sqrt(np.sum(d * d, axis=-1))
 
 
-def convex_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Whether convex polygons a (..., k, 2) and b (..., m, 2) overlap (separating-axis test, touching counts)."""
-    overlap = np.ones(np.broadcast_shapes(a.shape[:-2], b.shape[:-2]), dtype=bool)
-    for poly in (a, b):
-        edges = np.roll(poly, -1, axis=-2) - poly
-        axes = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)            # (..., k, 2)
-        pa = np.einsum("...id,...kd->...ki", a, axes)                        # (..., k axes, points)
-        pb = np.einsum("...id,...kd->...ki", b, axes)
-        sep = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
-        overlap &= ~sep.any(-1)
-    return overlap
-
-
-def convex_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance between convex polygons a (..., k, 2) and b (..., m, 2), broadcast over the leading axes; 0 when
-    they overlap."""
-    a_next, b_next = np.roll(a, -1, axis=-2), np.roll(b, -1, axis=-2)
-    d_ab = _point_segment_distance(a[..., :, None, :], b[..., None, :, :], b_next[..., None, :, :])
-    d_ba = _point_segment_distance(b[..., :, None, :], a[..., None, :, :], a_next[..., None, :, :])
-    d = np.minimum(d_ab.min(axis=(-2, -1)), d_ba.min(axis=(-2, -1)))
-    return np.where(convex_overlap(a, b), 0.0, d)
-
-
 def box_distance_to_polygons(center_e_m: float, center_n_m: float, psi_rad: float, length_m: float, width_m: float,
                              polys_en: np.ndarray) -> np.ndarray:
-    """Distance from one oriented box to each convex polygon (n, k, 2), 0 when they overlap: ``convex_distance``
-    specialised for the loop, where it runs every SUMO step (the box's own frame makes half the work trivial)."""
+    """Distance from one oriented box to each convex polygon (n, k, 2), 0 when they overlap. Worked in the box's
+    own frame, where half the work is trivial (it runs every SUMO step)."""
     fe, fn = -math.sin(psi_rad), math.cos(psi_rad)
     d = polys_en - (center_e_m, center_n_m)
     x = d[..., 0] * fe + d[..., 1] * fn          # along the box's heading

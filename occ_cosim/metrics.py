@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from occ_cosim.cosim import EpisodeResult
-from occ_cosim.geometry import PathFrame, box_corners, convex_distance
+from occ_cosim.geometry import PathFrame, box_corners, box_distance_to_polygons
 from occ_cosim.params import EgoBody
 from occ_cosim.scenario import CROSSWALK
 from occ_cosim.sumo_world import EGO_ID
@@ -55,8 +55,8 @@ def episode_metrics(res: EpisodeResult, goal_s_m: float = 60.0, body: EgoBody | 
         p = res.parked
         frame = PathFrame()
         e, n = frame.to_world(*p.center)
-        parked_c = box_corners(e, n, frame.heading_rad, p.length_m, p.width_m)[0]
-        clearance = float(convex_distance(ego_corners(log, body), parked_c[None]).min())
+        clearance = float(box_distance_to_polygons(e, n, frame.heading_rad, p.length_m, p.width_m,
+                                                   ego_corners(log, body)).min())
     solve = res.mpc_solve_ms
     pd = log["min_person_distance_m"]
     pd = pd[np.isfinite(pd)]

@@ -269,3 +269,12 @@ def test_a_new_policy_is_one_small_class(monkeypatch):
     res, m = simulate(make_scenario("empty"), "half")
     assert m["policy"] == "half" and np.all(res.log["scale"] == 0.5)
     assert res.log["Ux_mps"].max() < 5.05 and m["final_s_m"] > 40.0
+
+
+def test_footprint_distances_match_hand_computations():
+    from occ_cosim.geometry import box_corners, box_distance_to_polygons
+
+    # A 4 x 2 box heading North at the origin; 2 x 2 boxes: 1 m to its East side, overlapping, corner to corner.
+    others = box_corners([4.0, 1.5, 4.0], [0.0, 0.0, 5.0], 0.0, 2.0, 2.0)
+    d = box_distance_to_polygons(0.0, 0.0, 0.0, 4.0, 2.0, others)
+    assert d == pytest.approx([2.0, 0.0, np.hypot(2.0, 2.0)])
