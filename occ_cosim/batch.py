@@ -137,7 +137,7 @@ def run_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, float]
     return row, time.perf_counter() - t0
 
 
-# -- files ---------------------------------------------------------------------------------------------------------------
+# -- files ----------------------------------------------------------------------------------------------------------
 def read_rows(path: Path) -> list[dict]:
     """Rows of an episodes file; a torn last line (a batch killed mid-write) is dropped from the file."""
     if not path.exists():
@@ -183,7 +183,7 @@ class _Appender:
         self.fh.close()
 
 
-# -- executors -----------------------------------------------------------------------------------------------------------
+# -- executors ------------------------------------------------------------------------------------------------------
 _SINGLE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -277,7 +277,7 @@ def _ray(manifest: dict, tasks):
             yield _row(manifest, *task_of[done[0]], status="failed", error=error), 0.0
 
 
-# -- the batch -----------------------------------------------------------------------------------------------------------
+# -- the batch ------------------------------------------------------------------------------------------------------
 def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
     """Check the output directory before anything is written to it."""
     manifest_path = out / "batch.json"
@@ -365,7 +365,7 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
             "failed": sum(r["status"] == "failed" for r in rows)}
 
 
-# -- tables --------------------------------------------------------------------------------------------------------------
+# -- tables ---------------------------------------------------------------------------------------------------------
 def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     from scipy.stats import binomtest
 

@@ -24,7 +24,7 @@ from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
 from occ_cosim.geometry import PathBox, PathFrame, box_corners, box_distance_to_polygons, path_bounds_of_points
 from occ_cosim.mpc import LateralMpc, MpcParams
 from occ_cosim.occupancy import GridSpec, OcclusionGrid
-from occ_cosim.params import EgoBody
+from occ_cosim.params import EgoBody, check_ranges
 from occ_cosim.scenario import CROSSWALK, Scenario
 from occ_cosim.speed import SpeedController, SpeedParams
 from occ_cosim.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
@@ -49,11 +49,8 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if self.count not in COUNT_FIELDS:
             raise ValueError(f"LoopConfig.count must be one of {', '.join(COUNT_FIELDS)} (got {self.count!r})")
-        for name, lo, hi in (("duration_s", 0.01, 3600.0), ("control_dt_s", 0.001, 0.1), ("goal_s_m", 1.0, 99.0),
-                             ("pause_mpc_below_mps", 0.0, 1.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"LoopConfig.{name} must be in [{lo:g}, {hi:g}] (got {v!r})")
+        check_ranges(self, (("duration_s", 0.01, 3600.0), ("control_dt_s", 0.001, 0.1), ("goal_s_m", 1.0, 99.0),
+                            ("pause_mpc_below_mps", 0.0, 1.0)))
         for name in ("mpc_period_s", "sumo_step_s", "decision_period_s", "plan_record_period_s"):
             v = getattr(self, name)
             ratio = v / self.control_dt_s if math.isfinite(v) and v > 0 else -1.0

@@ -35,7 +35,7 @@ import osqp
 import scipy.sparse as sp
 
 from occ_cosim.geometry import PathBox, PathFrame, wrap_angle
-from occ_cosim.params import EgoBody
+from occ_cosim.params import EgoBody, check_ranges
 from occ_cosim.scenario import EGO_LANE_L, OPPOSING_LANE_L
 from occ_cosim.vehicle import G_MPS2, R, UX, UY, VehicleParams, derated_max, fiala_lateral, fiala_stiffness
 
@@ -68,13 +68,18 @@ def _augmented(v: VehicleParams, U, cf, cr, fy0f, fy0r, dt) -> np.ndarray:
     return M
 
 
+def _straight_ahead(v: VehicleParams, U: np.ndarray, dt_s: float) -> np.ndarray:
+    """Augmented matrices of steps linearised about straight-ahead steady state (stiffness C_alpha, no offset)."""
+    n = len(U)
+    return _augmented(v, U, np.full(n, v.c_alpha_front_npr), np.full(n, v.c_alpha_rear_npr), np.zeros(n),
+                      np.zeros(n), np.full(n, dt_s))
+
+
 @functools.lru_cache(maxsize=8)
 def _long_step_table(v: VehicleParams, dt_long_s: float, ux_min_mps: float) -> tuple[np.ndarray, np.ndarray]:
     u = np.arange(ux_min_mps, _TABLE_UMAX + _TABLE_DU, _TABLE_DU)
-    n = len(u)
-    M = _augmented(v, u, np.full(n, v.c_alpha_front_npr), np.full(n, v.c_alpha_rear_npr), np.zeros(n), np.zeros(n),
-                   np.full(n, dt_long_s))
-    return u, np.concatenate([expm_batch(M[i:i + 64]) for i in range(0, n, 64)])
+    M = _straight_ahead(v, u, dt_long_s)
+    return u, np.concatenate([expm_batch(M[i:i + 64]) for i in range(0, len(u), 64)])
 
 
 def expm_batch(M: np.ndarray, order: int = 10) -> np.ndarray:
@@ -121,18 +126,12 @@ class MpcParams:
     adaptive_rho_interval: int = 25
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("n_short", 1, 100), ("n_long", 1, 100), ("max_iter", 10, 100000)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and lo <= v <= hi):
-                raise ValueError(f"MpcParams.{name} must be an integer in [{lo}, {hi}] (got {v!r})")
-        for name, lo, hi in (("dt_short_s", 1e-3, 0.1), ("dt_long_s", 0.01, 1.0), ("obstacle_buffer_m", 0.0, 3.0),
-                             ("edge_buffer_m", 0.0, 3.0), ("obstacle_s_buffer_m", 0.0, 10.0), ("block_slack_m", 0.0, 10.0),
-                             ("ux_min_mps", 0.1, 5.0), ("eps_abs", 1e-8, 1.0), ("eps_rel", 1e-8, 1.0),
-                             ("q_dpsi", 0.0, 1e6), ("q_e", 0.0, 1e6), ("r_ddelta", 1e-9, 1e6),
-                             ("w_beta", 0.0, 1e7), ("w_r", 0.0, 1e7), ("w_env", 0.0, 1e7)):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"MpcParams.{name} must be in [{lo:g}, {hi:g}] (got {v!r})")
+        check_ranges(self, (("n_short", 1, 100), ("n_long", 1, 100), ("max_iter", 10, 100000)), integer=True)
+        check_ranges(self, (("dt_short_s", 1e-3, 0.1), ("dt_long_s", 0.01, 1.0), ("obstacle_buffer_m", 0.0, 3.0),
+                            ("edge_buffer_m", 0.0, 3.0), ("obstacle_s_buffer_m", 0.0, 10.0),
+                            ("block_slack_m", 0.0, 10.0), ("ux_min_mps", 0.1, 5.0), ("eps_abs", 1e-8, 1.0), ("eps_rel", 1e-8, 1.0),
+                            ("q_dpsi", 0.0, 1e6), ("q_e", 0.0, 1e6), ("r_ddelta", 1e-9, 1e6),
+                            ("w_beta", 0.0, 1e7), ("w_r", 0.0, 1e7), ("w_env", 0.0, 1e7)))
         if self.dt_long_s < self.dt_short_s:
             raise ValueError("MpcParams.dt_long_s must be at least dt_short_s")
 
@@ -177,7 +176,6 @@ class LateralMpc:
         self.N = N = p.n_steps
         n_nodes = N + 1
         # Variable layout: q_0..q_N, delta_0..delta_N, then per node the slacks sigma_env, sigma_beta, sigma_r.
-        self.iq = lambda k, i: NQ * k + i
         self.i_delta = NQ * n_nodes
         self.i_senv = self.i_delta + n_nodes
         self.i_sbeta = self.i_senv + n_nodes
@@ -185,7 +183,6 @@ class LateralMpc:
         self.n_var = self.i_sr + n_nodes
         self._build_pattern()
         self._plan: _Plan | None = None
-        self.failures = 0
         self.road_e_min = EGO_LANE_L[0] + 0.5 * self.body.width_m + p.edge_buffer_m
         self.road_e_max = OPPOSING_LANE_L[1] - 0.5 * self.body.width_m - p.edge_buffer_m
 
@@ -241,7 +238,6 @@ class LateralMpc:
         A = sp.csc_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(self.n_con, self.n_var))
         A.sort_indices()
         self._a_order = A.data.astype(np.int64) - 1  # CSC position -> index in our list
-        self._a_shape = A.shape
         self._A_pattern = A
         # Cost pattern (upper triangle): diagonal of dpsi and e per node, delta tridiagonal.
         prow, pcol = [], []
@@ -311,10 +307,7 @@ class LateralMpc:
                 w = (pos - i0)[:, None, None]
                 E[2:] = (1.0 - w) * table[i0] + w * table[i0 + 1]
             else:  # beyond the table: exact
-                m = len(U) - 2
-                E[2:] = expm_batch(_augmented(v, U[2:], np.full(m, v.c_alpha_front_npr),
-                                              np.full(m, v.c_alpha_rear_npr), np.zeros(m), np.zeros(m),
-                                              np.full(m, p.dt_long_s)))
+                E[2:] = expm_batch(_straight_ahead(v, U[2:], p.dt_long_s))
         idx = np.concatenate([np.zeros(ns, dtype=np.int64), np.arange(1, nl + 1)])
         E = E[idx]
         phi, g1, g2, gc = E[:, :4, :4], E[:, :4, 4], E[:, :4, 5], E[:, :4, 6]
@@ -376,10 +369,9 @@ class LateralMpc:
         hand[:, 1] = hand[:, 4] = -v.b_m * inv_u
         a_vals = self._vals[self._a_order]
         pv = self._pvals
-        pv[1:2 * (N + 1):2] = 0.0
+        pv[0] = pv[1] = 0.0  # node 0 is the measurement
         pv[2:2 * (N + 1):2] = 2.0 * p.q_dpsi * dts  # a node's weight: the length of the step that ends at it
         pv[3:2 * (N + 1):2] = 2.0 * p.q_e * dts
-        pv[0] = 0.0
         rd = 2.0 * p.r_ddelta / dts
         o = 2 * (N + 1)
         diag = pv[o:o + N + 1]
@@ -451,7 +443,6 @@ class LateralMpc:
             slack_max = float(senv.max())
             blocked = self._blocked(s_nodes, senv, obstacles)
         else:
-            self.failures += 1
             delta_plan, e_plan = self._shifted_plan(t_nodes, delta_applied_rad), np.full(N + 1, np.nan)
             delta_now = float(np.clip(delta_plan[0], lo[self.r_delta], hi[self.r_delta]))
             slack_max, blocked = float("nan"), None

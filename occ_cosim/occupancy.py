@@ -31,6 +31,7 @@ import numpy as np
 
 from occ_cosim.footprints import KIND_PERSON, Footprints
 from occ_cosim.geometry import PathFrame
+from occ_cosim.params import check_ranges
 from occ_cosim.scenario import EGO_LANE_L, OPPOSING_LANE_L, ROAD_S
 
 FREE, OCCUPIED, UNOBSERVABLE = 0, 1, 2
@@ -51,12 +52,9 @@ class GridSpec:
     def __post_init__(self) -> None:
         if self.align not in ("road", "car"):
             raise ValueError(f"GridSpec.align must be one of road, car (got {self.align!r})")
-        for name, lo, hi in (("n_ahead", 1, 10000), ("n_lateral", 2, 10000), ("detection_samples", 2, 10000)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and lo <= v <= hi):
-                raise ValueError(f"GridSpec.{name} must be an integer in [{lo}, {hi}] (got {v!r})")
-        if not (math.isfinite(self.tiles_per_m) and 0.1 <= self.tiles_per_m <= 100.0):
-            raise ValueError(f"GridSpec.tiles_per_m must be in [0.1, 100] (got {self.tiles_per_m!r})")
+        check_ranges(self, (("n_ahead", 1, 10000), ("n_lateral", 2, 10000), ("detection_samples", 2, 10000)),
+                     integer=True)
+        check_ranges(self, (("tiles_per_m", 0.1, 100.0),))
 
     @property
     def ahead_m(self) -> float:

@@ -1,9 +1,23 @@
-"""Ego body geometry shared by the SUMO bridge, perception and metrics (SPEC section 2)."""
+"""Ego body geometry shared by the SUMO bridge, perception and metrics (SPEC section 2), and the range check
+every configuration dataclass runs at construction."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+
+def check_ranges(obj, ranges, integer: bool = False, error: type[Exception] = ValueError) -> None:
+    """For each (field, lo, hi): the field of ``obj`` lies in [lo, hi] (and is an integer, if asked), else a one-line
+    error naming the class, the field and the range."""
+    owner = type(obj).__name__
+    for name, lo, hi in ranges:
+        v = getattr(obj, name)
+        if integer:
+            if not (isinstance(v, int) and lo <= v <= hi):
+                raise error(f"{owner}.{name} must be an integer in [{lo}, {hi}] (got {v!r})")
+        elif not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+            raise error(f"{owner}.{name} must be in [{lo:g}, {hi:g}] (got {v!r})")
 
 
 @dataclass(frozen=True)
@@ -19,10 +33,7 @@ class EgoBody:
     cg_to_front_m: float = 2.115
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("length_m", 2.0, 8.0), ("width_m", 1.0, 3.0)):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"EgoBody.{name} must be in [{lo:g}, {hi:g}] (got {v!r})")
+        check_ranges(self, (("length_m", 2.0, 8.0), ("width_m", 1.0, 3.0)))
         if not (math.isfinite(self.cg_to_front_m) and 0.0 < self.cg_to_front_m < self.length_m):
             raise ValueError(f"EgoBody.cg_to_front_m must be in (0, {self.length_m:g}) (got {self.cg_to_front_m!r})")
 

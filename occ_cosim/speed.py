@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occ_cosim.params import check_ranges
+
 
 @dataclass(frozen=True)
 class SpeedParams:
@@ -28,12 +30,9 @@ class SpeedParams:
     hold_speed_mps: float = 0.05   # below this with v_ref = 0 the brakes hold the car
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("v_max_mps", 0.1, 60.0), ("kp_per_s", 0.01, 100.0), ("a_comf_mps2", 0.1, 10.0),
-                             ("a_accel_mps2", 0.1, 10.0), ("a_brake_mps2", 0.1, 15.0), ("stop_margin_m", 0.0, 20.0),
-                             ("fallback_brake_mps2", 0.0, 15.0), ("hold_speed_mps", 0.0, 1.0)):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"SpeedParams.{name} must be in [{lo:g}, {hi:g}] (got {v!r})")
+        check_ranges(self, (("v_max_mps", 0.1, 60.0), ("kp_per_s", 0.01, 100.0), ("a_comf_mps2", 0.1, 10.0),
+                            ("a_accel_mps2", 0.1, 10.0), ("a_brake_mps2", 0.1, 15.0), ("stop_margin_m", 0.0, 20.0),
+                            ("fallback_brake_mps2", 0.0, 15.0), ("hold_speed_mps", 0.0, 1.0)))
 
 
 class SpeedController:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 from occ_cosim.geometry import PathFrame
+from occ_cosim.params import check_ranges
 
 G_MPS2 = 9.81
 STATE_NAMES = ("Uy_mps", "r_radps", "Ux_mps", "psi_rad", "N_m", "E_m", "s_m", "e_m")
@@ -72,13 +73,7 @@ class VehicleParams:
     }
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            if f.name.startswith("_"):
-                continue
-            lo, hi = self._RANGES[f.name]
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise VehicleError(f"VehicleParams.{f.name} must be in [{lo:g}, {hi:g}] (got {v!r})")
+        check_ranges(self, ((f.name, *self._RANGES[f.name]) for f in fields(self)), error=VehicleError)
         if self.kin_blend_high_mps <= self.kin_blend_low_mps:
             raise VehicleError("VehicleParams.kin_blend_high_mps must be greater than kin_blend_low_mps")
 
