@@ -157,6 +157,7 @@ class Episode:
         plans, person_tracks, solve_ms = [], [], []
         parked = self.scenario.parked if self.scenario is not None else None
         fp: Footprints | None = None
+        obstacles = self._obstacles(None)
         obs = None
         known: set[str] = set()
         scale, p_cross = 1.0, math.nan
@@ -174,6 +175,7 @@ class Episode:
                 c1 = clock()
                 timing["sumo"] += c1 - c0
                 fp = snap.footprints
+                obstacles = self._obstacles(fp)  # new footprints only every SUMO step
                 sumo_collisions.extend(snap.collisions)
                 obs = self.grid.compute(x[5], x[4], x[PSI], fp).observation
                 timing["perception"] += clock() - c1
@@ -217,7 +219,7 @@ class Episode:
                 if not paused:
                     ux_nodes = self.speed.predict(x[UX], v_ref, self.mpc.time_steps(t))
                     c0 = clock()
-                    mpc_res = self.mpc.solve(t, x, veh.delta_rad, ux_nodes, self._obstacles(fp))
+                    mpc_res = self.mpc.solve(t, x, veh.delta_rad, ux_nodes, obstacles)
                     timing["mpc"] += clock() - c0
                     blocked = mpc_res.blocked_s_m
                     cols["mpc_solved"][k] = 1.0
