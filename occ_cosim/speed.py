@@ -28,7 +28,7 @@ class SpeedParams:
     stop_margin_m: float = 1.0     # the front bumper stops this far before a stop
     fallback_brake_mps2: float = 3.0  # braking while the lateral MPC is in fallback
     hold_speed_mps: float = 0.05   # below this with v_ref = 0 the brakes hold the car
-    brake_ramp_mps3: float = 20.0  # how fast the actuator builds up braking (the vehicle's a_x rate limit)
+    brake_ramp_mps3: float = 50.0  # how fast the actuator builds up braking (the vehicle's ax_brake_rate_max_mps3)
 
     def __post_init__(self) -> None:
         check_ranges(self, (("v_max_mps", 0.1, 60.0), ("kp_per_s", 0.01, 100.0), ("a_comf_mps2", 0.1, 10.0),

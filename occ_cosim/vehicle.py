@@ -70,7 +70,8 @@ class VehicleParams:
     delta_rate_max_radps: float = 0.344
     ax_max_mps2: float = 3.0
     ax_min_mps2: float = -7.0
-    ax_rate_max_mps3: float = 20.0
+    ax_rate_max_mps3: float = 20.0        # how fast a_x may rise (drive torque builds up)
+    ax_brake_rate_max_mps3: float = 50.0  # how fast it may fall (brake pressure builds up: full braking in 0.14 s)
     kin_blend_low_mps: float = 1.5   # fully kinematic below
     kin_blend_high_mps: float = 3.5  # fully dynamic above
     slip_ux_min_mps: float = 1.0
@@ -81,6 +82,7 @@ class VehicleParams:
         "mu_front": (0.05, 2.0), "mu_rear": (0.05, 2.0), "drive_front_frac": (0.0, 1.0),
         "brake_front_frac": (0.0, 1.0), "delta_max_rad": (0.01, 1.0), "delta_rate_max_radps": (0.01, 10.0),
         "ax_max_mps2": (0.1, 15.0), "ax_min_mps2": (-15.0, -0.1), "ax_rate_max_mps3": (0.1, 1000.0),
+        "ax_brake_rate_max_mps3": (0.1, 1000.0),
         "kin_blend_low_mps": (0.0, 10.0), "kin_blend_high_mps": (0.1, 20.0), "slip_ux_min_mps": (0.1, 5.0),
     }
 
@@ -220,19 +222,18 @@ class Vehicle:
         d_lim = p.delta_rate_max_radps * dt_s
         delta = min(max(delta_cmd_rad, self.delta_rad - d_lim, -p.delta_max_rad), self.delta_rad + d_lim,
                     p.delta_max_rad)
-        a_lim = p.ax_rate_max_mps3 * dt_s
-        ax = min(max(ax_cmd_mps2, self.ax_mps2 - a_lim, p.ax_min_mps2), self.ax_mps2 + a_lim, p.ax_max_mps2)
+        ax = min(max(ax_cmd_mps2, self.ax_mps2 - p.ax_brake_rate_max_mps3 * dt_s, p.ax_min_mps2),
+                 self.ax_mps2 + p.ax_rate_max_mps3 * dt_s, p.ax_max_mps2)
         self.delta_rad, self.ax_mps2 = delta, ax
         x = self.state
         if x.ux_mps <= 0.0 and ax <= 0.0:
             return  # at rest with the brakes on: nothing moves (steering at standstill turns the wheels only)
-        k1 = self.derivatives(x, delta, ax)
-        k2 = self.derivatives([xi + 0.5 * dt_s * ki for xi, ki in zip(x, k1)], delta, ax)
-        k3 = self.derivatives([xi + 0.5 * dt_s * ki for xi, ki in zip(x, k2)], delta, ax)
-        k4 = self.derivatives([xi + dt_s * ki for xi, ki in zip(x, k3)], delta, ax)
-        h6 = dt_s / 6.0
-        xn = VehicleState._make(xi + h6 * (a + 2.0 * b + 2.0 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4))
-        if xn.ux_mps <= 0.0:  # stopped: no reverse, no residual lateral motion
+        xn = self._rk4(x, delta, ax, dt_s)
+        if xn.ux_mps <= 0.0:
+            # It comes to rest inside the step: integrate only up to that instant (Ux linear in between), so the
+            # car never rolls back, then no reverse and no residual lateral motion.
+            if x.ux_mps > 0.0:
+                xn = self._rk4(x, delta, ax, dt_s * x.ux_mps / (x.ux_mps - xn.ux_mps))
             xn = xn._replace(ux_mps=0.0, uy_mps=0.0, yaw_rate_radps=0.0)
         # Low-speed blend towards the kinematic single-track model (well defined down to rest).
         w = (xn.ux_mps - p.kin_blend_low_mps) / (p.kin_blend_high_mps - p.kin_blend_low_mps)
@@ -243,6 +244,14 @@ class Vehicle:
                              uy_mps=w * xn.uy_mps + (1.0 - w) * r_kin * p.b_m)
         self._check(xn, "state")
         self.state = xn
+
+    def _rk4(self, x: VehicleState, delta: float, ax: float, dt_s: float) -> VehicleState:
+        k1 = self.derivatives(x, delta, ax)
+        k2 = self.derivatives([xi + 0.5 * dt_s * ki for xi, ki in zip(x, k1)], delta, ax)
+        k3 = self.derivatives([xi + 0.5 * dt_s * ki for xi, ki in zip(x, k2)], delta, ax)
+        k4 = self.derivatives([xi + dt_s * ki for xi, ki in zip(x, k3)], delta, ax)
+        h6 = dt_s / 6.0
+        return VehicleState._make(xi + h6 * (a + 2.0 * b + 2.0 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4))
 
     @staticmethod
     def _check(values, what: str) -> None:

@@ -39,6 +39,8 @@ WALKING_MPS = 0.3  # slower than this, a person counts as standing (it may set o
 @dataclass(frozen=True)
 class ReachParams:
     v_ped_max_mps: float = 2.0      # fastest pedestrian assumed: the families' walking speeds reach 2.5 m/s rarely
+    ped_speed_margin: float = 0.25  # a person seen walking may speed up by this fraction (up to v_ped_max_mps)
+    t_memory_s: float = 3.0         # a person lost from view is assumed walking on, unseen, this long
     t_react_s: float = 0.2          # the car's reaction time: perception, decision, actuator lag
     a_plan_mps2: float = 3.0        # the braking curve down to the creep speed: firm, well below the 7 limit
     t_buffer_s: float = 0.5         # the car must have cleared the crosswalk this long before a pedestrian arrives
@@ -51,7 +53,8 @@ class ReachParams:
     length_m: float = 4.6
 
     def __post_init__(self) -> None:
-        ranges = {"v_ped_max_mps": (0.1, 10.0), "t_react_s": (0.0, 3.0), "a_plan_mps2": (0.5, 10.0),
+        ranges = {"v_ped_max_mps": (0.1, 10.0), "ped_speed_margin": (0.0, 10.0),
+                  "t_memory_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "a_plan_mps2": (0.5, 10.0),
                   "t_buffer_s": (0.0, 10.0), "v_creep_mps": (0.0, 10.0), "a_brake_mps2": (0.5, 15.0),
                   "a_go_mps2": (0.1, 10.0),
                   "v_max_mps": (0.5, 60.0), "ped_radius_m": (0.0, 2.0), "cg_to_front_m": (0.1, 8.0),
@@ -88,6 +91,10 @@ class ReachPolicy(SpeedPolicy):
 
     def __init__(self, **settings) -> None:
         self.p = ReachParams(**settings)
+        self._last_seen: dict[str, tuple[float, object]] = {}  # person id -> (time, its last sighting)
+
+    def reset(self) -> None:
+        self._last_seen = {}
 
     @property
     def decision_period_s(self) -> float:
@@ -100,6 +107,7 @@ class ReachPolicy(SpeedPolicy):
         p, roadmap = self.p, obs.roadmap
         if roadmap is None or obs.grid is None:
             return SpeedCommand(1.0)
+        sightings = self._sightings(obs)
         front = obs.s_m + p.cg_to_front_m
         rear = front - p.length_m
         for cw in roadmap.crosswalks:
@@ -112,7 +120,7 @@ class ReachPolicy(SpeedPolicy):
                 # clears it (the loop still brakes for anyone it sees in its path).
                 return SpeedCommand(1.0)
             need_s = time_to_cover(obs.speed_mps, cw.far_s_m - rear, p.a_go_mps2, p.v_max_mps) + p.t_buffer_s
-            t_seen = self._seen_reach_s(obs, cw.box)
+            t_seen = self._seen_reach_s(sightings, cw.box)
             t_hidden = self._hidden_reach_s(obs, cw.box, need_s * p.v_ped_max_mps)
             if min(t_seen, t_hidden) >= need_s:
                 return SpeedCommand(1.0)  # clears it before anyone could get there
@@ -123,20 +131,38 @@ class ReachPolicy(SpeedPolicy):
                                 cap_decel_mps2=p.a_plan_mps2)
         return SpeedCommand(1.0)
 
-    def _seen_reach_s(self, obs: PolicyInput, box) -> float:
-        """Earliest time a person it sees could step onto the crosswalk: its gap over ``v_ped_max_mps``, for every
-        person standing or walking towards it (one walking away, more than ``AWAY_GAP_M`` off it, is no threat: it
-        would have to stop and turn first, and is seen doing so)."""
-        best = math.inf
+    def _sightings(self, obs: PolicyInput) -> list[tuple[float, object]]:
+        """(seconds since seen, person) for every person seen now (0) and every person lost from view less than
+        ``t_memory_s`` ago: one that walks behind the parked vehicle towards the crosswalk is still coming."""
         for q in obs.persons:
-            gap = float(_gap_to_box(q.s_m, q.l_m, 0.5 * q.length_m, 0.5 * q.width_m, box))
-            if gap > AWAY_GAP_M and math.hypot(q.v_s_mps, q.v_l_mps) > WALKING_MPS:
+            self._last_seen[q.id] = (obs.t_s, q)
+        for pid in [pid for pid, (t, _) in self._last_seen.items() if obs.t_s - t > self.p.t_memory_s]:
+            del self._last_seen[pid]
+        return [(obs.t_s - t, q) for t, q in self._last_seen.values()]
+
+    def _seen_reach_s(self, sightings: list[tuple[float, object]], box) -> float:
+        """Earliest time a person it sees could step onto the crosswalk: its footprint's gap over the speed it could
+        walk at. A person standing may set off at ``v_ped_max_mps`` in any direction; one walking keeps about its
+        pace, whatever way it turns: its measured speed, ``ped_speed_margin`` faster (at most ``v_ped_max_mps``).
+        One walking away, more than ``AWAY_GAP_M`` off it, is no threat: it would have to stop and turn first, and
+        is seen doing so. One lost from view ``age_s`` ago has walked on since: towards the crosswalk, it is that
+        much nearer (whichever way it turned); away from it, it is where it went."""
+        p, best = self.p, math.inf
+        for age_s, q in sightings:
+            s_m, l_m = q.s_m, q.l_m
+            speed = math.hypot(q.v_s_mps, q.v_l_mps)
+            v_mps = p.v_ped_max_mps
+            if speed > WALKING_MPS:
+                v_mps = min(p.v_ped_max_mps, speed * (1.0 + p.ped_speed_margin))
                 # Towards the box's nearest point, or away from it?
-                ds = min(max(q.s_m, box.s_min), box.s_max) - q.s_m
-                dl = min(max(q.l_m, box.l_min), box.l_max) - q.l_m
+                ds = min(max(s_m, box.s_min), box.s_max) - s_m
+                dl = min(max(l_m, box.l_min), box.l_max) - l_m
                 if ds * q.v_s_mps + dl * q.v_l_mps <= 0.0:
-                    continue
-            best = min(best, gap / self.p.v_ped_max_mps)
+                    s_m, l_m, age_s = s_m + q.v_s_mps * age_s, l_m + q.v_l_mps * age_s, 0.0
+                    if float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box)) > AWAY_GAP_M:
+                        continue
+            gap = float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box))
+            best = min(best, max(gap / v_mps - age_s, 0.0))
         return best
 
     def _hidden_reach_s(self, obs: PolicyInput, box, within_m: float) -> float:

@@ -31,10 +31,10 @@ def test_a_pedestrian_walking_into_the_path_of_a_car_already_on_the_crosswalk_is
     """In SUMO: the car crosses at 2 m/s; a pedestrian from the right sidewalk steps onto the crosswalk after the
     car's front bumper is past the near edge (so the crosswalk stop no longer applies) and walks into its path. The
     car stops short of it; before the last line of defence it drove on and passed 0.16 m from the pedestrian (with
-    a departure 0.5 s earlier, it hit it)."""
+    a departure 0.5 s earlier, it hit it). (A departure 0.2 s earlier, and the car stops before the crosswalk.)"""
     POLICIES[_Slow.name] = _Slow
     try:
-        walker = WalkingPedestrian("w", depart_s=6.6, from_side="right", start_s_m=17.0, end_s_m=30.0,
+        walker = WalkingPedestrian("w", depart_s=6.8, from_side="right", start_s_m=17.0, end_s_m=30.0,
                                    speed_mps=1.3)
         res, m = simulate(Scenario("walk_in", parked=None, walkers=(walker,)), _Slow.name, LoopConfig(duration_s=25.0))
     finally:
@@ -124,6 +124,35 @@ def test_reach_waits_for_a_pedestrian_it_sees_at_the_kerb_and_goes_when_it_walks
     assert log["Ux_mps"][(t > 7.0) & waiting].max() < 0.1        # at rest there
     assert log["front_s_m"][-1] > CROSSWALK.far_s_m + 5.0         # then went on (once it could not come back
     # onto the crosswalk before the car has cleared it, even at v_ped_max_mps: about 9 m away)
+
+
+def _t_front_on(res) -> float:
+    log = res.log
+    on = np.flatnonzero(log["front_s_m"] >= CROSSWALK.near_s_m)
+    return float(log["t_s"][on[0]]) if on.size else math.inf
+
+
+def test_reach_takes_a_walking_pedestrian_at_its_own_pace_not_at_v_ped_max():
+    # Walks along the right sidewalk towards the crosswalk at 0.4 m/s from 5 m before it: it steps on at 12.5 s.
+    # At its own pace (0.5 m/s with the margin) it is no threat to a car that clears in about 5.5 s; taken at
+    # v_ped_max (2 m/s: what a margin of 4 gives) it is, and the car waits for it.
+    walker = ScriptedActor("w", True, CROSSWALK.near_s_m - 0.25 - 5.0, -2.3, 0.5, 0.5, v_s_mps=0.4)
+    own = Episode(Scenario("scripted", parked=None), ReachPolicy(), ScriptedWorld([walker]),
+                  LoopConfig(duration_s=12.0)).run()
+    fast = Episode(Scenario("scripted", parked=None), ReachPolicy(ped_speed_margin=4.0), ScriptedWorld([walker]),
+                   LoopConfig(duration_s=12.0)).run()
+    assert _t_front_on(own) < 7.0 and own.log["front_s_m"][-1] - 4.6 > CROSSWALK.far_s_m  # cleared long before
+    assert _t_front_on(fast) == math.inf and fast.log["Ux_mps"][-100:].max() < 0.05       # waits at the stop line
+
+
+def test_reach_remembers_a_pedestrian_that_walks_out_of_view_towards_the_crosswalk():
+    # Seen walking towards the crosswalk at 1.3 m/s for 1.5 s, 3.3 m from it when it vanishes (behind something
+    # the scripted world does not draw): it is still coming, so the stop line holds until t_memory_s (3 s) after.
+    walker = ScriptedActor("w", True, 14.0, -2.3, 0.5, 0.5, v_s_mps=1.3, leave_s=1.5)
+    runs = {mem: Episode(Scenario("scripted", parked=None), ReachPolicy(t_memory_s=mem), ScriptedWorld([walker]),
+                         LoopConfig(duration_s=15.0)).run() for mem in (3.0, 0.0)}
+    t_mem, t_forget = _t_front_on(runs[3.0]), _t_front_on(runs[0.0])
+    assert t_forget < 1.5 + 3.0 < t_mem < 1.5 + 3.0 + 2.0  # forgotten, the car goes at once; remembered, it waits
 
 
 def test_reach_creeps_up_to_a_crosswalk_hidden_behind_a_parked_vehicle_and_never_stops_there():
