@@ -14,7 +14,8 @@ Files in the output directory:
   number of workers or the executor. Failed episodes are rows with ``status = failed`` and the error.
 - ``timings.csv``: wall time per episode (kept apart: it differs from run to run).
 - ``summary.csv``, ``summary.md``: per scenario family and policy, the rates with Wilson 95 % intervals and means
-  with spread.
+  with spread; ``summary.png``: the rates with their intervals and the time-to-goal distributions
+  (``occ_cosim.report``).
 """
 
 from __future__ import annotations
@@ -383,6 +384,9 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
     table = summarize(rows)
     write_text(out / "summary.csv", table.to_csv(index=False))
     write_text(out / "summary.md", summary_markdown(table, spec))
+    from occ_cosim.report import save_figure
+
+    save_figure(out / "summary.png", [("", rows)], f"{spec.scenario}: {spec.episodes} episodes, seed {spec.seed}")
     return {"episodes_run": len(todo), "rows": len(rows), "wall_s": elapsed,
             "failed": sum(r["status"] == "failed" for r in rows)}
 
@@ -428,10 +432,14 @@ def summary_markdown(table, spec: BatchSpec) -> str:
              "| policy | episodes | failed | " + " | ".join(RATES) + " | " + " | ".join(MEANS) + " |",
              "|---|---|---|" + "---|" * (len(RATES) + len(MEANS))]
     for _, r in table.iterrows():
-        rates = [f"{100 * r[f'{n}_rate']:.1f} % [{100 * r[f'{n}_lo95']:.1f}, {100 * r[f'{n}_hi95']:.1f}]"
-                 if r["episodes"] else "-" for n in RATES]
-        means = [f"{r[f'{n}_mean']:.2f} +- {r[f'{n}_std']:.2f} (n={r[f'{n}_n']})" if r[f"{n}_n"] > 1
-                 else (f"{r[f'{n}_mean']:.2f} (n=1)" if r[f"{n}_n"] == 1 else "-") for n in MEANS]
-        lines.append(f"| {r['policy']} | {r['episodes']} | {r['failed']} | " + " | ".join(rates) + " | "
-                     + " | ".join(means) + " |")
+        lines.append(f"| {r['policy']} | {r['episodes']} | {r['failed']} | " + " | ".join(table_cells(r)) + " |")
     return "\n".join(lines) + "\n"
+
+
+def table_cells(r) -> list[str]:
+    """A summary row's rates (with their intervals) and means (with their spread), as Markdown cells."""
+    rates = [f"{100 * r[f'{n}_rate']:.1f} % [{100 * r[f'{n}_lo95']:.1f}, {100 * r[f'{n}_hi95']:.1f}]"
+             if r["episodes"] else "-" for n in RATES]
+    means = [f"{r[f'{n}_mean']:.2f} +- {r[f'{n}_std']:.2f} (n={r[f'{n}_n']})" if r[f"{n}_n"] > 1
+             else (f"{r[f'{n}_mean']:.2f} (n=1)" if r[f"{n}_n"] == 1 else "-") for n in MEANS]
+    return rates + means

@@ -205,12 +205,14 @@ SECTIONS = {"qmdp": bench_qmdp, "grid": bench_grid, "mpc": bench_mpc, "episode":
             "batch": bench_batch}
 
 
-def run(out: Path, only: list[str] | None = None) -> dict:
+def run(out: Path, only: list[str] | None = None, progress: bool = False) -> dict:
     names = only or list(SECTIONS)
     report = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                           "processor": platform.processor() or platform.machine()}}
     all_cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    for name in names:
+    from tqdm import tqdm
+
+    for name in tqdm(names, unit="section", desc="bench", disable=not progress):
         # Single-process sections run pinned to one core ("on one core", and no migration between cores, which
         # here adds up to 30 % of noise); the batch section uses them all.
         pinned = all_cpus is not None and name != "batch"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable
 
@@ -32,10 +33,13 @@ class UsageError(ValueError):
 
 def _input_errors() -> tuple[type[BaseException], ...]:
     """Errors the work itself raises for bad input, always before it writes anything (status 2, not 1)."""
+    from occ_cosim.animate import AnimateError
     from occ_cosim.batch import BatchError
+    from occ_cosim.replay import ReplayError
+    from occ_cosim.report import ReportError
     from occ_cosim.runner import RunDirError
 
-    return UsageError, RunDirError, BatchError
+    return UsageError, RunDirError, BatchError, AnimateError, ReplayError, ReportError
 
 
 Work = Callable[[], int]
@@ -203,7 +207,8 @@ def _run_cmd(args: argparse.Namespace) -> Work:
     def work() -> int:
         from occ_cosim.runner import run_to_dir
 
-        summary = run_to_dir(args.out, scenario, args.policy, config, args.overwrite, args.overview_at)
+        summary = run_to_dir(args.out, scenario, args.policy, config, args.overwrite, args.overview_at,
+                             animate=args.animate, progress=not args.quiet)
         print(json.dumps(summary, indent=2))
         return 0
 
@@ -230,6 +235,62 @@ def _batch_cmd(args: argparse.Namespace) -> Work:
     return work
 
 
+def _run_dir(path: str, needs: tuple[str, ...]):
+    from pathlib import Path
+
+    run_dir = Path(path)
+    if not all((run_dir / name).is_file() for name in needs):
+        raise UsageError(f"RUN_DIR: {run_dir} is not a run directory (it needs {' and '.join(needs)}, as "
+                         "'occ-cosim run' writes them)")
+    return run_dir
+
+
+def _replay_cmd(args: argparse.Namespace) -> Work:
+    run_dir = _run_dir(args.run_dir, ("fcd.xml", "log.csv"))
+    if not (0.0 <= args.delay <= 10000.0):
+        raise UsageError(f"--delay must be in [0, 10000] ms (got {args.delay!r})")
+    if not args.headless and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                                        or os.environ.get("WAYLAND_DISPLAY")):
+        raise UsageError("replay: no display for sumo-gui (DISPLAY is not set); use --headless to replay in sumo")
+
+    def work() -> int:
+        from occ_cosim.replay import replay
+
+        record = replay(run_dir, headless=args.headless, delay_ms=args.delay, progress=not args.quiet)
+        times = list(record.positions)
+        print(json.dumps({"run_dir": str(run_dir), "steps": record.n_steps, "step_s": record.step_s,
+                          "t_first_s": times[0], "t_last_s": times[-1],
+                          "objects": sorted({pid for objs in record.positions.values() for pid in objs})}, indent=2))
+        return 0
+
+    return work
+
+
+def _animate_cmd(args: argparse.Namespace) -> Work:
+    run_dir = _run_dir(args.run_dir, ("log.csv", "summary.json", "frames.npz"))
+
+    def work() -> int:
+        from occ_cosim.animate import animate_run
+
+        paths = animate_run(run_dir, every=args.every, fps=args.fps, mp4=not args.no_mp4, progress=not args.quiet)
+        print(json.dumps({"written": [str(p) for p in paths]}, indent=2))
+        return 0
+
+    return work
+
+
+def _report_cmd(args: argparse.Namespace) -> Work:
+    from pathlib import Path
+
+    def work() -> int:
+        from occ_cosim.report import report
+
+        print(report([Path(d) for d in args.dirs], Path(args.out)), end="")
+        return 0
+
+    return work
+
+
 def _bench_cmd(args: argparse.Namespace) -> Work:
     from occ_cosim import bench
 
@@ -239,7 +300,7 @@ def _bench_cmd(args: argparse.Namespace) -> Work:
         raise UsageError(f"--only must name sections among {', '.join(bench.SECTIONS)} (got {', '.join(unknown)})")
 
     def work() -> int:
-        report = bench.run(args.out, only)
+        report = bench.run(args.out, only, progress=not args.quiet)
         print(json.dumps(report, indent=2))
         return 0
 
@@ -315,6 +376,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="policy period (s; default the policy's own: 0.5, reach 0.1)")
     p.add_argument("--ped-rate", type=float, help="random and occluded families' pedestrian flow (see scenario)")
     p.add_argument("--oncoming-rate", type=float, help="random and occluded families' oncoming cars (see scenario)")
+    p.add_argument("--animate", action="store_true",
+                   help="also write animation.gif (and animation.mp4 where ffmpeg is installed)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (the animation's)")
     loop_args(p, "default: the scenario family's, 15; occluded 30")
     p.set_defaults(func=_run_cmd)
 
@@ -335,8 +399,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_batch_cmd)
 
+    p = sub.add_parser("replay", help="play a run's FCD back in sumo-gui (or headless in sumo)")
+    p.add_argument("run_dir", help="a run directory written by 'occ-cosim run'")
+    p.add_argument("--headless", action="store_true", help="replay in sumo without a display (for checks)")
+    p.add_argument("--delay", type=float, default=100.0, help="sumo-gui's delay per step (ms, default 100)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_replay_cmd)
+
+    p = sub.add_parser("animate", help="an existing run as an animation: animation.gif (and .mp4 with ffmpeg)")
+    p.add_argument("run_dir", help="a run directory written by 'occ-cosim run'")
+    p.add_argument("--every", type=int, default=1, help="one frame every N SUMO steps (default 1: every 0.1 s)")
+    p.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10: real time)")
+    p.add_argument("--no-mp4", action="store_true", help="the GIF only, even where ffmpeg is installed")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_animate_cmd)
+
+    p = sub.add_parser("report", help="compare batch directories: report.md, report.csv and report.png")
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="batch directories written by 'occ-cosim batch'")
+    p.add_argument("--out", required=True, help="directory for report.md, report.csv and report.png")
+    p.set_defaults(func=_report_cmd)
+
     p = sub.add_parser("bench", help="measure speed and write a JSON report")
     p.add_argument("--only", help="comma-separated sections (default: all)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="report file (JSON)")
     p.set_defaults(func=_bench_cmd)
     return parser

@@ -33,7 +33,7 @@ import numpy as np
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
 from occ_cosim.geometry import PathBox, box_corners, path_bounds_of_points
 from occ_cosim.mpc import LateralMpc, MpcParams, MpcResult
-from occ_cosim.occupancy import GridResult, GridSpec, OcclusionGrid, Observation
+from occ_cosim.occupancy import UNOBSERVABLE, GridResult, GridSpec, OcclusionGrid, Observation
 from occ_cosim.params import EgoBody, check_ranges
 from occ_cosim.roadmap import RoadMap, fremont_map
 from occ_cosim.scenario import Scenario
@@ -110,6 +110,9 @@ class EpisodeResult:
     mpc_solve_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     # Other vehicles at each SUMO step: {"k": log row, "t_s", "ids", "corners" (n, 4, 2)}.
     vehicle_tracks: list[dict] = field(default_factory=list)
+    # The grid at each SUMO step: {"k", "sensor": (e, n, heading), "unobservable": packed bits of its tiles}.
+    grid_frames: list[dict] = field(default_factory=list)
+    grid_spec: GridSpec | None = None
 
 
 class FixedScalePolicy(SpeedPolicy):
@@ -240,7 +243,7 @@ class Episode:
         result = self.grid.compute(x.east_m, x.north_m, x.psi_rad, fp)
         self.timing["sumo"] += c1 - c0
         self.timing["perception"] += time.perf_counter() - c1
-        rec.track(k, t, fp, snap.collisions)
+        rec.track(k, t, fp, snap.collisions, result)
         idx = np.flatnonzero(fp.kind == KIND_PERSON)
         on = {fp.ids[i]: int(fp.crosswalk_idx[i]) for i in idx if fp.crosswalk_idx[i] >= 0}
         # A velocity needs two sightings: the previous position of a person the car did not see then is not used
@@ -402,12 +405,15 @@ class EpisodeRecorder:
         self.plans: list[dict] = []
         self.tracks: list[dict] = []          # persons
         self.vehicle_tracks: list[dict] = []  # other vehicles (parked and moving)
+        self.grid_frames: list[dict] = []     # the grid's unobservable tiles at each perception step
         self.collisions: list = []
         self.solve_ms: list[float] = []
         self.plan_every = plan_every
 
-    def track(self, k: int, t: float, fp: Footprints, collisions) -> None:
+    def track(self, k: int, t: float, fp: Footprints, collisions, grid: GridResult) -> None:
         self.collisions.extend(collisions)
+        self.grid_frames.append({"k": k, "sensor": (grid.sensor_e_m, grid.sensor_n_m, grid.heading_rad),
+                                 "unobservable": np.packbits(grid.tiles == UNOBSERVABLE)})
         persons = fp.kind == KIND_PERSON
         corners = fp.corners()
         if persons.any():
@@ -450,4 +456,5 @@ class EpisodeRecorder:
     def result(self, ep: Episode, wall_s: float, timing: dict) -> EpisodeResult:
         return EpisodeResult(self.cols, self.plans, self.collisions,
                              ep.scenario.parked if ep.scenario is not None else None, ep.scenario, ep.policy.name,
-                             wall_s, ep.map, self.tracks, timing, np.asarray(self.solve_ms), self.vehicle_tracks)
+                             wall_s, ep.map, self.tracks, timing, np.asarray(self.solve_ms), self.vehicle_tracks,
+                             self.grid_frames, ep.grid.spec if ep.grid is not None else None)

@@ -131,11 +131,15 @@ class OcclusionGrid:
         out[..., 1] = cy + a * sin_r + b * cos_r
         return out
 
-    def tile_path_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
-        """Tile centres in the path frame, each (n_ahead, n_lateral)."""
+    def tile_world_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
+        """Tile centres in the world frame (east, north), each (n_ahead, n_lateral)."""
         fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
         x, y = self._x[:, None], self._y[None, :]
-        return self.frame.to_path(sensor_e_m + x * fe - y * fn, sensor_n_m + x * fn + y * fe)
+        return sensor_e_m + x * fe - y * fn, sensor_n_m + x * fn + y * fe
+
+    def tile_path_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
+        """Tile centres in the path frame, each (n_ahead, n_lateral)."""
+        return self.frame.to_path(*self.tile_world_coords(sensor_e_m, sensor_n_m, heading_rad))
 
     # -- the grid ---------------------------------------------------------------------------------------------------
     def tiles(self, polygons_grid: np.ndarray, regions: "_Regions | None" = None) -> np.ndarray:

@@ -88,9 +88,11 @@ class RunDir:
 
 
 def write_run(stage: Path, res: EpisodeResult, summary: dict, title: str, overview_at_s: float | None = None) -> None:
+    from occ_cosim.frames import save_frames
     from occ_cosim.plots import save_overview
 
     log_frame(res).to_csv(stage / "log.csv", index=False, float_format="%.9g")
+    save_frames(stage / "frames.npz", res)
     (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     save_overview(stage / "overview.png", res, title, instant_s=overview_at_s)
 
@@ -102,13 +104,17 @@ def _check_instant(overview_at_s: float | None, config: LoopConfig) -> None:
 
 
 def run_to_dir(out: Path, scenario: Scenario, policy_name: str, config: LoopConfig, overwrite: bool = False,
-               overview_at_s: float | None = None) -> dict:
+               overview_at_s: float | None = None, animate: bool = False, progress: bool = False) -> dict:
     _check_instant(overview_at_s, config)
     with RunDir(out, overwrite) as stage:
         res, summary = simulate(scenario, policy_name, config, fcd_dir=stage)
         summary["duration_s"] = config.duration_s
         write_run(stage, res, summary, f"{scenario.name} pedestrian, {policy_name} policy (seed {scenario.seed})",
                   overview_at_s)
+        if animate:
+            from occ_cosim.animate import animate_run
+
+            animate_run(stage, progress=progress)
     return summary
 
 

@@ -27,6 +27,9 @@ from occ_cosim.roadmap import RoadMap, fremont_map
 from occ_cosim.scenario import Scenario, StandingPedestrian
 
 EGO_ID = "ego"
+# Two SUMO steps insert the actors before the loop starts, so SUMO's clock (and its FCD) runs this many steps
+# ahead of the log's: the FCD at SUMO time t holds the pose of the log row at t - SETUP_STEPS x step.
+SETUP_STEPS = 2
 PARKED_ID = "parked"
 _ROUTE_EGO = "route_ego"            # the ego's direction
 _ROUTE_OPPOSING = "route_opposing"  # oncoming traffic
@@ -210,14 +213,14 @@ class SumoWorld:
                           departLane="1")
             t.vehicle.setMaxSpeed(car.id, max(car.speed_mps, 0.1))
         self._insert_ego(self._initial_ego)
-        self._traci.simulationStep()
+        self._traci.simulationStep()  # the first of the SETUP_STEPS
         if sc.parked is not None:
             # Shift the parked vehicle sideways to its exact place; with speed 0 it stays there.
             self._move_vehicle(PARKED_ID, *self.frame.to_world(sc.parked.s_max, sc.parked.center[1]),
                                self.frame.heading_rad)
         for ped in sc.standing:
             self._hold_standing(ped)
-        self._traci.simulationStep()
+        self._traci.simulationStep()  # the second
         self._collect_collisions()
 
     def _add_standing(self, ped: StandingPedestrian) -> None:

@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from occ_cosim.atomic import atomic_path, write_text
-from occ_cosim.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize, wilson
+from occ_cosim.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize
+from occ_cosim.report import draw_rates, rate
 
 FAMILIES = ("occluded", "random")
 POLICIES = ("oracle", "baseline", "qmdp", "reach")
@@ -67,14 +68,6 @@ def paired_times(rows: list[dict], policy: str) -> dict:
             "oracle_mean_time_s": float(t_o.mean()), "not_reached": len(missed), "not_reached_seeds": missed[:5],
             "worst": [{"seed": s, "ratio": round(r, 3), "time_s": tp, "oracle_s": to} for r, s, tp, to in worst],
             "ratios": q.tolist()}
-
-
-def rate(rows: list[dict], policy: str, metric: str) -> dict:
-    ok = [r for r in rows if r["policy"] == policy and r["status"] != "failed"]
-    hits = [r for r in ok if _b(r[metric])]
-    lo, hi = wilson(len(hits), len(ok)) if ok else (math.nan, math.nan)
-    return {"k": len(hits), "n": len(ok), "rate": len(hits) / len(ok) if ok else math.nan, "lo": lo, "hi": hi,
-            "seeds": [int(r["seed"]) for r in hits[:5]]}
 
 
 def goals(rows: list[dict], family: str, times: dict) -> list[dict]:
@@ -149,19 +142,8 @@ def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
     for j, (family, rows) in enumerate(rows_of.items()):
         policies = list(spec_of[family].policies)
         ax = axes[0, j]
-        width = 0.8 / len(policies)
-        for i, p in enumerate(policies):
-            r = [rate(rows, p, m) for m in metrics]
-            x = np.arange(len(metrics)) + (i - (len(policies) - 1) / 2) * width
-            val = np.array([100 * q["rate"] for q in r])
-            err = np.array([[100 * (q["rate"] - q["lo"]) for q in r], [100 * (q["hi"] - q["rate"]) for q in r]])
-            ax.bar(x, val, width, yerr=err, capsize=2, label=p)
-        ax.set_xticks(np.arange(len(metrics)), metrics)
-        ax.set_ylabel("% of episodes (Wilson 95 %)")
-        ax.set_yscale("symlog", linthresh=1.0)
+        draw_rates(ax, [("", rows)], metrics)
         ax.set_title(f"{family}: rates", fontsize=10)
-        ax.legend(fontsize=7)
-        ax.grid(alpha=0.3, axis="y")
         ax = axes[1, j]
         data, labels = [], []
         for p in policies:

@@ -88,6 +88,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("study_runs"))
     ap.add_argument("--duration", type=float, default=15.0, help="the study's runs last 15 s")
     ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     import matplotlib
 
@@ -95,22 +96,24 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     with RunDir(args.out, args.overwrite) as stage:
+        from tqdm import tqdm
+
         rows, curves = [], {}
-        for scenario_name in SCENES:
-            for label, spec, study in RUNS:
-                if scenario_name not in study:
-                    continue
-                scenario = make_scenario(scenario_name)
-                slug = f"{scenario_name}_{spec.replace(':', '_').replace('=', '')}"
-                run = stage / slug
-                run.mkdir()
-                res, m = simulate(scenario, spec, LoopConfig(duration_s=args.duration), fcd_dir=run)
-                write_run(run, res, m, f"{scenario_name} pedestrian, {label}")
-                cls, desc = outcome(m, res.log)
-                expected = EXPECTED[(label.split(" ")[0], scenario_name)]
-                rows.append((scenario_name, label, study[scenario_name], desc, cls == expected, slug))
-                curves[(scenario_name, label)] = (res.log["s_m"], res.log["Ux_mps"])
-                print(f"{scenario_name:8s} {label:32s} {cls:13s} {desc}", file=sys.stderr)
+        todo = [(sc, run) for sc in SCENES for run in RUNS if sc in run[2]]
+        bar = tqdm(todo, unit="run", desc="study runs", disable=args.quiet)
+        for scenario_name, (label, spec, study) in bar:
+            scenario = make_scenario(scenario_name)
+            slug = f"{scenario_name}_{spec.replace(':', '_').replace('=', '')}"
+            run = stage / slug
+            run.mkdir()
+            res, m = simulate(scenario, spec, LoopConfig(duration_s=args.duration), fcd_dir=run)
+            write_run(run, res, m, f"{scenario_name} pedestrian, {label}")
+            cls, desc = outcome(m, res.log)
+            expected = EXPECTED[(label.split(" ")[0], scenario_name)]
+            rows.append((scenario_name, label, study[scenario_name], desc, cls == expected, slug))
+            curves[(scenario_name, label)] = (res.log["s_m"], res.log["Ux_mps"])
+            if not args.quiet:
+                bar.write(f"{scenario_name:8s} {label:32s} {cls:13s} {desc}", file=sys.stderr)
         fig, axes = plt.subplots(3, 1, figsize=(9, 9.5), dpi=110, sharex=True)
         for ax, scenario_name in zip(axes, SCENES):
             for label, _, _ in RUNS:

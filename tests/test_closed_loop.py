@@ -155,10 +155,26 @@ def test_wilson_intervals_match_the_closed_form():
         assert wilson(k, n) == pytest.approx((centre - half, centre + half), abs=1e-9)
 
 
+def test_a_batch_draws_its_summary_figure(batch_one_worker):
+    from PIL import Image
+
+    with Image.open(batch_one_worker / "summary.png") as im:
+        assert im.size[0] > 600 and im.size[1] > 600
+
+
 def test_two_workers_give_the_same_episodes_file(batch_one_worker, tmp_path):
     proc = cli("batch", *BATCH, "--workers", 2, "--out", tmp_path / "b2")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "b2" / "episodes.csv").read_bytes() == (batch_one_worker / "episodes.csv").read_bytes()
+    # occ-cosim report: the two batches in one table (paired rows alike) and one figure
+    proc = cli("report", batch_one_worker, tmp_path / "b2", "--out", tmp_path / "rep")
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("| ") and "| oracle |" in ln]
+    assert len(lines) == 2 and lines[0].split("|")[5:] == lines[1].split("|")[5:]  # same episodes, same rates
+    assert (tmp_path / "rep" / "report.md").read_text() == proc.stdout
+    assert (tmp_path / "rep" / "report.png").stat().st_size > 10_000
+    proc = cli("report", tmp_path / "nothing", "--out", tmp_path / "rep2")
+    assert proc.returncode == 2 and "is not a batch directory" in proc.stderr and not (tmp_path / "rep2").exists()
 
 
 def test_the_ray_executor_gives_the_same_episodes_file(batch_one_worker, tmp_path):

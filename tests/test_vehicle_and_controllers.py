@@ -292,7 +292,15 @@ def test_drive_cli_writes_a_complete_run_directory(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "occ_cosim.cli", "drive", "--stop-at-crosswalk", "--duration", "8",
                            "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["log.csv", "overview.png", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["frames.npz", "log.csv", "overview.png", "summary.json"]
+    # a drive has no SUMO: its animation has one frame every 0.1 s of the log, without persons or grid
+    proc = subprocess.run([sys.executable, "-m", "occ_cosim.cli", "animate", str(out), "--every", "2", "--quiet"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    from PIL import Image
+
+    with Image.open(out / "animation.gif") as gif:
+        assert gif.n_frames == 40  # 8 s, a frame every 0.2 s
     summary = json.loads((out / "summary.json").read_text())
     for key in ("min_parked_clearance_m", "final_s_m", "final_front_s_m", "peak_abs_e_m", "mpc_failures",
                 "mpc_solve_ms_median", "mpc_solve_ms_p99"):
