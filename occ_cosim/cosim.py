@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
+from occ_cosim.gap import GapParams, gap_stop
 from occ_cosim.geometry import PathBox, box_corners, path_bounds_of_points
 from occ_cosim.mpc import LateralMpc, MpcParams, MpcResult
 from occ_cosim.occupancy import UNOBSERVABLE, GridResult, GridSpec, OcclusionGrid, Observation
@@ -189,7 +190,7 @@ class Episode:
                  config: LoopConfig | None = None, vehicle: VehicleParams | None = None,
                  mpc: MpcParams | None = None, speed: SpeedParams | None = None, grid: GridSpec | None = None,
                  body: EgoBody | None = None, roadmap: RoadMap | None = None,
-                 stop_at_crosswalk: bool = False) -> None:
+                 stop_at_crosswalk: bool = False, gap: GapParams | None = None) -> None:
         self.cfg = config or LoopConfig()
         self.map = roadmap or fremont_map()
         self.body = body or EgoBody()
@@ -199,6 +200,7 @@ class Episode:
         self.vehicle = Vehicle(vehicle, self.map.frame)
         self.mpc = LateralMpc(mpc, self.vehicle.p, self.body, self.map.frame, road=self.map.road)
         self.speed = SpeedController(speed)
+        self.gap = gap or GapParams(a_go_mps2=self.speed.p.a_accel_mps2, v_max_mps=self.speed.p.v_max_mps)
         self.grid = OcclusionGrid(grid, self.map) if world is not None else None
         self.stop_at_crosswalk = stop_at_crosswalk
         self.decision_period_s = decision_period(policy, self.cfg)
@@ -214,7 +216,7 @@ class Episode:
         rec = EpisodeRecorder(cfg.n_steps, cfg.every(cfg.plan_record_period_s))
         sensed = Sensed(None, self._scenario_obstacles(), {})
         known: frozenset[str] = frozenset()
-        decision, steering = Decision(), Steering()
+        decision, steering, gap_s = Decision(), Steering(), None
         every_sumo, every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
         for k in range(cfg.n_steps):
             t, x = k * cfg.control_dt_s, veh.state
@@ -223,7 +225,9 @@ class Episode:
                 known = self.know(known, sensed)
             if k % every_decision == 0:
                 decision = self.decide(t, x, sensed, steering)
-            stops = self.stops(x, known, sensed, decision, steering)
+            if self.world is not None and k % every_sumo == 0:
+                gap_s = self.wait_for_gap(x, sensed, decision)
+            stops = self.stops(x, known, sensed, decision, steering, gap_s)
             command = self.control(k, t, x, decision, stops, sensed.obstacles, steering)
             rec.record(k, t, x, self.body, sensed, known, decision, command, steering)
             c0 = time.perf_counter()
@@ -277,10 +281,17 @@ class Episode:
         return Decision(cmd.scale, cmd.stop_s_m, cmd.v_cap_mps, cmd.cap_s_m, cmd.cap_decel_mps2,
                         self.policy.crossing_probability())
 
+    def wait_for_gap(self, x: VehicleState, sensed: Sensed, decision: Decision) -> float | None:
+        """The stop line behind the parked vehicle while an oncoming car would meet the ego going round it
+        (``occ_cosim.gap``), judged at every SUMO step under the policy's speed cap."""
+        return gap_stop(x.s_m + self.body.cg_to_front_m, x.lat_m, x.ux_mps, self.body.length_m, sensed.obstacles,
+                        self.map.ego_lane, self.map.opposing_lane, decision.v_cap_mps, decision.cap_s_m, self.gap)
+
     def stops(self, x: VehicleState, known: frozenset[str], sensed: Sensed, decision: Decision,
-              steering: Steering) -> list[float]:
+              steering: Steering, gap_s_m: float | None = None) -> list[float]:
         """Where the speed profile must stop: the near edge of each crosswalk a known pedestrian is on, the
-        policy's stop line, the obstacle the lateral plan cannot clear, and, wherever the ego is, before any person
+        policy's stop line, the obstacle the lateral plan cannot clear, the wait behind the parked vehicle for a
+        gap in the oncoming traffic, and, wherever the ego is, before any person
         it sees in its path (the car's own last line of defence; in the sandbox, optionally the first crosswalk)."""
         cws, front = self.map.crosswalks, x.s_m + self.body.cg_to_front_m
         # A crosswalk's near edge is a stop until the front bumper is past it; a car that came to rest just past it
@@ -293,6 +304,8 @@ class Episode:
             stops.append(decision.stop_s_m)
         if steering.blocked_s_m is not None:
             stops.append(steering.blocked_s_m)
+        if gap_s_m is not None:  # an oncoming car would meet it going round the parked vehicle: wait for a gap
+            stops.append(gap_s_m)
         last = steering.last if steering.last is not None and not steering.last.fallback else None
         for person in sensed.seen.values():
             s_stop = self._in_path(x, person, last)
@@ -368,12 +381,16 @@ class Episode:
         return (parked,) if parked is not None else ()
 
     def _vehicle_obstacles(self, fp: Footprints) -> tuple[PathBox, ...]:
-        """Every vehicle SUMO holds, as a path-frame box at its current pose (the MPC keeps those its horizon
-        reaches)."""
+        """Every vehicle SUMO holds, as a path-frame box at its current pose moving along s at its speed's
+        component along the road (the MPC predicts it at each node, and keeps those its horizon reaches)."""
         idx = np.flatnonzero(fp.kind == KIND_VEHICLE)
+        if not idx.size:
+            return ()
         corners = box_corners(fp.center_e_m[idx], fp.center_n_m[idx], fp.psi_rad[idx], fp.length_m[idx],
-                              fp.width_m[idx]) if idx.size else ()
-        return tuple(path_bounds_of_points(self.map.frame, c) for c in corners)
+                              fp.width_m[idx])
+        speed = fp.speed_mps[idx] if fp.speed_mps is not None else np.zeros(idx.size)
+        v_s = speed * np.cos(fp.psi_rad[idx] - self.map.frame.heading_rad)
+        return tuple(path_bounds_of_points(self.map.frame, c, v) for c, v in zip(corners, v_s))
 
     def _persons(self, fp: Footprints, idx: np.ndarray, before: dict[str, PersonSeen],
                  dt_s: float) -> dict[str, PersonSeen]:

@@ -20,7 +20,8 @@ class Footprints:
 
     ``center_e_m``, ``center_n_m``: footprint centre (world); ``psi_rad``: Gerdes heading; ``length_m`` along the
     heading, ``width_m`` across; ``kind``: KIND_VEHICLE or KIND_PERSON; ``crosswalk_idx``: the index in the map's
-    ``crosswalks`` of the crosswalk the footprint overlaps, -1 for none.
+    ``crosswalks`` of the crosswalk the footprint overlaps, -1 for none; ``speed_mps``: along the heading, as SUMO
+    reports it (None: all standing).
     """
 
     ids: tuple[str, ...]
@@ -31,6 +32,7 @@ class Footprints:
     length_m: np.ndarray
     width_m: np.ndarray
     crosswalk_idx: np.ndarray
+    speed_mps: np.ndarray | None = None
 
     @property
     def on_crosswalk(self) -> np.ndarray:
@@ -62,7 +64,7 @@ class Footprints:
         idx = np.flatnonzero(mask)
         return Footprints(tuple(self.ids[i] for i in idx), self.kind[idx], self.center_e_m[idx],
                           self.center_n_m[idx], self.psi_rad[idx], self.length_m[idx], self.width_m[idx],
-                          self.crosswalk_idx[idx])
+                          self.crosswalk_idx[idx], None if self.speed_mps is None else self.speed_mps[idx])
 
 
 def crosswalk_index(roadmap: RoadMap, corners_en: np.ndarray) -> np.ndarray:

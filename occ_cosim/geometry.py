@@ -108,15 +108,17 @@ def box_corners(center_e_m, center_n_m, psi_rad, length_m, width_m) -> np.ndarra
 
 @dataclass(frozen=True)
 class PathBox:
-    """An axis-aligned box in the path frame (a footprint aligned with the road)."""
+    """An axis-aligned box in the path frame (a footprint aligned with the road). ``v_s_mps``: its speed along s,
+    for a moving vehicle predicted at constant speed along its lane (0: it stands)."""
 
     s_min: float
     s_max: float
     l_min: float
     l_max: float
+    v_s_mps: float = 0.0
 
     def __post_init__(self) -> None:
-        vals = (self.s_min, self.s_max, self.l_min, self.l_max)
+        vals = (self.s_min, self.s_max, self.l_min, self.l_max, self.v_s_mps)
         if not all(math.isfinite(v) for v in vals):
             raise ValueError("PathBox: bounds must be finite")
         if not (self.s_max > self.s_min and self.l_max > self.l_min):
@@ -142,10 +144,10 @@ class PathBox:
         return {k: round(getattr(self, k), ndigits) for k in ("s_min", "s_max", "l_min", "l_max")}
 
 
-def path_bounds_of_points(frame: PathFrame, points_en: np.ndarray) -> PathBox:
-    """Smallest path-frame box around world points (N x 2)."""
+def path_bounds_of_points(frame: PathFrame, points_en: np.ndarray, v_s_mps: float = 0.0) -> PathBox:
+    """Smallest path-frame box around world points (N x 2), moving along s at ``v_s_mps``."""
     s, l = frame.to_path(points_en[:, 0], points_en[:, 1])
-    return PathBox(float(np.min(s)), float(np.max(s)), float(np.min(l)), float(np.max(l)))
+    return PathBox(float(np.min(s)), float(np.max(s)), float(np.min(l)), float(np.max(l)), float(v_s_mps))
 
 
 def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

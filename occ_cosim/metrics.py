@@ -16,6 +16,7 @@ from occ_cosim.sumo_world import EGO_ID
 DEADLOCK_S = 3.0         # stopped this long with no reason to wait and the goal not reached
 STOPPED_MPS = 0.1
 KERB_M = 1.5             # a person off the road this close to a crosswalk is waiting at its kerb: a reason to wait
+ONCOMING_AHEAD_M = 60.0  # a car in the opposing lane this close ahead (6 s at the limit) is a reason to wait too
 A_STOP_MPS2 = 7.0        # the hardest braking the actuator gives (a_x >= -7 m/s^2)
 T_REACT_S = 0.2          # reaction time charged before the brakes act
 
@@ -174,6 +175,22 @@ def _reason_to_wait(res: EpisodeResult) -> np.ndarray:
         for box in cw_boxes:
             near |= box_distance_to_polygons(*box, corners) <= KERB_M
         if on_cw.any() or (off_road & near).any():
+            reason[k:k_next] = True
+    # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front: the way round the
+    # parked vehicle may not be free (the wait for a gap, docs/model.md "Oncoming traffic").
+    lane = roadmap.opposing_lane
+    vehicles = {int(tr["k"]): tr for tr in res.vehicle_tracks}
+    front = np.asarray(log["front_s_m"])
+    for k, k_next in zip(steps, _hold_ends(steps, n)):
+        tr = vehicles.get(int(k))
+        if tr is None or reason[k]:
+            continue
+        corners = np.asarray(tr["corners"], dtype=float)
+        cs, cl = frame.to_path(corners[..., 0].mean(axis=-1), corners[..., 1].mean(axis=-1))
+        cs, cl = np.atleast_1d(cs), np.atleast_1d(cl)
+        in_lane = (cl > lane.l_min) & (cl < lane.l_max)
+        ahead = (cs > front[k] - EgoBody().length_m) & (cs < front[k] + ONCOMING_AHEAD_M)
+        if (in_lane & ahead).any():
             reason[k:k_next] = True
     return reason
 

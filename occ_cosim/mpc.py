@@ -322,14 +322,16 @@ class LateralMpc:
             dts[p.n_short] = t_first_long - t_short_end
         return np.asarray(dts)
 
-    def envelope(self, s_nodes: np.ndarray, e_now_m: float, obstacles: list[PathBox]):
-        """Bounds on the centre of gravity's e at each node, from the road edges and the obstacles' sides."""
+    def envelope(self, s_nodes: np.ndarray, e_now_m: float, obstacles: list[PathBox],
+                 t_rel_s: np.ndarray | None = None):
+        """Bounds on the centre of gravity's e at each node, from the road edges and the obstacles' sides; a moving
+        obstacle where it will be at the node's time ``t_rel_s`` from now."""
         p, body = self.p, self.body
         e_min = np.full(len(s_nodes), self.road_e_min)
         e_max = np.full(len(s_nodes), self.road_e_max)
         half_w = 0.5 * body.width_m + p.obstacle_buffer_m
         for ob in obstacles:
-            hit = self._alongside(s_nodes, ob)
+            hit = self._alongside(s_nodes, ob, t_rel_s)
             if not hit.any():
                 continue
             if 0.5 * (ob.l_min + ob.l_max) <= e_now_m:   # on our right: stay left of it
@@ -379,7 +381,8 @@ class LateralMpc:
         lay.s_beta.lin_cost[:] = p.w_beta * w_node
         lay.s_r.lin_cost[:] = p.w_r * w_node
         # The bounds.
-        e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles))
+        t_rel = t_nodes - t_nodes[0]
+        e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles), t_rel)
         dpsi = wrap_angle(x.psi_rad - self._path_heading)
         lay.init.lo[:] = lay.init.hi[:] = (x.uy_mps, x.yaw_rate_radps, dpsi, x.lat_m)
         lay.dyn.lo[:] = lay.dyn.hi[:] = -steps.gamma.ravel()
@@ -414,7 +417,7 @@ class LateralMpc:
             senv = lay.s_env.of(z)
             self._plan = _Plan(t_nodes, delta_plan, z.copy(), res.y.copy())
             slack_max = float(senv.max())
-            blocked = self._blocked(s_nodes, senv, obstacles)
+            blocked = self._blocked(s_nodes, senv, obstacles, t_rel)
         else:
             delta_plan, e_plan = _shifted_plan(self._plan, t_nodes, delta_applied_rad), np.full(n_nodes, np.nan)
             slack_max, blocked = float("nan"), None
@@ -424,14 +427,16 @@ class LateralMpc:
         return MpcResult(delta_now, not ok, res.info.status, solve_ms, t_nodes, s_nodes, e_plan, delta_plan,
                          e_min, e_max, slack_max, blocked)
 
-    def _alongside(self, s_nodes: np.ndarray, ob: PathBox) -> np.ndarray:
-        """The nodes at which the car's body (plus the buffer along s) overlaps the obstacle along s."""
+    def _alongside(self, s_nodes: np.ndarray, ob: PathBox, t_rel_s: np.ndarray | None = None) -> np.ndarray:
+        """The nodes at which the car's body (plus the buffer along s) overlaps the obstacle along s (a moving one
+        where it will be then, at constant speed)."""
         body, buf = self.body, self.p.obstacle_s_buffer_m
         front = s_nodes + body.cg_to_front_m + buf
         rear = s_nodes - (body.length_m - body.cg_to_front_m) - buf
-        return (front >= ob.s_min) & (rear <= ob.s_max)
+        shift = ob.v_s_mps * t_rel_s if (ob.v_s_mps and t_rel_s is not None) else 0.0
+        return (front >= ob.s_min + shift) & (rear <= ob.s_max + shift)
 
-    def _blocked(self, s_nodes, senv, obstacles) -> float | None:
+    def _blocked(self, s_nodes, senv, obstacles, t_rel_s=None) -> float | None:
         """The near edge of the nearest obstacle the plan cannot clear: the env slack exceeds ``block_slack_m`` at
         a node alongside it (a smaller slack eats into the buffer but still passes; it is normal when the car is
         close). Judged per obstacle: a plan that swerves off the road before an obstacle it cannot pass spends its
@@ -439,7 +444,9 @@ class LateralMpc:
         bad = senv > self.p.block_slack_m
         if not bad.any():
             return None
-        ahead = [ob.s_min for ob in obstacles if ob.s_max >= s_nodes[0] and np.any(bad & self._alongside(s_nodes, ob))]
+        # A standing obstacle only: a stop before a moving one would not stay where it was put.
+        ahead = [ob.s_min for ob in obstacles if ob.v_s_mps == 0.0 and ob.s_max >= s_nodes[0]
+                 and np.any(bad & self._alongside(s_nodes, ob, t_rel_s))]
         return min(ahead) if ahead else None
 
     def planned_delta(self, t_s: float) -> float:

@@ -37,6 +37,18 @@ class SpeedParams:
                             ("brake_ramp_mps3", 0.1, 1000.0)))
 
 
+def time_to_cover(v0_mps: float, distance_m: float, a_mps2: float, v_max_mps: float) -> float:
+    """Time to drive ``distance_m`` from speed v0, accelerating at a up to v_max."""
+    if distance_m <= 0.0:
+        return 0.0
+    v0 = min(max(v0_mps, 0.0), v_max_mps)
+    t_acc = (v_max_mps - v0) / a_mps2
+    d_acc = 0.5 * (v0 + v_max_mps) * t_acc
+    if distance_m <= d_acc:
+        return (-v0 + math.sqrt(v0 * v0 + 2.0 * a_mps2 * distance_m)) / a_mps2
+    return t_acc + (distance_m - d_acc) / v_max_mps
+
+
 class SpeedController:
     def __init__(self, params: SpeedParams | None = None) -> None:
         self.p = params or SpeedParams()

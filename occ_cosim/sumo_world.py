@@ -30,6 +30,9 @@ EGO_ID = "ego"
 # Two SUMO steps insert the actors before the loop starts, so SUMO's clock (and its FCD) runs this many steps
 # ahead of the log's: the FCD at SUMO time t holds the pose of the log row at t - SETUP_STEPS x step.
 SETUP_STEPS = 2
+ONCOMING_DECEL_MPS2 = 4.5        # an oncoming car's braking for the ego in its lane (SUMO's default decel)
+ONCOMING_MIN_GAP_M = 8.0         # it stops this far short of the ego: room for the ego to merge back in front
+ONCOMING_LANE_OVERLAP_M = 0.2    # the ego's footprint this far into the opposing lane: in its way
 PARKED_ID = "parked"
 _ROUTE_EGO = "route_ego"            # the ego's direction
 _ROUTE_OPPOSING = "route_opposing"  # oncoming traffic
@@ -127,6 +130,8 @@ class SumoWorld:
         self._paused_until: dict[str, float] = {}
         self._pause_done: set[str] = set()
         self._walkers = {w.id: w for w in scenario.walkers}
+        self._oncoming = {c.id for c in scenario.traffic if c.lane == "opposing"}
+        self._yielding: set[str] = set()  # oncoming cars the bridge holds back for the ego
         self._person_ids: set[str] = {p.id for p in scenario.persons}
         self._collisions: list[CollisionReport] = []
 
@@ -270,10 +275,45 @@ class SumoWorld:
         if self._traci is None:
             raise SumoWorldError("SumoWorld.step: the simulation is not running")
         self._push_ego(ego)
+        self._yield_to_ego(ego)
         self._traci.simulationStep()
         self._apply_pauses()
         new = self._collect_collisions()
         return Snapshot(self.time_s, self.footprints(), new)
+
+    def _yield_to_ego(self, ego: EgoPose) -> None:
+        """Oncoming cars brake for the ego when it is in their lane ahead of them (going round the parked vehicle,
+        or waiting there at the crosswalk). SUMO's car following does not see it there: the ego is mapped onto its
+        own route's lane. Each such car gets the speed that stops it ``ONCOMING_MIN_GAP_M`` short of the ego's
+        footprint (of the parked vehicle's far end plus a car length, while the ego is behind or beside it) at ``ONCOMING_DECEL_MPS2`` (SUMO's default car decelerates at 4.5 m/s^2); released to SUMO's own
+        driving once the ego is out of its way."""
+        if not self._oncoming:
+            return
+        t, lane, body = self._traci, self.map.opposing_lane, self.config.ego_body
+        fe, fn = heading_unit(ego.psi_rad)
+        d = body.cg_to_center_m
+        corners = box_corners(np.array([ego.e_m + d * fe]), np.array([ego.n_m + d * fn]), np.array([ego.psi_rad]),
+                              np.array([body.length_m]), np.array([body.width_m]))[0]
+        es, el = self.frame.to_path(corners[:, 0], corners[:, 1])
+        in_lane = el.max() > lane.l_min + ONCOMING_LANE_OVERLAP_M
+        # Behind or beside the parked vehicle, the ego needs the lane up to past it to merge back: keep that free.
+        clear_to = float(es.max())
+        parked = self.scenario.parked
+        if parked is not None and clear_to < parked.s_max + ONCOMING_MIN_GAP_M:
+            clear_to = parked.s_max + body.length_m
+        present = set(t.vehicle.getIDList())
+        for vid in sorted(self._oncoming & present):
+            front_s, _ = self.frame.to_path(*t.vehicle.getPosition(vid))  # it drives towards -s: front is its min
+            gap = float(front_s - clear_to)
+            if in_lane and gap > -1.0:
+                v = math.sqrt(2.0 * ONCOMING_DECEL_MPS2 * max(gap - ONCOMING_MIN_GAP_M, 0.0))
+                if v < t.vehicle.getAllowedSpeed(vid):
+                    t.vehicle.slowDown(vid, v, self.config.step_s)
+                    self._yielding.add(vid)
+                    continue
+            if vid in self._yielding:
+                t.vehicle.setSpeed(vid, -1.0)  # back to SUMO's own driving
+                self._yielding.discard(vid)
 
     def _apply_pauses(self) -> None:
         """Walkers who pause stop once on the crossing past their pause point (a walker who does not cross: once it
@@ -335,13 +375,13 @@ class SumoWorld:
             ids.append(vid)
             kind.append(KIND_VEHICLE)
             rows.append((*t.vehicle.getPosition(vid), t.vehicle.getAngle(vid), t.vehicle.getLength(vid),
-                         t.vehicle.getWidth(vid)))
+                         t.vehicle.getWidth(vid), t.vehicle.getSpeed(vid)))
         for pid in t.person.getIDList():
             ids.append(pid)
             kind.append(KIND_PERSON)
             rows.append((*t.person.getPosition(pid), t.person.getAngle(pid), t.person.getLength(pid),
-                         t.person.getWidth(pid)))
-        arr = np.array(rows, dtype=float).reshape(-1, 5)
+                         t.person.getWidth(pid), t.person.getSpeed(pid)))
+        arr = np.array(rows, dtype=float).reshape(-1, 6)
         psi = -np.radians(arr[:, 2])
         fe, fn = -np.sin(psi), np.cos(psi)
         # Both vehicles and persons are reported by their front: the body extends `length` behind it.
@@ -350,7 +390,7 @@ class SumoWorld:
         psi = np.arctan2(np.sin(psi), np.cos(psi))
         length, width = arr[:, 3].copy(), arr[:, 4].copy()
         cw = crosswalk_index(self.map, box_corners(ce, cn, psi, length, width))
-        return Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, length, width, cw)
+        return Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, length, width, cw, arr[:, 5].copy())
 
     def lane_boxes(self) -> dict[str, dict]:
         """Every normal lane (car lanes and sidewalks) and the crossing as path-frame boxes, read from SUMO."""
@@ -383,6 +423,12 @@ class SumoWorld:
                 parked = _box_dict(self.frame, fp.corners()[k])
             elif fp.kind[k] == KIND_PERSON:
                 persons.append({"id": aid, "s": round(float(s[k]), 4), "l": round(float(l[k]), 4)})
+        vehicles = []
+        for k, aid in enumerate(fp.ids):
+            if fp.kind[k] == KIND_VEHICLE and aid != PARKED_ID:
+                v_s = float(fp.speed_mps[k] * math.cos(fp.psi_rad[k] - self.frame.heading_rad))
+                vehicles.append({"id": aid, "s": round(float(s[k]), 4), "l": round(float(l[k]), 4),
+                                 "v_s_mps": round(v_s, 4)})
         walkers = {w.id: w for w in self.scenario.walkers}
         emerging = []
         for e in self.scenario.emerging:  # the schedule (the scenario's), not read back: most depart later
@@ -410,6 +456,11 @@ class SumoWorld:
             "pedestrians": persons,
             "pedestrians_scheduled": len(self.scenario.walkers),
             "cars_scheduled": len(self.scenario.traffic),
+            # Every car, as scheduled (depart on SUMO's clock, entering at its route's start), and those in the
+            # network now, read back with their speed along s (oncoming: negative).
+            "cars": [{"id": c.id, "lane": c.lane, "depart_s": round(c.depart_s, 3), "speed_mps": round(c.speed_mps, 4)}
+                     for c in self.scenario.traffic],
+            "vehicles": vehicles,
             # Depart and planned step-on times: depart_s on SUMO's clock (as every departure), the planned step-on
             # time on the episode's (SUMO's minus 0.3 s); for a kerb-waiter, when it reaches the kerb.
             "emerging": emerging,

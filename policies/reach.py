@@ -29,6 +29,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from occ_cosim.speed import time_to_cover  # noqa: F401 (the car's own kinematics; also used by the loop)
 from policies.speed_policies import PolicyInput, SpeedCommand, SpeedPolicy
 
 UNOBSERVABLE = 2  # occupancy tile state (occ_cosim.occupancy.UNOBSERVABLE)
@@ -64,18 +65,6 @@ class ReachParams:
             v = getattr(self, f.name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"reach: {f.name} must be in [{lo:g}, {hi:g}] (got {v!r})")
-
-
-def time_to_cover(v0_mps: float, distance_m: float, a_mps2: float, v_max_mps: float) -> float:
-    """Time to drive ``distance_m`` from speed v0, accelerating at a up to v_max."""
-    if distance_m <= 0.0:
-        return 0.0
-    v0 = min(max(v0_mps, 0.0), v_max_mps)
-    t_acc = (v_max_mps - v0) / a_mps2
-    d_acc = 0.5 * (v0 + v_max_mps) * t_acc
-    if distance_m <= d_acc:
-        return (-v0 + math.sqrt(v0 * v0 + 2.0 * a_mps2 * distance_m)) / a_mps2
-    return t_acc + (distance_m - d_acc) / v_max_mps
 
 
 def _gap_to_box(s, l, half_s, half_l, box) -> np.ndarray:

@@ -26,10 +26,12 @@ import numpy as np
 from occ_cosim.atomic import atomic_path, write_text
 from occ_cosim.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize
 from occ_cosim.report import draw_rates, rate
+from occ_cosim.scenario import OccludedParams, RandomFlowParams
 
 FAMILIES = ("occluded", "random")
 POLICIES = ("oracle", "baseline", "qmdp", "reach")
 DURATION_S = 30.0  # both families: a careful policy that waits for pedestrians still has time to reach the goal
+ONCOMING_RATE = 0.05  # oncoming cars per second by default: one every 20 s, a quiet campus road (heavy: 0.3)
 GOAL_RATIO = 1.3  # reach's mean time to goal at most this times the oracle's, paired (stretch: 1.15)
 
 
@@ -106,7 +108,7 @@ def write_results(out: Path, spec_of: dict, rows_of: dict) -> dict:
                                                        for p, t in times.items()}}
         results["goals"] += fam_goals
         md += [f"## `{family}`: {spec.episodes} episodes, seeds {spec.seed} to {spec.seed + spec.episodes - 1}, "
-               f"{spec.duration_s:g} s each", ""]
+               f"{spec.duration_s:g} s each, {spec.flow.oncoming_rate_per_s:g} oncoming cars per second", ""]
         # The batch's own table: rates with Wilson 95 % intervals, means +- standard deviation (n).
         md += [line for line in (out / family / "summary.md").read_text().splitlines() if line.startswith("|")]
         md += ["", "Time to goal against the oracle's, paired, on the episodes nobody crossed in front of either car:",
@@ -177,6 +179,9 @@ def main(argv=None) -> int:
     ap.add_argument("--families", default=",".join(FAMILIES), help="comma-separated (default occluded,random)")
     ap.add_argument("--duration", type=float, default=DURATION_S,
                     help=f"episode length (s, default {DURATION_S:g}: long enough for a careful policy)")
+    ap.add_argument("--oncoming-rate", type=float, default=ONCOMING_RATE,
+                    help=f"oncoming cars per second in both families (default {ONCOMING_RATE:g}; 0: none; the "
+                         "traffic-heavy variant: 0.3)")
     ap.add_argument("--policies", default="", help="policies to add to oracle, baseline, qmdp, reach")
     ap.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
@@ -187,7 +192,10 @@ def main(argv=None) -> int:
     extra = tuple(p for p in args.policies.split(",") if p and p not in POLICIES)
     families = tuple(f for f in args.families.split(",") if f)
     try:
-        specs = {f: BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration) for f in families}
+        traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate),
+                       occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate))
+        specs = {f: BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration, **traffic)
+                 for f in families}
     except ValueError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2

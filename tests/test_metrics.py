@@ -279,7 +279,7 @@ def test_a_track_holds_until_the_next_sumo_step_and_a_step_with_nobody_ends_it()
     # The person is at the kerb until 3 s, then leaves the network; the vehicle tracks show SUMO went on stepping
     # with nobody in it: 9 s of waiting for no one.
     early = [_person_track(k, *kerb) for k in range(0, 300, 10)]
-    far_car = [_vehicle_track(k, 60.0, 3.6) for k in range(0, n, 10)]
+    far_car = [_vehicle_track(k, 100.0, 3.6) for k in range(0, n, 10)]  # too far to be a reason to wait
     assert episode_metrics(_result(s, ux, tracks=early, vehicle_tracks=far_car))["deadlock"]
     # Without them nothing says SUMO stepped again: the last person track holds to the end.
     assert not episode_metrics(_result(s, ux, tracks=early))["deadlock"]
@@ -403,3 +403,14 @@ def test_someone_crossed_in_front_when_a_person_stepped_on_before_the_rear_bumpe
     assert episode_metrics(_result(s, tracks=before))["crossed_in_front"]
     assert not episode_metrics(_result(s, tracks=after))["crossed_in_front"]
     assert not episode_metrics(_result(s))["crossed_in_front"]
+
+
+# -- deadlock: an oncoming car is a reason to wait at the parked vehicle --------------------------------------------
+@pytest.mark.parametrize("car_s_m, deadlock", [(40.0, False), (100.0, True)])
+def test_waiting_for_an_oncoming_car_within_reach_of_the_pass_is_no_deadlock(car_s_m, deadlock):
+    # Stopped 20 s at s = 10 m (front 12.1 m): a car in the opposing lane 28 m ahead is a reason to wait; one 88 m
+    # ahead (beyond ONCOMING_AHEAD_M = 60 m) is not.
+    s, ux = _stop_then_go(stop_s=20.0)
+    n = len(s)
+    cars = [_vehicle_track(k, car_s_m, 3.6, vid="car") for k in range(0, n, 10)]
+    assert episode_metrics(_result(s, ux, vehicle_tracks=cars))["deadlock"] is deadlock

@@ -1,0 +1,103 @@
+"""Waiting for a gap in the oncoming traffic before going round a parked vehicle (docs/model.md, "Oncoming traffic").
+
+To pass a vehicle parked in its lane the ego drives in the opposing lane. Its body is there, roughly, from when its
+front bumper is ``pull_out_m`` before the parked vehicle until its rear bumper is ``merge_m`` past it: a zone of the
+road along s. An oncoming car is predicted at constant speed along its lane, the ego driving on as fast as the
+speed controller lets it (accelerating at ``a_go_mps2`` up to its speed cap): if their fronts would meet inside that
+zone, or within ``t_margin_s`` of it at their closing speed, the way round is not free: the ego
+waits behind the parked vehicle, a stop line ``wait_behind_m`` before it (room to pull out from rest), or where it
+is if it is already closer; it goes as soon as the gap is long enough for the pass at the speed it will have. Once
+it is pulling out (past its stop line with its centre of gravity ``committed_lat_m`` left of its lane's centre, or
+its front bumper ``pull_out_m`` from the parked vehicle) it is committed and passes; the MPC's envelope, which predicts the oncoming cars at every node,
+keeps it clear of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from occ_cosim.geometry import PathBox
+from occ_cosim.params import check_ranges
+HORIZON_S = 20.0  # how far ahead the meetings are looked for
+STEP_S = 0.05
+
+
+@dataclass(frozen=True)
+class GapParams:
+    pull_out_m: float = 6.0        # the front bumper this far before the parked vehicle: the ego is pulling out
+    merge_m: float = 3.0           # the rear bumper this far past it: back in its lane
+    t_margin_s: float = 0.5        # between the meeting and the ego being in the opposing lane, at either end
+    wait_behind_m: float = 8.0     # the stop line this far before the parked vehicle: room to pull out from rest
+    committed_lat_m: float = 1.0   # past the stop line, the centre of gravity this far left: pulling out
+    a_go_mps2: float = 2.0         # the speed controller's acceleration cap (SpeedParams.a_accel_mps2)
+    v_max_mps: float = 10.0        # its desired speed
+
+    def __post_init__(self) -> None:
+        check_ranges(self, (("pull_out_m", 0.0, 50.0), ("merge_m", 0.0, 50.0), ("t_margin_s", 0.0, 30.0),
+                            ("wait_behind_m", 0.0, 50.0), ("committed_lat_m", 0.0, 5.0),
+                            ("a_go_mps2", 0.1, 10.0), ("v_max_mps", 0.5, 60.0)))
+
+
+def front_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_mps: float, t_s: np.ndarray):
+    """The front bumper's station and speed at times t, accelerating at a from its speed up to v_max."""
+    v0 = min(max(speed_mps, 0.0), v_max_mps)
+    t_acc = (v_max_mps - v0) / a_mps2
+    ta = np.minimum(t_s, t_acc)
+    s = front_s_m + v0 * ta + 0.5 * a_mps2 * ta * ta + v_max_mps * np.maximum(t_s - t_acc, 0.0)
+    return s, v0 + a_mps2 * ta
+
+
+def capped_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_mps: float, t_s: np.ndarray,
+                 v_cap_mps: float | None = None, cap_s_m: float | None = None):
+    """``front_track`` under the policy's speed cap: from now (``cap_s_m`` None) or from station ``cap_s_m`` on."""
+    if v_cap_mps is None:
+        return front_track(front_s_m, speed_mps, a_mps2, v_max_mps, t_s)
+    v_cap = min(v_cap_mps, v_max_mps)
+    if cap_s_m is None or cap_s_m <= front_s_m:
+        return front_track(front_s_m, min(speed_mps, v_cap), a_mps2, v_cap, t_s)
+    s, v = front_track(front_s_m, speed_mps, a_mps2, v_max_mps, t_s)
+    past = np.flatnonzero(s >= cap_s_m)
+    if past.size:
+        k = past[0]
+        s2, v2 = front_track(s[k], min(v[k], v_cap), a_mps2, v_cap, t_s[k:] - t_s[k])
+        s, v = np.concatenate([s[:k], s2]), np.concatenate([v[:k], v2])
+    return s, v
+
+
+def gap_stop(front_s_m: float, lat_m: float, speed_mps: float, length_m: float, obstacles, ego_lane: PathBox,
+             opposing_lane: PathBox, v_cap_mps: float | None = None, cap_s_m: float | None = None,
+             params: GapParams | None = None) -> float | None:
+    """The stop line that makes the ego wait for a gap before going round the nearest vehicle parked in its lane
+    ahead, or None when the way round is free (or the ego is past waiting)."""
+    p = params or GapParams()
+    parked = [ob for ob in obstacles if ob.v_s_mps == 0.0 and ob.l_max > ego_lane.l_min and ob.l_min < ego_lane.l_max
+              and ob.s_max + p.merge_m > front_s_m - length_m]
+    if not parked:
+        return None
+    pv = min(parked, key=lambda ob: ob.s_min)
+    centre = 0.5 * (ego_lane.l_min + ego_lane.l_max)
+    if front_s_m > pv.s_min - p.pull_out_m or (front_s_m > pv.s_min - p.wait_behind_m
+                                                and lat_m - centre > p.committed_lat_m):
+        return None  # past its stop line and pulling out, or about to pass it: committed
+    oncoming = [ob for ob in obstacles if ob.v_s_mps < 0.0 and ob.l_max > opposing_lane.l_min
+                and ob.l_min < opposing_lane.l_max]
+    if not oncoming:
+        return None
+    # Where would the ego's front meet each oncoming car's front, driving on? A meeting where the ego is in the
+    # opposing lane (its front between the pull-out point and the merge-back point), or closer to it than
+    # t_margin_s at their closing speed, is a conflict.
+    t = np.arange(0.0, HORIZON_S, STEP_S)
+    s_ego, v_ego = capped_track(front_s_m, speed_mps, p.a_go_mps2, p.v_max_mps, t, v_cap_mps, cap_s_m)
+    band_lo, band_hi = pv.s_min - p.pull_out_m, pv.s_max + p.merge_m + length_m
+    for car in oncoming:
+        s_car = car.s_min + car.v_s_mps * t  # its front: it drives towards -s
+        met = np.flatnonzero(s_car <= s_ego)
+        if not met.size or met[0] == 0:
+            continue  # never within the horizon, or already met (beside or past the ego's front)
+        k = met[0]
+        margin = p.t_margin_s * (v_ego[k] - car.v_s_mps)
+        if band_lo - margin <= s_ego[k] <= band_hi + margin:
+            return max(pv.s_min - p.wait_behind_m, front_s_m)  # or where it is, if already closer
+    return None
