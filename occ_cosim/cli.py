@@ -316,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("scenario", help="load a scenario into SUMO and print it as SUMO holds it (path frame)")
-    p.add_argument("name", help="empty, hidden, exposed, random or occluded")
+    p.add_argument("name", help="empty, hidden, exposed, random, occluded or oncoming")
     p.add_argument("--describe", action="store_true", help="print the scenario read back from SUMO as JSON")
     p.add_argument("--seed", type=int, default=0, help="scenario seed (random family and SUMO's RNG)")
     p.add_argument("--ped-rate", type=float,
@@ -328,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_scenario_cmd)
 
     p = sub.add_parser("grid", help="the occlusion grid seen from an ego placed at (s, l) in a scenario")
-    p.add_argument("--scenario", required=True, help="empty, hidden, exposed, random or occluded")
+    p.add_argument("--scenario", required=True, help="empty, hidden, exposed, random, occluded or oncoming")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--s", type=float, required=True, help="ego centre of gravity along the path (m)")
     p.add_argument("--l", type=float, required=True, help="ego centre of gravity left of the path (m)")
@@ -366,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_drive_cmd)
 
     p = sub.add_parser("run", help="one closed-loop episode in SUMO: log.csv, summary.json, overview.png, FCD")
-    p.add_argument("--scenario", required=True, help="empty, hidden, exposed, random or occluded")
+    p.add_argument("--scenario", required=True, help="empty, hidden, exposed, random, occluded or oncoming")
     p.add_argument("--policy", required=True,
                    help="oracle, baseline, qmdp or reach, with optional settings: baseline:count_max=1800, "
                         "reach:v_creep_mps=1.5")

@@ -129,6 +129,12 @@ def save_overview(path: Path, res, title: str = "", instant_s: float | None = No
         track = min(res.person_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
         for j, c in enumerate(track["corners"]):
             ax.fill(*c.T, color="orangered", label="pedestrian" if j == 0 else None)
+    if res.vehicle_tracks:  # the other vehicles then (the parked one is drawn above)
+        track = min(res.vehicle_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
+        others = [c for vid, c in zip(track["ids"], track["corners"]) if vid != "parked"]
+        for j, c in enumerate(others):
+            ax.fill(*c.T, facecolor="none", edgecolor="darkorange", lw=1.5,
+                    label=f"other vehicle at t = {t_show:.1f} s" if j == 0 else None)
     ax.plot(log["E_m"], log["N_m"], color="deepskyblue", lw=1.2, label="ego path (CG)")
     ego_c = ego_corners({kk: log[kk][k_show:k_show + 1] for kk in ("E_m", "N_m", "psi_rad")}, body)[0]
     ax.fill(*ego_c.T, facecolor="none", edgecolor="deepskyblue", lw=1.5, label=f"ego at t = {t_show:.1f} s")

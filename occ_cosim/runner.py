@@ -109,7 +109,7 @@ def run_to_dir(out: Path, scenario: Scenario, policy_name: str, config: LoopConf
     with RunDir(out, overwrite) as stage:
         res, summary = simulate(scenario, policy_name, config, fcd_dir=stage)
         summary["duration_s"] = config.duration_s
-        write_run(stage, res, summary, f"{scenario.name} pedestrian, {policy_name} policy (seed {scenario.seed})",
+        write_run(stage, res, summary, f"{scenario.name} scene, {policy_name} policy (seed {scenario.seed})",
                   overview_at_s)
         if animate:
             from occ_cosim.animate import animate_run

@@ -29,10 +29,16 @@ HIDDEN_PED_SL = (21.0, -1.06)
 EXPOSED_PED_SL = (21.0, 4.09)
 STUDY_PED_SIZE_M = 1.0
 
-SCENARIO_NAMES = ("empty", "hidden", "exposed", "random", "occluded")
+SCENARIO_NAMES = ("empty", "hidden", "exposed", "random", "occluded", "oncoming")
 # Each family's default episode length: the study's 15 s; the occluded family's 30 s, long enough for a careful
 # policy that slows or waits behind the parked vehicle to reach the goal.
-DEFAULT_DURATION_S = {"empty": 15.0, "hidden": 15.0, "exposed": 15.0, "random": 15.0, "occluded": 30.0}
+DEFAULT_DURATION_S = {"empty": 15.0, "hidden": 15.0, "exposed": 15.0, "random": 15.0, "occluded": 30.0,
+                      "oncoming": 20.0}
+# The scripted oncoming-traffic scene: the study's parked vehicle, no pedestrian, the ego arriving at 8 m/s from
+# 30 m before the path's origin and an oncoming car entering at the road's far end at 10 m/s at once: driving on,
+# they would meet beside the parked vehicle (docs/scenarios.md).
+ONCOMING_SCENE_EGO = (-30.0, 8.0)
+ONCOMING_SCENE_CAR_MPS = 10.0
 
 # The SUMO timing the occluded family schedules its pedestrians with (docs/scenarios.md, "The occluded family"),
 # for the loop's 0.1 s SUMO step. Episode time t (the loop's clock, the ego's nominal motion) is SUMO time t + 0.3 s
@@ -392,6 +398,9 @@ def make_scenario(name: str, seed: int = 0, flow_params: RandomFlowParams | None
         sc = Scenario("hidden", seed, standing=(StandingPedestrian("hidden", *HIDDEN_PED_SL),))
     elif name == "exposed":
         sc = Scenario("exposed", seed, standing=(StandingPedestrian("exposed", *EXPOSED_PED_SL),))
+    elif name == "oncoming":
+        sc = Scenario("oncoming", seed, traffic=(TrafficCar("car.0", 0.0, ONCOMING_SCENE_CAR_MPS),),
+                      ego_start_s_m=ONCOMING_SCENE_EGO[0], ego_start_speed_mps=ONCOMING_SCENE_EGO[1])
     elif name == "random":
         sc = sample_random(seed, flow_params or RandomFlowParams(), roadmap)
     else:

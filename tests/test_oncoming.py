@@ -10,7 +10,7 @@ from occ_cosim.geometry import PathBox
 from occ_cosim.mpc import LateralMpc
 from occ_cosim.roadmap import fremont_map
 from occ_cosim.runner import simulate
-from occ_cosim.scenario import STUDY_PARKED, Scenario, TrafficCar
+from occ_cosim.scenario import STUDY_PARKED, make_scenario
 
 MAP = fremont_map()
 P = GapParams()
@@ -68,9 +68,7 @@ def test_the_mpc_envelope_closes_where_an_oncoming_car_will_be_not_where_it_is()
 
 
 def test_in_sumo_the_ego_waits_behind_the_parked_vehicle_lets_the_oncoming_car_pass_then_goes_round():
-    sc = Scenario("oncoming_scene", traffic=(TrafficCar("car.0", 0.0, 10.0),), ego_start_s_m=-30.0,
-                  ego_start_speed_mps=8.0)
-    res, m = simulate(sc, "oracle", LoopConfig(duration_s=20.0))
+    res, m = simulate(make_scenario("oncoming"), "oracle", LoopConfig(duration_s=20.0))
     log, frame = res.log, MAP.frame
     assert not m["collision_vehicle"] and m["min_vehicle_clearance_m"] > 0.3
     passing = []  # log rows where the car is beside the parked vehicle
