@@ -68,10 +68,11 @@ def save_grid_png(path: Path, result: GridResult, grid: OcclusionGrid, footprint
     fig, ax = plt.subplots(figsize=(12, 3.2), dpi=120)
     draw_grid(ax, result, grid, footprints, ego_psi_rad, ego_body)
     fig.tight_layout()
-    _save(fig, path)
+    save_fig(fig, path)
 
 
-def _save(fig, path: Path) -> None:
+def save_fig(fig, path: Path) -> None:
+    """Save and close a figure; the file is complete or absent."""
     try:
         with atomic_path(path) as tmp:
             fig.savefig(tmp)
@@ -177,4 +178,4 @@ def save_overview(path: Path, res, title: str = "", instant_s: float | None = No
     else:
         ax2.set_xlabel("t (s)")
     fig.tight_layout()
-    _save(fig, path)
+    save_fig(fig, path)

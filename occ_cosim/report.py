@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from occ_cosim.atomic import atomic_path, write_text
+from occ_cosim.atomic import write_text
 
 FIGURE_RATES = ("collision", "collision_vehicle", "failed_to_yield", "yield_violation", "deadlock", "reached_goal")
 
@@ -74,10 +74,9 @@ def draw_times(ax, groups: list[tuple[str, list[dict]]]) -> None:
 
 
 def save_figure(path: Path, groups: list[tuple[str, list[dict]]], title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from occ_cosim.plots import save_fig  # sets the headless backend
 
     n = sum(len(_policies(rows)) for _, rows in groups)
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(max(8.0, 1.6 * n + 3.0), 8), dpi=110)
@@ -85,11 +84,7 @@ def save_figure(path: Path, groups: list[tuple[str, list[dict]]], title: str) ->
     ax1.set_title(title, fontsize=10)
     draw_times(ax2, groups)
     fig.tight_layout()
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp)
-    finally:
-        plt.close(fig)
+    save_fig(fig, path)
 
 
 # -- occ-cosim report --------------------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from occ_cosim.atomic import atomic_path, write_text
+from occ_cosim.atomic import write_text
 from occ_cosim.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize
 from occ_cosim.report import draw_rates, rate
 from occ_cosim.scenario import OccludedParams, RandomFlowParams
@@ -134,10 +134,9 @@ def write_results(out: Path, spec_of: dict, rows_of: dict) -> dict:
 
 
 def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from occ_cosim.plots import save_fig  # sets the headless backend
 
     metrics = ("collision", "failed_to_yield", "deadlock", "reached_goal")
     fig, axes = plt.subplots(2, len(rows_of), figsize=(6.5 * len(rows_of), 8), dpi=110, squeeze=False)
@@ -164,11 +163,7 @@ def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp)
-    finally:
-        plt.close(fig)
+    save_fig(fig, path)
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,27 @@
+"""scripts/evaluate.py end to end on a tiny run: both families' batches, the results files and the figures."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_evaluation_writes_its_tables_goals_and_figures_with_the_traffic_it_was_asked_for(tmp_path):
+    out = tmp_path / "ev"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "--episodes", "2", "--seed", "5",
+                           "--duration", "5", "--oncoming-rate", "0.1", "--out", str(out), "--quiet"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    md = (out / "results.md").read_text()
+    assert proc.stdout.strip() == md.strip()
+    assert "## `occluded`: 2 episodes, seeds 5 to 6, 5 s each, 0.1 oncoming cars per second" in md
+    assert "| occluded | reach | failed_to_yield = 0" in md and "## Goals" in md
+    for family in ("occluded", "random"):
+        manifest = json.loads((out / family / "batch.json").read_text())
+        assert manifest["flow"]["oncoming_rate_per_s"] == 0.1
+        assert (out / family / "summary.png").stat().st_size > 10_000
+    assert (out / "results.png").stat().st_size > 10_000
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["families"]) == {"occluded", "random"} and results["goals"]
