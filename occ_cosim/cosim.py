@@ -220,12 +220,13 @@ class Episode:
         every_sumo, every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
         for k in range(cfg.n_steps):
             t, x = k * cfg.control_dt_s, veh.state
-            if self.world is not None and k % every_sumo == 0:
+            sumo_step = self.world is not None and k % every_sumo == 0
+            if sumo_step:
                 sensed = self.sense(x, rec, k, t, sensed)
                 known = self.know(known, sensed)
             if k % every_decision == 0:
                 decision = self.decide(t, x, sensed, steering)
-            if self.world is not None and k % every_sumo == 0:
+            if sumo_step:  # after the decision: the wait for a gap follows the policy's speed cap
                 gap_s = self.wait_for_gap(x, sensed, decision)
             stops = self.stops(x, known, sensed, decision, steering, gap_s)
             command = self.control(k, t, x, decision, stops, sensed.obstacles, steering)
@@ -317,9 +318,8 @@ class Episode:
         """A stop ``IN_PATH_CLEARANCE_M`` short of a person's footprint if it is in the ego's corridor ahead, or
         walks (at its estimated velocity) into it before the car has passed it and the car can still stop short of
         it; None otherwise. The corridor is the ego's width plus a margin about its planned lateral offset at the
-        person's station. A car
-        that can no longer stop short of a person about to step into its way drives on: stopping in the person's
-        way would only have the person walk into it."""
+        person's station. A car that can no longer stop short of a person about to step into its way drives on:
+        stopping in the person's way would only have the person walk into it."""
         body = self.body
         front = x.s_m + body.cg_to_front_m
         s_near = person.s_m - 0.5 * person.length_m - IN_PATH_CLEARANCE_M

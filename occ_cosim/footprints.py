@@ -20,8 +20,8 @@ class Footprints:
 
     ``center_e_m``, ``center_n_m``: footprint centre (world); ``psi_rad``: Gerdes heading; ``length_m`` along the
     heading, ``width_m`` across; ``kind``: KIND_VEHICLE or KIND_PERSON; ``crosswalk_idx``: the index in the map's
-    ``crosswalks`` of the crosswalk the footprint overlaps, -1 for none; ``speed_mps``: along the heading, as SUMO
-    reports it (None: all standing).
+    ``crosswalks`` of the crosswalk the footprint overlaps, -1 for none; ``speed_mps``: a vehicle's along its
+    heading, as SUMO reports it, 0 for a person (None: all standing).
     """
 
     ids: tuple[str, ...]

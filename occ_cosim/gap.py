@@ -8,8 +8,8 @@ zone, or within ``t_margin_s`` of it at their closing speed, the way round is no
 waits behind the parked vehicle, a stop line ``wait_behind_m`` before it (room to pull out from rest), or where it
 is if it is already closer; it goes as soon as the gap is long enough for the pass at the speed it will have. Once
 it is pulling out (past its stop line with its centre of gravity ``committed_lat_m`` left of its lane's centre, or
-its front bumper ``pull_out_m`` from the parked vehicle) it is committed and passes; the MPC's envelope, which predicts the oncoming cars at every node,
-keeps it clear of them.
+its front bumper ``pull_out_m`` from the parked vehicle) it is committed and passes; the MPC's envelope, which
+predicts the oncoming cars at every node, keeps it clear of them.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from occ_cosim.cosim import EpisodeResult
-from occ_cosim.geometry import box_corners, box_distance_to_polygons
+from occ_cosim.geometry import box_distance_to_polygons
 from occ_cosim.params import EgoBody
 from occ_cosim.sumo_world import EGO_ID
 
@@ -35,8 +35,7 @@ def _ego_box(log: dict, body: EgoBody, k) -> tuple:
 
 
 def ego_corners(log: dict, body: EgoBody) -> np.ndarray:
-    e, n, psi = _ego_box(log, body, slice(None))
-    return box_corners(e, n, psi, body.length_m, body.width_m)
+    return body.corners(log["E_m"], log["N_m"], log["psi_rad"])
 
 
 def _ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.ndarray:

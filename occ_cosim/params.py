@@ -6,6 +6,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from occ_cosim.geometry import box_corners
+
 
 def check_ranges(obj, ranges, integer: bool = False, error: type[Exception] = ValueError) -> None:
     """For each (field, lo, hi): the field of ``obj`` lies in [lo, hi] (and is an integer, if asked), else a one-line
@@ -41,3 +45,11 @@ class EgoBody:
     def cg_to_center_m(self) -> float:
         """Signed distance from the centre of gravity forward to the body's geometric centre."""
         return self.cg_to_front_m - 0.5 * self.length_m
+
+    def corners(self, cg_e_m, cg_n_m, psi_rad) -> np.ndarray:
+        """The footprint's corners (..., 4, 2) for centres of gravity (E, N) and Gerdes headings (arrays or
+        scalars)."""
+        cg_e_m, cg_n_m, psi_rad = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (cg_e_m, cg_n_m, psi_rad)))
+        off = self.cg_to_center_m
+        return box_corners(cg_e_m - off * np.sin(psi_rad), cg_n_m + off * np.cos(psi_rad), psi_rad, self.length_m,
+                           self.width_m)

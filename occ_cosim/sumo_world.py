@@ -285,17 +285,17 @@ class SumoWorld:
         """Oncoming cars brake for the ego when it is in their lane ahead of them (going round the parked vehicle,
         or waiting there at the crosswalk). SUMO's car following does not see it there: the ego is mapped onto its
         own route's lane. Each such car gets the speed that stops it ``ONCOMING_MIN_GAP_M`` short of the ego's
-        footprint (of the parked vehicle's far end plus a car length, while the ego is behind or beside it) at ``ONCOMING_DECEL_MPS2`` (SUMO's default car decelerates at 4.5 m/s^2); released to SUMO's own
-        driving once the ego is out of its way."""
+        footprint (of the parked vehicle's far end plus a car length, while the ego is behind or beside it) at
+        ``ONCOMING_DECEL_MPS2`` (SUMO's default car decelerates at 4.5 m/s^2); released to SUMO's own driving
+        once the ego is out of its way."""
         if not self._oncoming:
             return
         t, lane, body = self._traci, self.map.opposing_lane, self.config.ego_body
-        fe, fn = heading_unit(ego.psi_rad)
-        d = body.cg_to_center_m
-        corners = box_corners(np.array([ego.e_m + d * fe]), np.array([ego.n_m + d * fn]), np.array([ego.psi_rad]),
-                              np.array([body.length_m]), np.array([body.width_m]))[0]
+        corners = body.corners(ego.e_m, ego.n_m, ego.psi_rad)
         es, el = self.frame.to_path(corners[:, 0], corners[:, 1])
         in_lane = el.max() > lane.l_min + ONCOMING_LANE_OVERLAP_M
+        if not in_lane and not self._yielding:
+            return  # in its own lane, and nobody held back: nothing to do
         # Behind or beside the parked vehicle, the ego needs the lane up to past it to merge back: keep that free.
         clear_to = float(es.max())
         parked = self.scenario.parked
@@ -380,7 +380,7 @@ class SumoWorld:
             ids.append(pid)
             kind.append(KIND_PERSON)
             rows.append((*t.person.getPosition(pid), t.person.getAngle(pid), t.person.getLength(pid),
-                         t.person.getWidth(pid), t.person.getSpeed(pid)))
+                         t.person.getWidth(pid), 0.0))  # a person's velocity comes from its sightings (the loop)
         arr = np.array(rows, dtype=float).reshape(-1, 6)
         psi = -np.radians(arr[:, 2])
         fe, fn = -np.sin(psi), np.cos(psi)
