@@ -160,10 +160,20 @@ def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
 
 def box_distance_to_polygons(center_e_m: float, center_n_m: float, psi_rad: float, length_m: float, width_m: float,
                              polys_en: np.ndarray) -> np.ndarray:
-    """Distance from one oriented box to each convex polygon (n, k, 2), 0 when they overlap. Worked in the box's
-    own frame, where half the work is trivial (it runs every SUMO step)."""
-    fe, fn = -math.sin(psi_rad), math.cos(psi_rad)
-    d = polys_en - (center_e_m, center_n_m)
+    """Distance from one oriented box to each convex polygon (n, k, 2), 0 when they overlap."""
+    polys_en = np.asarray(polys_en, dtype=float)
+    n = len(polys_en)
+    return boxes_distance_to_polygons(np.full(n, center_e_m), np.full(n, center_n_m), np.full(n, -math.sin(psi_rad)),
+                                      np.full(n, math.cos(psi_rad)), length_m, width_m, polys_en)
+
+
+def boxes_distance_to_polygons(center_e_m: np.ndarray, center_n_m: np.ndarray, fwd_e: np.ndarray, fwd_n: np.ndarray,
+                               length_m: float, width_m: float, polys_en: np.ndarray) -> np.ndarray:
+    """Distance from box i to convex polygon i (n, k, 2), 0 when they overlap: boxes of one size, each given by its
+    centre and its unit heading (fwd_e, fwd_n), all pairs at once. Worked in each box's own frame, where half the
+    work is trivial."""
+    fe, fn = np.asarray(fwd_e, dtype=float)[:, None], np.asarray(fwd_n, dtype=float)[:, None]
+    d = polys_en - np.stack([center_e_m, center_n_m], axis=-1)[:, None, :]
     x = d[..., 0] * fe + d[..., 1] * fn          # along the box's heading
     y = d[..., 1] * fe - d[..., 0] * fn          # to its left
     hl, hw = 0.5 * length_m, 0.5 * width_m
@@ -173,11 +183,11 @@ def box_distance_to_polygons(center_e_m: float, center_n_m: float, psi_rad: floa
     # Box corners to the polygon's edges.
     pts = np.stack([x, y], axis=-1)
     box = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
-    d_edge = _point_segment_distance(box[None, :, None, :], pts[:, None, :, :],
-                                     np.roll(pts, -1, axis=-2)[:, None, :, :]).min(axis=(-2, -1))
+    nxt = np.roll(pts, -1, axis=-2)
+    d_edge = _point_segment_distance(box[None, :, None, :], pts[:, None, :, :], nxt[:, None, :, :]).min(axis=(-2, -1))
     # Overlap (separating axes): the box's axes, then the polygon's edge normals.
     sep = (x.min(-1) > hl) | (x.max(-1) < -hl) | (y.min(-1) > hw) | (y.max(-1) < -hw)
-    edges = np.roll(pts, -1, axis=-2) - pts
+    edges = nxt - pts
     normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)                 # (n, k, 2)
     pp = np.einsum("nid,nkd->nki", pts, normals)                                  # polygon on its normals
     pb = np.einsum("id,nkd->nki", box, normals)                                   # box on them

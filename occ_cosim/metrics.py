@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from occ_cosim.cosim import EpisodeResult
-from occ_cosim.geometry import box_distance_to_polygons
+from occ_cosim.geometry import box_distance_to_polygons, boxes_distance_to_polygons
 from occ_cosim.params import EgoBody
 from occ_cosim.sumo_world import EGO_ID
 
@@ -40,12 +40,17 @@ def ego_corners(log: dict, body: EgoBody) -> np.ndarray:
 
 def _ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.ndarray:
     """Footprint-to-footprint distance from the ego to the nearest footprint of each track (0 when they overlap),
-    the ego taken at the track's log row."""
-    out = np.empty(len(tracks))
-    for j, tr in enumerate(tracks):
-        e, n, psi = _ego_box(res.log, body, tr["k"])
-        out[j] = box_distance_to_polygons(e, n, psi, body.length_m, body.width_m, tr["corners"]).min()
-    return out
+    the ego taken at the track's log row. All tracks' footprints in one vectorised call."""
+    if not tracks:
+        return np.empty(0)
+    ks = np.array([int(tr["k"]) for tr in tracks])
+    e, n, psi = _ego_box(res.log, body, ks)
+    counts = np.array([len(tr["corners"]) for tr in tracks])
+    rows = np.repeat(np.arange(len(tracks)), counts)
+    fwd = np.array([(-math.sin(p), math.cos(p)) for p in psi.tolist()])  # as for one box (math, not numpy)
+    polys = np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks])
+    d = boxes_distance_to_polygons(e[rows], n[rows], fwd[rows, 0], fwd[rows, 1], body.length_m, body.width_m, polys)
+    return np.minimum.reduceat(d, np.concatenate([[0], np.cumsum(counts)[:-1]]))
 
 
 def person_distances(res: EpisodeResult, body: EgoBody) -> np.ndarray:
@@ -162,19 +167,21 @@ def _reason_to_wait(res: EpisodeResult) -> np.ndarray:
         b = cw.box
         e, n_ = frame.to_world(*b.center)
         cw_boxes.append((e, n_, frame.heading_rad, b.length_m, b.width_m))  # length along s, width along l
-    for k, k_next in zip(steps, _hold_ends(steps, n)):
-        tr = persons.get(int(k))
-        if tr is None:
-            continue
-        corners = np.asarray(tr["corners"], dtype=float)
-        on_cw = np.asarray(tr["crosswalk_idx"]) >= 0
+    held = [(k, k_next, persons[int(k)]) for k, k_next in zip(steps, _hold_ends(steps, n)) if int(k) in persons]
+    if held:  # every person of every SUMO step at once
+        corners = np.concatenate([np.asarray(tr["corners"], dtype=float) for _, _, tr in held])
+        on_cw = np.concatenate([np.asarray(tr["crosswalk_idx"]) for _, _, tr in held]) >= 0
         cs, cl = frame.to_path(corners[..., 0].mean(axis=-1), corners[..., 1].mean(axis=-1))
-        off_road = ~np.array([roadmap.on_road(s, l) for s, l in zip(np.atleast_1d(cs), np.atleast_1d(cl))])
+        cs, cl, road = np.atleast_1d(cs), np.atleast_1d(cl), roadmap.road
+        off_road = ~((road.s_min <= cs) & (cs <= road.s_max) & (road.l_min <= cl) & (cl <= road.l_max))
         near = np.zeros(len(corners), dtype=bool)
         for box in cw_boxes:
             near |= box_distance_to_polygons(*box, corners) <= KERB_M
-        if on_cw.any() or (off_road & near).any():
-            reason[k:k_next] = True
+        why = on_cw | (off_road & near)
+        ends = np.cumsum([len(tr["corners"]) for _, _, tr in held])
+        for (k, k_next, _), a, b in zip(held, np.concatenate([[0], ends[:-1]]), ends):
+            if why[a:b].any():
+                reason[k:k_next] = True
     # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front: the way round the
     # parked vehicle may not be free (the wait for a gap, docs/model.md "Oncoming traffic").
     lane = roadmap.opposing_lane

@@ -29,12 +29,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occ_cosim import grid_kernel
 from occ_cosim.footprints import KIND_PERSON, Footprints
 from occ_cosim.params import check_ranges
 from occ_cosim.roadmap import RoadMap, fremont_map
 
-FREE, OCCUPIED, UNOBSERVABLE = 0, 1, 2
-_NEXT = [1, 2, 3, 0]
+FREE, OCCUPIED, UNOBSERVABLE = grid_kernel.FREE, grid_kernel.OCCUPIED, grid_kernel.UNOBSERVABLE
 # Corner order of geometry.box_corners (counter-clockwise): front-left, rear-left, rear-right, front-right.
 _CORNER_A = np.array([1.0, -1.0, -1.0, 1.0])
 _CORNER_B = np.array([1.0, 1.0, -1.0, -1.0])
@@ -148,66 +148,23 @@ class OcclusionGrid:
         if len(polygons_grid) == 0:
             return np.zeros((spec.n_ahead, spec.n_lateral), dtype=np.int8)
         r = regions or _Regions(polygons_grid)
-        if r.sensor_inside:  # the sensor is inside a footprint: every segment starts in it
-            cover = self._cover(r.normals[r.n:], r.c[r.n:], r.strict[r.n:], r.weight[r.n:])
-            return np.where(cover > 0.5, np.int8(OCCUPIED), np.int8(UNOBSERVABLE))
-        # One pass for both: each tile's cover is (shadows covering it) + OCCUPIED_WEIGHT x (footprints covering it).
-        cover = self._cover(r.normals, r.c, r.strict, r.weight)
-        tiles = (cover > 0.5).astype(np.int8) * UNOBSERVABLE
-        tiles[cover > _OCCUPIED_WEIGHT - 0.5] = OCCUPIED  # occupied wins over unobservable
-        return tiles
-
-    def _cover(self, normals: np.ndarray, c: np.ndarray, strict: np.ndarray, weight: np.ndarray) -> np.ndarray:
-        """Per tile, the summed weight of the convex regions containing its centre. Each region is an intersection
-        of half-planes n . p >= c (> c where ``strict``), normals (R, K, 2), offsets (R, K)."""
-        spec = self.spec
-        # Half-planes lead the arrays, so reductions over them are element-wise operations on (R, rows) arrays.
-        nx, ny = normals[..., 0].T[:, :, None], normals[..., 1].T[:, :, None]   # (K, R, 1)
-        rhs = c.T[:, :, None] - nx * self._x                                     # (K, R, rows): ny * y >= rhs
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bound = rhs / ny
-        lo = np.maximum.reduce(np.where(ny > 0, bound, -np.inf), axis=0)         # (R, rows)
-        hi = np.minimum.reduce(np.where(ny < 0, bound, np.inf), axis=0)
-        st = strict[:, None]
-        # A half-plane with ny == 0 holds for a whole row or for none of it.
-        row_ok = np.logical_and.reduce((ny != 0) | (rhs < 0) | ((rhs == 0) & ~st), axis=0)
-        # Column j has y_j = (j - centre) / tiles_per_m: the first and last column inside [lo, hi].
-        centre = 0.5 * (spec.n_lateral - 1)
-        v_lo = np.minimum(np.maximum(lo * spec.tiles_per_m + centre, -1.0), spec.n_lateral)
-        v_hi = np.minimum(np.maximum(hi * spec.tiles_per_m + centre, -1.0), spec.n_lateral)
-        j_lo = np.maximum(np.where(st, np.floor(v_lo) + 1, np.ceil(v_lo)), 0).astype(np.int64)
-        j_hi = np.minimum(np.where(st, np.ceil(v_hi) - 1, np.floor(v_hi)), spec.n_lateral - 1).astype(np.int64)
-        ri, ci = np.nonzero(row_ok & (j_lo <= j_hi))  # (region, row) pairs with a non-empty interval
-        base = ci * (spec.n_lateral + 1)
-        w = weight[ri]
-        # Difference array: +w where an interval starts, -w just after it ends; a running sum along each row
-        # adds up the regions covering each tile.
-        diff = np.bincount(np.concatenate([base + j_lo[ri, ci], base + j_hi[ri, ci] + 1]),
-                           weights=np.concatenate([w, -w]), minlength=spec.n_ahead * (spec.n_lateral + 1))
-        return np.cumsum(diff.reshape(spec.n_ahead, spec.n_lateral + 1), axis=1)[:, :-1]
+        # The sensor inside a footprint: every segment starts in it, so only the footprints themselves count.
+        first = r.n if r.sensor_inside else 0
+        return grid_kernel.tiles(r.normals, r.c, r.n, first, self._x, spec.n_lateral, spec.tiles_per_m,
+                                 r.sensor_inside)
 
     # -- detection --------------------------------------------------------------------------------------------------
     def detected(self, polygons_grid: np.ndarray, candidates: np.ndarray,
                  regions: "_Regions | None" = None) -> np.ndarray:
         """For each candidate index into ``polygons_grid``: is part of that footprint visible and in range?"""
-        candidates = np.asarray(candidates, dtype=int)
+        candidates = np.asarray(candidates, dtype=np.int64)
         if candidates.size == 0:
             return np.zeros(0, dtype=bool)
         r = regions or _Regions(polygons_grid)
         if r.sensor_inside:  # a footprint around the sensor hides everything
             return np.zeros(len(candidates), dtype=bool)
-        cand = polygons_grid[candidates]                                        # (C, 4, 2)
-        edge = cand[:, _NEXT] - cand
-        pts = (cand[:, :, None, :] + self._edge_frac[None, None, :, None] * edge[:, :, None, :]).reshape(
-            len(candidates), -1, 2)                                             # (C, S, 2)
-        in_range = (pts[..., 0] >= 0.0) & (pts[..., 0] <= self.spec.ahead_m) \
-            & (np.abs(pts[..., 1]) <= self.spec.half_width_m)
-        shadow_n, shadow_c = r.normals[:r.n], r.c[:r.n]
-        val = np.einsum("csd,pkd->kcsp", pts, shadow_n) - shadow_c.T[:, None, None, :]
-        hidden_by = np.logical_and.reduce(val > 0.0, axis=0)                    # (C, S, P)
-        hidden_by[np.arange(len(candidates)), :, candidates] = False            # a person does not hide itself
-        visible = ~np.logical_or.reduce(hidden_by, axis=2) & in_range
-        return np.logical_or.reduce(visible, axis=1)
+        return grid_kernel.detected(polygons_grid, candidates, r.normals, r.c, self._edge_frac, self.spec.ahead_m,
+                                    self.spec.half_width_m)
 
     # -- everything for one step ------------------------------------------------------------------------------------
     def compute(self, sensor_e_m: float, sensor_n_m: float, ego_psi_rad: float, footprints: Footprints) -> GridResult:
@@ -243,9 +200,6 @@ class OcclusionGrid:
         return int(np.count_nonzero(unobs & on_road)), int(np.count_nonzero(unobs & in_lane))
 
 
-_OCCUPIED_WEIGHT = 1.0e6  # a footprint's weight in the cover sum: more than any number of overlapping shadows
-
-
 class _Regions:
     """The convex regions of one grid, as half-planes (normal . p >= offset, or > for strict), six per region:
     rows [0, n) are the footprints' shadows (strict), rows [n, 2n) the footprints themselves (closed), padded with
@@ -254,30 +208,15 @@ class _Regions:
     A footprint's shadow, seen from a sensor at the origin outside it, is the set of points whose segment from the
     sensor crosses it: strictly inside the cone spanned by its two silhouette corners and strictly beyond each of its
     edges that face the sensor (offset > 0). Edges that do not face the sensor get 0 . p > -1, which always holds.
+    The silhouette corners (smallest and largest angle from the sensor, about the footprint's centre) are found here
+    with numpy's arctan2; the half-planes are built by ``grid_kernel.regions``.
     """
 
     def __init__(self, polys: np.ndarray) -> None:
-        self.n = n = len(polys)
-        edges = polys[:, _NEXT] - polys
-        fp_n = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)  # inward normals, counter-clockwise polygons
-        fp_c = np.einsum("nkd,nkd->nk", fp_n, polys)
-        self.sensor_inside = bool(np.any(np.all(fp_c <= 0.0, axis=1)))
+        self.n = len(polys)
+        polys = np.ascontiguousarray(polys, dtype=np.float64)
         center = 0.5 * (polys[:, 0] + polys[:, 2])  # midpoint of a diagonal: inside a convex quadrilateral
         theta_c = np.arctan2(center[:, 1], center[:, 0])
         rel = np.arctan2(polys[..., 1], polys[..., 0]) - theta_c[:, None]
         rel = (rel + np.pi) % (2 * np.pi) - np.pi
-        rows = np.arange(n)
-        va = polys[rows, rel.argmin(axis=1)]  # silhouette corners: smallest and largest angle from the sensor
-        vb = polys[rows, rel.argmax(axis=1)]
-        facing = fp_c > 0.0
-        self.normals = np.zeros((2 * n, 6, 2))
-        self.c = np.full((2 * n, 6), -1.0)
-        self.normals[:n, 0, 0], self.normals[:n, 0, 1] = -va[:, 1], va[:, 0]   # cross(va, p) > 0
-        self.normals[:n, 1, 0], self.normals[:n, 1, 1] = vb[:, 1], -vb[:, 0]   # cross(p, vb) > 0
-        self.c[:n, :2] = 0.0
-        self.normals[:n, 2:] = fp_n * facing[..., None]
-        self.c[:n, 2:] = np.where(facing, fp_c, -1.0)
-        self.normals[n:, :4] = fp_n
-        self.c[n:, :4] = fp_c
-        self.strict = np.repeat([True, False], n)
-        self.weight = np.repeat([1.0, _OCCUPIED_WEIGHT], n)
+        self.normals, self.c, self.sensor_inside = grid_kernel.regions(polys, rel.argmin(axis=1), rel.argmax(axis=1))
