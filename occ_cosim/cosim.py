@@ -32,7 +32,7 @@ import numpy as np
 
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
 from occ_cosim.gap import GapParams, gap_stop
-from occ_cosim.geometry import PathBox, box_corners, path_bounds_of_points
+from occ_cosim.geometry import PathBox, path_bounds_of_points
 from occ_cosim.mpc import LateralMpc, MpcParams, MpcResult
 from occ_cosim.occupancy import UNOBSERVABLE, GridResult, GridSpec, OcclusionGrid, Observation
 from occ_cosim.params import EgoBody, check_ranges
@@ -386,8 +386,7 @@ class Episode:
         idx = np.flatnonzero(fp.kind == KIND_VEHICLE)
         if not idx.size:
             return ()
-        corners = box_corners(fp.center_e_m[idx], fp.center_n_m[idx], fp.psi_rad[idx], fp.length_m[idx],
-                              fp.width_m[idx])
+        corners = fp.corners()[idx]
         speed = fp.speed_mps[idx] if fp.speed_mps is not None else np.zeros(idx.size)
         v_s = speed * np.cos(fp.psi_rad[idx] - self.map.frame.heading_rad)
         return tuple(path_bounds_of_points(self.map.frame, c, v) for c, v in zip(corners, v_s))

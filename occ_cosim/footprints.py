@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occ_cosim import compiled
 from occ_cosim.geometry import box_corners
 from occ_cosim.roadmap import RoadMap
 
@@ -49,16 +50,23 @@ class Footprints:
         e, n = frame.to_world(s_m, l_m)
         e, n = np.atleast_1d(e), np.atleast_1d(n)
         psi = frame.heading_rad + rel
-        cw = crosswalk_index(roadmap, box_corners(e, n, psi, length_m, width_m))
-        return cls(tuple(ids), np.broadcast_to(np.asarray(kind, dtype=np.int8), e.shape).copy(), e, n, psi,
-                   length_m.copy(), width_m.copy(), cw)
+        corners = box_corners(e, n, psi, length_m, width_m)
+        fp = cls(tuple(ids), np.broadcast_to(np.asarray(kind, dtype=np.int8), e.shape).copy(), e, n, psi,
+                 length_m.copy(), width_m.copy(), crosswalk_index(roadmap, corners))
+        remember_corners(fp, corners)
+        return fp
 
     def __len__(self) -> int:
         return len(self.ids)
 
     def corners(self) -> np.ndarray:
-        """Footprint corners, shape (n, 4, 2), counter-clockwise (front-left, rear-left, rear-right, front-right)."""
-        return box_corners(self.center_e_m, self.center_n_m, self.psi_rad, self.length_m, self.width_m)
+        """Footprint corners, shape (n, 4, 2), counter-clockwise (front-left, rear-left, rear-right, front-right);
+        computed once (read-only: perception, control and the log all use them)."""
+        c = self.__dict__.get("_corners")
+        if c is None:
+            c = remember_corners(self, box_corners(self.center_e_m, self.center_n_m, self.psi_rad, self.length_m,
+                                                   self.width_m))
+        return c
 
     def select(self, mask: np.ndarray) -> "Footprints":
         idx = np.flatnonzero(mask)
@@ -67,23 +75,18 @@ class Footprints:
                           self.crosswalk_idx[idx], None if self.speed_mps is None else self.speed_mps[idx])
 
 
+def remember_corners(fp: Footprints, corners: np.ndarray) -> np.ndarray:
+    """Keep ``corners`` (those of ``fp``'s boxes, just computed) as its corners, read-only."""
+    corners.setflags(write=False)
+    fp.__dict__["_corners"] = corners  # a frozen dataclass: its fields stay as they are; this is a cache
+    return corners
+
+
 def crosswalk_index(roadmap: RoadMap, corners_en: np.ndarray) -> np.ndarray:
     """For each oriented box (n, 4, 2): the index of the first of the map's crosswalks it overlaps, -1 for none
     (separating-axis test in the path frame, where a crosswalk is an axis-aligned box)."""
-    out = np.full(len(corners_en), -1, dtype=np.int8)
-    if len(corners_en) == 0:
-        return out
-    s, l = roadmap.frame.to_path(corners_en[..., 0], corners_en[..., 1])
-    pts = np.stack([s, l], axis=-1)  # (n, 4, 2)
-    axes = [np.stack([-e[:, 1], e[:, 0]], axis=-1) for e in (pts[:, 1] - pts[:, 0], pts[:, 3] - pts[:, 0])]
-    for k in range(len(roadmap.crosswalks) - 1, -1, -1):  # the first crosswalk wins
-        b = roadmap.crosswalks[k].box
-        cw = np.array([[b.s_min, b.l_min], [b.s_max, b.l_min], [b.s_max, b.l_max], [b.s_min, b.l_max]])
-        overlap = (pts[..., 0].max(1) > b.s_min) & (pts[..., 0].min(1) < b.s_max) \
-            & (pts[..., 1].max(1) > b.l_min) & (pts[..., 1].min(1) < b.l_max)
-        for axis in axes:  # the boxes' own axes
-            proj_box = np.einsum("nkd,nd->nk", pts, axis)
-            proj_cw = cw @ axis.T  # (4, n)
-            overlap &= (proj_box.max(1) > proj_cw.min(0)) & (proj_box.min(1) < proj_cw.max(0))
-        out[overlap] = k
-    return out
+    f = roadmap.frame
+    boxes = np.array([[cw.box.s_min, cw.box.s_max, cw.box.l_min, cw.box.l_max] for cw in roadmap.crosswalks],
+                     dtype=float).reshape(-1, 4)
+    return compiled.crosswalk_index(np.ascontiguousarray(corners_en, dtype=float).reshape(-1, 4, 2), f.origin_e_m,
+                                    f.origin_n_m, f.dir_e, f.dir_n, f.left_e, f.left_n, boxes)

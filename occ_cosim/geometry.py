@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occ_cosim import compiled
+
 # docs/frames.md: origin and direction of the study's path.
 P0_EN_M = (-101.7906, -157.4858)
 PATH_DIR_EN = (-0.950362, -0.311146)
@@ -94,16 +96,12 @@ def heading_unit(psi_rad: float) -> tuple[float, float]:
 def box_corners(center_e_m, center_n_m, psi_rad, length_m, width_m) -> np.ndarray:
     """Corners (n, 4, 2) of oriented boxes given by centre, Gerdes heading and size; counter-clockwise from the
     front-left corner (front-left, rear-left, rear-right, front-right)."""
-    center_e_m, center_n_m, psi_rad, length_m, width_m = np.broadcast_arrays(
-        *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (center_e_m, center_n_m, psi_rad, length_m, width_m)))
-    fe, fn = -np.sin(psi_rad), np.cos(psi_rad)
-    le, ln = -fn, fe  # left of the heading
-    hl, hw = 0.5 * length_m, 0.5 * width_m
-    out = np.empty(center_e_m.shape + (4, 2))
-    for k, (a, b) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
-        out[..., k, 0] = center_e_m + a * hl * fe + b * hw * le
-        out[..., k, 1] = center_n_m + a * hl * fn + b * hw * ln
-    return out
+    center_e_m, center_n_m, psi_rad, length_m, width_m = (
+        np.atleast_1d(np.asarray(v, dtype=float)) for v in (center_e_m, center_n_m, psi_rad, length_m, width_m))
+    shape = np.broadcast_shapes(center_e_m.shape, center_n_m.shape, psi_rad.shape, length_m.shape, width_m.shape)
+    flat = [np.ascontiguousarray(np.broadcast_to(v, shape)).ravel() for v in
+            (center_e_m, center_n_m, -np.sin(psi_rad), np.cos(psi_rad), 0.5 * length_m, 0.5 * width_m)]
+    return compiled.box_corners(*flat).reshape(shape + (4, 2))
 
 
 @dataclass(frozen=True)

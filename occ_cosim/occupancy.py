@@ -29,12 +29,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from occ_cosim import grid_kernel
+from occ_cosim import compiled
 from occ_cosim.footprints import KIND_PERSON, Footprints
 from occ_cosim.params import check_ranges
 from occ_cosim.roadmap import RoadMap, fremont_map
 
-FREE, OCCUPIED, UNOBSERVABLE = grid_kernel.FREE, grid_kernel.OCCUPIED, grid_kernel.UNOBSERVABLE
+FREE, OCCUPIED, UNOBSERVABLE = compiled.FREE, compiled.OCCUPIED, compiled.UNOBSERVABLE
 # Corner order of geometry.box_corners (counter-clockwise): front-left, rear-left, rear-right, front-right.
 _CORNER_A = np.array([1.0, -1.0, -1.0, 1.0])
 _CORNER_B = np.array([1.0, 1.0, -1.0, -1.0])
@@ -150,7 +150,7 @@ class OcclusionGrid:
         r = regions or _Regions(polygons_grid)
         # The sensor inside a footprint: every segment starts in it, so only the footprints themselves count.
         first = r.n if r.sensor_inside else 0
-        return grid_kernel.tiles(r.normals, r.c, r.n, first, self._x, spec.n_lateral, spec.tiles_per_m,
+        return compiled.tiles(r.normals, r.c, r.n, first, self._x, spec.n_lateral, spec.tiles_per_m,
                                  r.sensor_inside)
 
     # -- detection --------------------------------------------------------------------------------------------------
@@ -163,7 +163,7 @@ class OcclusionGrid:
         r = regions or _Regions(polygons_grid)
         if r.sensor_inside:  # a footprint around the sensor hides everything
             return np.zeros(len(candidates), dtype=bool)
-        return grid_kernel.detected(polygons_grid, candidates, r.normals, r.c, self._edge_frac, self.spec.ahead_m,
+        return compiled.detected(polygons_grid, candidates, r.normals, r.c, self._edge_frac, self.spec.ahead_m,
                                     self.spec.half_width_m)
 
     # -- everything for one step ------------------------------------------------------------------------------------
@@ -172,9 +172,8 @@ class OcclusionGrid:
         polys = self.footprints_in_grid(sensor_e_m, sensor_n_m, heading, footprints)
         regions = _Regions(polys) if len(polys) else None
         tiles = self.tiles(polys, regions)
-        n_free, n_occupied, n_unobs = np.bincount(tiles.ravel(), minlength=3)
-        unobs = tiles == UNOBSERVABLE
-        n_road, n_lane = self._unobservable_on_road(unobs, sensor_e_m, sensor_n_m, heading)
+        n_free, n_occupied, n_unobs = compiled.count_states(tiles, 0, tiles.shape[0], 0, tiles.shape[1])
+        n_road, n_lane = self._unobservable_on_road(tiles, sensor_e_m, sensor_n_m, heading)
         cand = np.flatnonzero(footprints.kind == KIND_PERSON)
         seen = self.detected(polys, cand, regions)
         visible = tuple(footprints.ids[k] for k, v in zip(cand, seen) if v)
@@ -182,23 +181,23 @@ class OcclusionGrid:
         obs = Observation(int(n_free), int(n_occupied), int(n_unobs), n_road, n_lane, bool(ids), ids, visible)
         return GridResult(tiles, obs, sensor_e_m, sensor_n_m, heading)
 
-    def _unobservable_on_road(self, unobs: np.ndarray, sensor_e_m: float, sensor_n_m: float, heading: float):
+    def _unobservable_on_road(self, tiles: np.ndarray, sensor_e_m: float, sensor_n_m: float, heading: float):
         """Unobservable tiles over the drivable road and over the ego lane."""
         road, lane = self.map.road, self.map.ego_lane
         if self.spec.align == "road":
             # Rows and columns map to s and l directly: the road and the lane are rectangles of whole tiles.
             s0, l0 = self.frame.to_path(sensor_e_m, sensor_n_m)
-            rows = slice(*np.searchsorted(s0 + self._x, [road.s_min, road.s_max], side="left"))
-            on_road = unobs[rows]
+            r0, r1 = np.searchsorted(s0 + self._x, [road.s_min, road.s_max], side="left")
             ly = l0 + self._y
-            road_cols = slice(*np.searchsorted(ly, [road.l_min, road.l_max], side="left"))
-            lane_cols = slice(*np.searchsorted(ly, [lane.l_min, lane.l_max], side="left"))
-            return int(np.count_nonzero(on_road[:, road_cols])), int(np.count_nonzero(on_road[:, lane_cols]))
+            road_c0, road_c1 = np.searchsorted(ly, [road.l_min, road.l_max], side="left")
+            lane_c0, lane_c1 = np.searchsorted(ly, [lane.l_min, lane.l_max], side="left")
+            return (int(compiled.count_states(tiles, r0, r1, road_c0, road_c1)[UNOBSERVABLE]),
+                    int(compiled.count_states(tiles, r0, r1, lane_c0, lane_c1)[UNOBSERVABLE]))
+        unobs = tiles == UNOBSERVABLE
         s, l = self.tile_path_coords(sensor_e_m, sensor_n_m, heading)
         on_road = (l >= road.l_min) & (l < road.l_max) & (s >= road.s_min) & (s < road.s_max)
         in_lane = on_road & (l >= lane.l_min) & (l < lane.l_max)
         return int(np.count_nonzero(unobs & on_road)), int(np.count_nonzero(unobs & in_lane))
-
 
 class _Regions:
     """The convex regions of one grid, as half-planes (normal . p >= offset, or > for strict), six per region:
@@ -209,7 +208,7 @@ class _Regions:
     sensor crosses it: strictly inside the cone spanned by its two silhouette corners and strictly beyond each of its
     edges that face the sensor (offset > 0). Edges that do not face the sensor get 0 . p > -1, which always holds.
     The silhouette corners (smallest and largest angle from the sensor, about the footprint's centre) are found here
-    with numpy's arctan2; the half-planes are built by ``grid_kernel.regions``.
+    with numpy's arctan2; the half-planes are built by ``compiled.regions``.
     """
 
     def __init__(self, polys: np.ndarray) -> None:
@@ -219,4 +218,4 @@ class _Regions:
         theta_c = np.arctan2(center[:, 1], center[:, 0])
         rel = np.arctan2(polys[..., 1], polys[..., 0]) - theta_c[:, None]
         rel = (rel + np.pi) % (2 * np.pi) - np.pi
-        self.normals, self.c, self.sensor_inside = grid_kernel.regions(polys, rel.argmin(axis=1), rel.argmax(axis=1))
+        self.normals, self.c, self.sensor_inside = compiled.regions(polys, rel.argmin(axis=1), rel.argmax(axis=1))

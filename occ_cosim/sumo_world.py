@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from occ_cosim import network
-from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, crosswalk_index
+from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, crosswalk_index, remember_corners
 from occ_cosim.geometry import PathFrame, box_corners, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
 from occ_cosim.params import EgoBody
 from occ_cosim.roadmap import RoadMap, fremont_map
@@ -134,6 +134,7 @@ class SumoWorld:
         self._yielding: set[str] = set()  # oncoming cars the bridge holds back for the ego
         self._person_ids: set[str] = {p.id for p in scenario.persons}
         self._collisions: list[CollisionReport] = []
+        self._sizes: dict[str, tuple[float, float]] = {}  # (length, width) of each object: read once, they never change
 
     # -- life cycle ---------------------------------------------------------------------------------------------
     def __enter__(self) -> "SumoWorld":
@@ -367,20 +368,21 @@ class SumoWorld:
     # -- reading back -------------------------------------------------------------------------------------------
     def footprints(self) -> Footprints:
         """Footprints of every vehicle except the ego and of every person currently in the network."""
-        t = self._traci
+        t, sizes = self._traci, self._sizes
         ids, kind, rows = [], [], []
         for vid in t.vehicle.getIDList():
             if vid == EGO_ID:
                 continue
+            size = sizes.get(vid) or sizes.setdefault(vid, (t.vehicle.getLength(vid), t.vehicle.getWidth(vid)))
             ids.append(vid)
             kind.append(KIND_VEHICLE)
-            rows.append((*t.vehicle.getPosition(vid), t.vehicle.getAngle(vid), t.vehicle.getLength(vid),
-                         t.vehicle.getWidth(vid), t.vehicle.getSpeed(vid)))
+            rows.append((*t.vehicle.getPosition(vid), t.vehicle.getAngle(vid), *size, t.vehicle.getSpeed(vid)))
         for pid in t.person.getIDList():
+            size = sizes.get(pid) or sizes.setdefault(pid, (t.person.getLength(pid), t.person.getWidth(pid)))
             ids.append(pid)
             kind.append(KIND_PERSON)
-            rows.append((*t.person.getPosition(pid), t.person.getAngle(pid), t.person.getLength(pid),
-                         t.person.getWidth(pid), 0.0))  # a person's velocity comes from its sightings (the loop)
+            # A person's velocity comes from its sightings (the loop).
+            rows.append((*t.person.getPosition(pid), t.person.getAngle(pid), *size, 0.0))
         arr = np.array(rows, dtype=float).reshape(-1, 6)
         psi = -np.radians(arr[:, 2])
         fe, fn = -np.sin(psi), np.cos(psi)
@@ -389,8 +391,11 @@ class SumoWorld:
         cn = arr[:, 1] - 0.5 * arr[:, 3] * fn
         psi = np.arctan2(np.sin(psi), np.cos(psi))
         length, width = arr[:, 3].copy(), arr[:, 4].copy()
-        cw = crosswalk_index(self.map, box_corners(ce, cn, psi, length, width))
-        return Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, length, width, cw, arr[:, 5].copy())
+        corners = box_corners(ce, cn, psi, length, width)
+        fp = Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, length, width,
+                        crosswalk_index(self.map, corners), arr[:, 5].copy())
+        remember_corners(fp, corners)
+        return fp
 
     def lane_boxes(self) -> dict[str, dict]:
         """Every normal lane (car lanes and sidewalks) and the crossing as path-frame boxes, read from SUMO."""

@@ -9,6 +9,7 @@ pedestrians (the others). A new policy is one small subclass.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -185,6 +186,30 @@ def default_qmdp_path(params: CrosswalkPomdpParams) -> Path:
     return cache / f"qmdp-{params.digest()}.npz"
 
 
+@functools.lru_cache(maxsize=8)
+def _model(params: CrosswalkPomdpParams) -> CrosswalkPomdp:
+    """One model per parameter set and process (its matrices are read-only): a batch worker builds it once."""
+    return CrosswalkPomdp(params)
+
+
+def _load_alpha(path: Path, digest: str, shape: tuple[int, int]):
+    """``load_alpha``, remembered per process for the file as it is now (its size and modification time): a file
+    rewritten or damaged since is read again."""
+    try:
+        st = path.stat()
+    except OSError:
+        return load_alpha(path, digest, shape=shape)
+    return _load_alpha_cached(str(path), st.st_mtime_ns, st.st_size, digest, shape)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_alpha_cached(path: str, mtime_ns: int, size: int, digest: str, shape: tuple[int, int]):
+    alpha = load_alpha(Path(path), digest, shape=shape)
+    if alpha is not None:
+        alpha.setflags(write=False)
+    return alpha
+
+
 def load_or_solve(params: CrosswalkPomdpParams | None = None, path: Path | None = None):
     """The model and its alpha vectors: read from ``path`` when it was solved for these parameters, otherwise
     solved now and written there (a missing or stale file is re-solved, never silently used).
@@ -193,10 +218,10 @@ def load_or_solve(params: CrosswalkPomdpParams | None = None, path: Path | None 
     re-solved and replaced, with one warning line (logged as WARNING on ``policies.speed_policies``; with no logging
     configured Python prints the bare line on standard error). If the solution cannot be written back (a read-only
     cache), it is used unsaved, with a warning too."""
-    model = CrosswalkPomdp(params)
+    model = _model(params or CrosswalkPomdpParams())
     path = Path(path) if path is not None else default_qmdp_path(model.params)
     try:
-        alpha = load_alpha(path, model.params.digest(), shape=(model.n_actions, model.n_states))
+        alpha = _load_alpha(path, model.params.digest(), (model.n_actions, model.n_states))
     except CorruptExportError as exc:
         log.warning("occ-cosim: warning: the cached QMDP model %s; re-solving it", exc)
         alpha = None

@@ -1,11 +1,13 @@
-"""The occlusion grid's inner loops, compiled with numba (docs/perception.md, "How fast").
+"""The hot inner loops, compiled with numba (docs/design.md, "How fast"): the occlusion grid's per-row interval
+fill, its detection test and tile counts (``occ_cosim.occupancy``), and the footprints' corners and crosswalk test
+(``occ_cosim.footprints``).
 
-These are the per-row interval fill and the detection test of ``occ_cosim.occupancy``, written as plain loops: the
-same floating-point operations in the same order as the numpy formulation they replace, so the tiles are the same bit
-for bit, without allocating (regions x half-planes x rows) temporaries. The transcendental functions (the corners'
-angles) stay in numpy, whose SIMD versions may round differently from the C library's.
+Each is written as plain loops doing the same floating-point operations in the same order as the numpy formulation
+it replaced, so results are the same bit for bit, without numpy's per-call overhead on small arrays or its
+(regions x half-planes x rows) temporaries. Transcendental functions stay in numpy (the callers compute them), whose
+SIMD versions may round differently from the C library's.
 
-A region is an intersection of six half-planes ``n . p >= c`` (``> c`` where strict); rows [0, n) of the region
+In the grid, a region is an intersection of six half-planes ``n . p >= c`` (``> c`` where strict); rows [0, n) of the region
 arrays are the footprints' shadows (strict), rows [n, 2n) the footprints themselves (closed).
 """
 
@@ -134,4 +136,69 @@ def detected(polys, candidates, normals, c, edge_frac, ahead_m, half_width_m):
             if seen:
                 break
         out[ci] = seen
+    return out
+
+
+@numba.njit(cache=True)
+def count_states(tiles, r0, r1, c0, c1):
+    """Per state (free, occupied, unobservable): the number of tiles in rows [r0, r1) and columns [c0, c1)."""
+    out = np.zeros(3, dtype=np.int64)
+    for i in range(r0, r1):
+        for j in range(c0, c1):
+            out[tiles[i, j]] += 1
+    return out
+
+
+@numba.njit(cache=True)
+def box_corners(center_e, center_n, fwd_e, fwd_n, half_length, half_width):
+    """Corners (n, 4, 2) of boxes given by centre, unit heading and half sizes, counter-clockwise from the
+    front-left corner (front-left, rear-left, rear-right, front-right)."""
+    n = center_e.shape[0]
+    out = np.empty((n, 4, 2))
+    signs = ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0))
+    for i in range(n):
+        a_e, a_n = half_length[i] * fwd_e[i], half_length[i] * fwd_n[i]       # half the length ahead
+        b_e, b_n = half_width[i] * -fwd_n[i], half_width[i] * fwd_e[i]       # half the width to the left
+        for k in range(4):
+            a, b = signs[k]
+            out[i, k, 0] = center_e[i] + a * a_e + b * b_e
+            out[i, k, 1] = center_n[i] + a * a_n + b * b_n
+    return out
+
+
+@numba.njit(cache=True)
+def crosswalk_index(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n, boxes):
+    """For each box (n, 4, 2) in the world frame: the index of the first crosswalk box (k, 4: s_min, s_max,
+    l_min, l_max in the path frame) it overlaps, -1 for none. Separating axes in the path frame: the crosswalk's
+    (its bounding box), then the box's own two edge normals."""
+    n = corners.shape[0]
+    out = np.full(n, -1, dtype=np.int8)
+    pts = np.empty((4, 2))
+    for i in range(n):
+        for c in range(4):
+            de, dn = corners[i, c, 0] - origin_e, corners[i, c, 1] - origin_n
+            pts[c, 0] = de * dir_e + dn * dir_n
+            pts[c, 1] = de * left_e + dn * left_n
+        s_lo, s_hi = min(pts[0, 0], pts[1, 0], pts[2, 0], pts[3, 0]), max(pts[0, 0], pts[1, 0], pts[2, 0], pts[3, 0])
+        l_lo, l_hi = min(pts[0, 1], pts[1, 1], pts[2, 1], pts[3, 1]), max(pts[0, 1], pts[1, 1], pts[2, 1], pts[3, 1])
+        for k in range(boxes.shape[0]):
+            s_min, s_max, l_min, l_max = boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3]
+            if not (s_hi > s_min and s_lo < s_max and l_hi > l_min and l_lo < l_max):
+                continue
+            cw = ((s_min, l_min), (s_max, l_min), (s_max, l_max), (s_min, l_max))
+            ok = True
+            for c1 in (1, 3):  # the box's edges from corner 0: their normals are its axes
+                ex, ey = pts[c1, 0] - pts[0, 0], pts[c1, 1] - pts[0, 1]
+                ax, ay = -ey, ex
+                b_lo, b_hi, w_lo, w_hi = np.inf, -np.inf, np.inf, -np.inf
+                for c in range(4):
+                    pb = pts[c, 0] * ax + pts[c, 1] * ay
+                    pw = cw[c][0] * ax + cw[c][1] * ay
+                    b_lo, b_hi, w_lo, w_hi = min(b_lo, pb), max(b_hi, pb), min(w_lo, pw), max(w_hi, pw)
+                if not (b_hi > w_lo and b_lo < w_hi):
+                    ok = False
+                    break
+            if ok:
+                out[i] = k
+                break
     return out
