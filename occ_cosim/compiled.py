@@ -202,3 +202,81 @@ def crosswalk_index(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n, b
                 out[i] = k
                 break
     return out
+
+
+# -- the vehicle: the single-track model with Fiala tyres, one RK4 step (occ_cosim.vehicle is the reference) ---------
+# The parameters, packed in this order by ``vehicle.Vehicle``.
+(V_MASS, V_IZ, V_A, V_B, V_H_CG, V_DRIVE_FRONT, V_BRAKE_FRONT, V_SLIP_UX_MIN, V_C_FRONT, V_C_REAR, V_MU_FRONT,
+ V_MU_REAR, V_G, V_HEADING) = range(14)
+
+
+@numba.njit(cache=True)
+def _fiala_lateral(alpha, c_alpha, fy_max):
+    if fy_max <= 0.0:
+        return 0.0
+    t = math.tan(alpha)
+    x = abs(t) * c_alpha / (3.0 * fy_max)
+    if x >= 1.0:
+        return -math.copysign(fy_max, alpha)
+    return -c_alpha * t * (1.0 - x + x * x / 3.0)
+
+
+@numba.njit(cache=True)
+def _derated_max(mu, fz, fx):
+    cap = mu * fz
+    return math.sqrt(cap * cap - fx * fx) if abs(fx) < cap else 0.0
+
+
+@numba.njit(cache=True)
+def vehicle_derivatives(x, delta, ax, p, out):
+    uy, r, ux, psi = x[0], x[1], x[2], x[3]
+    mass = p[V_MASS]
+    fx = mass * ax
+    if ux <= 0.0 and fx < 0.0:
+        fx = 0.0
+    if fx >= 0.0:
+        fxf, fxr = p[V_DRIVE_FRONT] * fx, (1.0 - p[V_DRIVE_FRONT]) * fx
+    else:
+        fxf, fxr = p[V_BRAKE_FRONT] * fx, (1.0 - p[V_BRAKE_FRONT]) * fx
+    a, b = p[V_A], p[V_B]
+    wheelbase = a + b
+    fzf = (mass * p[V_G] * b - p[V_H_CG] * fx) / wheelbase
+    fzr = (mass * p[V_G] * a + p[V_H_CG] * fx) / wheelbase
+    ux_slip = max(ux, p[V_SLIP_UX_MIN])
+    alpha_f = math.atan2(uy + a * r, ux_slip) - delta
+    alpha_r = math.atan2(uy - b * r, ux_slip)
+    fyf = _fiala_lateral(alpha_f, p[V_C_FRONT], _derated_max(p[V_MU_FRONT], fzf, fxf))
+    fyr = _fiala_lateral(alpha_r, p[V_C_REAR], _derated_max(p[V_MU_REAR], fzr, fxr))
+    cd, sd = math.cos(delta), math.sin(delta)
+    fy_front = fyf * cd + fxf * sd
+    out[0] = (fy_front + fyr) / mass - r * ux
+    out[1] = (a * fy_front - b * fyr) / p[V_IZ]
+    out[2] = (fxf * cd - fyf * sd + fxr) / mass + r * uy
+    out[3] = r
+    sp, cp = math.sin(psi), math.cos(psi)
+    out[4] = ux * cp - uy * sp
+    out[5] = -ux * sp - uy * cp
+    dpsi = psi - p[V_HEADING]
+    out[6] = ux * math.cos(dpsi) - uy * math.sin(dpsi)
+    out[7] = ux * math.sin(dpsi) + uy * math.cos(dpsi)
+
+
+@numba.njit(cache=True)
+def vehicle_rk4(x, delta, ax, dt, p):
+    """One RK4 step of the state (8,) in ``VehicleState``'s order with the commands held."""
+    k1, k2, k3, k4, xs = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    vehicle_derivatives(x, delta, ax, p, k1)
+    for i in range(8):
+        xs[i] = x[i] + 0.5 * dt * k1[i]
+    vehicle_derivatives(xs, delta, ax, p, k2)
+    for i in range(8):
+        xs[i] = x[i] + 0.5 * dt * k2[i]
+    vehicle_derivatives(xs, delta, ax, p, k3)
+    for i in range(8):
+        xs[i] = x[i] + dt * k3[i]
+    vehicle_derivatives(xs, delta, ax, p, k4)
+    h6 = dt / 6.0
+    out = np.empty(8)
+    for i in range(8):
+        out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return out

@@ -41,6 +41,7 @@ from occ_cosim.vehicle import G_MPS2, VehicleParams, VehicleState
 __all__ = ["LateralMpc", "MpcParams", "MpcResult", "QpLayout", "expm_batch"]
 
 _DEG10 = math.radians(10.0)
+_OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))
 
 
 @dataclass(frozen=True)
@@ -309,6 +310,7 @@ class LateralMpc:
         lay.slip_high.hi[1:] = alpha_sl
         lay.slack_nonneg.lo[:] = 0.0
         self._solver: osqp.OSQP | None = None
+        self._ext = None  # its compiled solver object
         self._plan: _Plan | None = None
 
     # -- the time grid ----------------------------------------------------------------------------------------------
@@ -403,29 +405,39 @@ class LateralMpc:
                                polishing=False, verbose=False, eps_abs=p.eps_abs, eps_rel=p.eps_rel,
                                max_iter=p.max_iter, check_termination=p.check_termination,
                                adaptive_rho_interval=p.adaptive_rho_interval)
+            self._ext = self._solver._solver  # the compiled solver (see _update)
         else:
-            self._solver.update(Px=lay.P.data, Ax=lay.A.data, q=lay.lin_cost, l=lay.l, u=lay.u)
+            self._update(lay)
             if self._plan is not None and p.shift_warm_start:
-                self._solver.warm_start(x=_shifted_primal(lay, self._plan, t_nodes), y=self._plan.y)
-        res = self._solver.solve(raise_error=False)
-        ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.all(np.isfinite(res.x))
+                self._ext.warm_start(_shifted_primal(lay, self._plan, t_nodes), self._plan.y)
+        self._ext.solve()
+        info, sol = self._ext.info, self._ext.solution
+        z, y = sol.x, sol.y
+        ok = info.status_val == osqp.SolverStatus.OSQP_SOLVED and bool(np.isfinite(z).all())
         solve_ms = 1e3 * (time.perf_counter() - t0)
         if ok:
-            z = res.x
             delta_plan = lay.delta.of(z).copy()
             e_plan = lay.q.of(z)[:, Q_E].copy()
             senv = lay.s_env.of(z)
-            self._plan = _Plan(t_nodes, delta_plan, z.copy(), res.y.copy())
+            self._plan = _Plan(t_nodes, delta_plan, z.copy(), y.copy())
             slack_max = float(senv.max())
             blocked = self._blocked(s_nodes, senv, obstacles, t_rel)
         else:
             delta_plan, e_plan = _shifted_plan(self._plan, t_nodes, delta_applied_rad), np.full(n_nodes, np.nan)
             slack_max, blocked = float("nan"), None
             if self._plan is not None:  # restart from the last good iterate, not from a diverged one
-                self._solver.warm_start(x=self._plan.z, y=self._plan.y)
-        delta_now = float(np.clip(delta_plan[0], lay.steer.lo[0], lay.steer.hi[0]))
-        return MpcResult(delta_now, not ok, res.info.status, solve_ms, t_nodes, s_nodes, e_plan, delta_plan,
+                self._ext.warm_start(self._plan.z, self._plan.y)
+        delta_now = min(max(float(delta_plan[0]), lay.steer.lo[0]), lay.steer.hi[0])
+        return MpcResult(delta_now, not ok, info.status, solve_ms, t_nodes, s_nodes, e_plan, delta_plan,
                          e_min, e_max, slack_max, blocked)
+
+    def _update(self, lay: QpLayout) -> None:
+        """The new QP data, written straight to the compiled solver: what ``osqp.OSQP.update`` does for these
+        arguments (bounds clipped to OSQP's infinity, then the vectors, then every entry of P and A) without its
+        per-call Python bookkeeping (cached constants and derivative data this controller never uses), which cost
+        about a fifth of a step."""
+        self._ext.update_data_vec(q=lay.lin_cost, l=np.maximum(lay.l, -_OSQP_INFTY), u=np.minimum(lay.u, _OSQP_INFTY))
+        self._ext.update_data_mat(P_x=lay.P.data, P_i=None, A_x=lay.A.data, A_i=None)
 
     def _alongside(self, s_nodes: np.ndarray, ob: PathBox, t_rel_s: np.ndarray | None = None) -> np.ndarray:
         """The nodes at which the car's body (plus the buffer along s) overlaps the obstacle along s (a moving one

@@ -20,10 +20,14 @@ Everything runs on Python floats: an 8-element state is faster in scalar ``math`
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
+import numpy as np
+
+from occ_cosim import compiled
 from occ_cosim.geometry import PathFrame
 from occ_cosim.params import check_ranges
 
@@ -246,6 +250,18 @@ class Vehicle:
         self.state = xn
 
     def _rk4(self, x: VehicleState, delta: float, ax: float, dt_s: float) -> VehicleState:
+        """One RK4 step, compiled (``compiled.vehicle_rk4``: the same arithmetic as ``rk4_reference``)."""
+        return VehicleState._make(compiled.vehicle_rk4(np.array(x), delta, ax, dt_s, self._packed).tolist())
+
+    @functools.cached_property
+    def _packed(self) -> np.ndarray:
+        p = self.p
+        return np.array([p.mass_kg, p.iz_kgm2, p.a_m, p.b_m, p.h_cg_m, p.drive_front_frac, p.brake_front_frac,
+                         p.slip_ux_min_mps, p.c_alpha_front_npr, p.c_alpha_rear_npr, p.mu_front, p.mu_rear, G_MPS2,
+                         self.frame.heading_rad])
+
+    def rk4_reference(self, x: VehicleState, delta: float, ax: float, dt_s: float) -> VehicleState:
+        """The RK4 step in plain Python over ``derivatives`` (what the compiled step is tested against)."""
         k1 = self.derivatives(x, delta, ax)
         k2 = self.derivatives([xi + 0.5 * dt_s * ki for xi, ki in zip(x, k1)], delta, ax)
         k3 = self.derivatives([xi + 0.5 * dt_s * ki for xi, ki in zip(x, k2)], delta, ax)
