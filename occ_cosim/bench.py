@@ -101,7 +101,8 @@ def bench_grid() -> dict:
     report = {"grid_ms": {"study_scene": timed([study] * len(poses), 25)}}
     for n in (10, 50):
         report["grid_ms"][f"occluders_{n}"] = timed([_random_footprints(roadmap, rng, n) for _ in poses], 10)
-    report["goals"] = {"grid_ms.study_scene.median": "< 0.5", "growth": "at most linear in the occluders"}
+    report["goals"] = {"grid_ms.study_scene.median": "< 0.15", "grid_ms.occluders_50.median": "< 1",
+                       "growth": "at most linear in the occluders"}
     return report
 
 
@@ -129,7 +130,7 @@ def bench_mpc() -> dict:
         "mpc_failures": summary["mpc_failures"] + summary_stop["mpc_failures"],
         "vehicle_step_us": {k: (round(v * 1e3, 2) if k != "n" else v) for k, v in _stats_ms(samples).items()},
         "drive_wall_s_100hz_mpc": round(summary["wall_s"], 3),
-        "goals": {"mpc_step_ms.median": "< 1", "mpc_step_ms.p99": "< 5"},
+        "goals": {"mpc_step_ms.median": "< 0.4", "mpc_step_ms.p99": "< 2"},
     }
 
 
@@ -143,7 +144,7 @@ def bench_episode() -> dict:
     scenario = make_scenario("hidden")
     simulate(scenario, "qmdp", LoopConfig(duration_s=2.0))  # warm: imports, the solved QMDP file
     walls, loops, stages = [], [], []
-    for _ in range(5):
+    for _ in range(9):
         t0 = time.perf_counter()
         res, _ = simulate(scenario, "qmdp", LoopConfig())
         walls.append(time.perf_counter() - t0)
@@ -151,7 +152,7 @@ def bench_episode() -> dict:
         stages.append(res.timing_s)
     k = int(np.argsort(walls)[len(walls) // 2])
     oracle_walls = []  # an episode that drives all the time (round the parked vehicle, then the stop)
-    for _ in range(3):
+    for _ in range(7):
         t0 = time.perf_counter()
         simulate(scenario, "oracle", LoopConfig())
         oracle_walls.append(time.perf_counter() - t0)
@@ -165,15 +166,17 @@ def bench_episode() -> dict:
     wall = float(np.median(walls))
     return {
         "episode_wall_s": round(wall, 4),
+        "episode_wall_s_range": [round(min(walls), 4), round(max(walls), 4)],
         "episode_loop_s": round(float(np.median(loops)), 4),
         "realtime_factor": round(15.0 / wall, 1),
         "episode_wall_s_hidden_oracle": round(float(np.median(oracle_walls)), 4),
+        "episode_wall_s_hidden_oracle_range": [round(min(oracle_walls), 4), round(max(oracle_walls), 4)],
         "episode_profile_s": {name: round(v, 4) for name, v in stages[k].items()},
-        "episode_profile_note": "one episode, median of 5: SUMO steps (with reading footprints back), perception "
+        "episode_profile_note": "one episode, median of 9: SUMO steps (with reading footprints back), perception "
                                 "(grid and detection), policy, lateral MPC (update and solve), vehicle; rest is "
                                 "the loop (speed control, logging); episode_wall_s adds SUMO start and close",
         "sumo_step_ms": _stats_ms(steps),
-        "goals": {"episode_wall_s": "< 0.3", "realtime_factor": ">= 50"},
+        "goals": {"episode_wall_s": "< 0.15", "realtime_factor": ">= 100", "episode_wall_s_hidden_oracle": "< 0.25"},
     }
 
 
@@ -197,7 +200,7 @@ def bench_batch(n_episodes: int = 40) -> dict:
         "speedup_2_workers": round(whole[2] / whole[1], 3),
         "speedup_2_workers_steady": round(steady[2] / steady[1], 3),
         "episodes": n_episodes,
-        "goals": {"speedup_2_workers": ">= 1.8"},
+        "goals": {"speedup_2_workers": ">= 1.9"},
     }
 
 

@@ -140,12 +140,20 @@ def detected(polys, candidates, normals, c, edge_frac, ahead_m, half_width_m):
 
 
 @numba.njit(cache=True)
-def count_states(tiles, r0, r1, c0, c1):
-    """Per state (free, occupied, unobservable): the number of tiles in rows [r0, r1) and columns [c0, c1)."""
-    out = np.zeros(3, dtype=np.int64)
-    for i in range(r0, r1):
-        for j in range(c0, c1):
-            out[tiles[i, j]] += 1
+def count_states(tiles, rows, cols_a, cols_b):
+    """The tiles per state (free, occupied, unobservable) over the whole grid, and the unobservable ones in rows
+    [rows[0], rows[1]) of columns [cols_a[0], cols_a[1]) and of columns [cols_b[0], cols_b[1])."""
+    out = np.zeros(5, dtype=np.int64)
+    for i in range(tiles.shape[0]):
+        in_rows = rows[0] <= i < rows[1]
+        for j in range(tiles.shape[1]):
+            v = tiles[i, j]
+            out[v] += 1
+            if v == UNOBSERVABLE and in_rows:
+                if cols_a[0] <= j < cols_a[1]:
+                    out[3] += 1
+                if cols_b[0] <= j < cols_b[1]:
+                    out[4] += 1
     return out
 
 

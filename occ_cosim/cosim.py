@@ -205,6 +205,7 @@ class Episode:
         self.stop_at_crosswalk = stop_at_crosswalk
         self.decision_period_s = decision_period(policy, self.cfg)
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
+        self._plan_e_memo: dict = {}
 
     # -- the loop -----------------------------------------------------------------------------------------------------
     def run(self) -> EpisodeResult:
@@ -325,8 +326,7 @@ class Episode:
         s_near = person.s_m - 0.5 * person.length_m - IN_PATH_CLEARANCE_M
         if person.s_m + 0.5 * person.length_m < front or s_near - front > IN_PATH_RANGE_M:
             return None  # behind the front bumper (beside the car or passed) or too far ahead to matter yet
-        e = x.lat_m if plan is None else float(np.interp(person.s_m - body.cg_to_front_m, plan.s_nodes_m,
-                                                          plan.e_plan_m))
+        e = x.lat_m if plan is None else self._plan_e_at(plan, person.s_m - body.cg_to_front_m)
         half = 0.5 * (body.width_m + person.width_m) + IN_PATH_MARGIN_M
         if abs(person.l_m - e) <= half:
             return s_near  # in the way now: brake whatever is left
@@ -341,6 +341,17 @@ class Episode:
         if max(person.l_m, l_then) < e - half or min(person.l_m, l_then) > e + half:
             return None
         return s_near
+
+    def _plan_e_at(self, plan: MpcResult, s_m: float) -> float:
+        """The plan's lateral offset at station s, remembered until the plan or the station changes (both change
+        at most every SUMO step or MPC solve; the path check asks at every control step)."""
+        key = (id(plan), s_m)
+        memo = self._plan_e_memo
+        if key not in memo:
+            if len(memo) > 64:
+                memo.clear()
+            memo[key] = (plan, float(np.interp(s_m, plan.s_nodes_m, plan.e_plan_m)))  # the plan kept: ids stay unique
+        return memo[key][1]
 
     def control(self, k: int, t: float, x: VehicleState, decision: Decision, stops: list[float],
                 obstacles: tuple[PathBox, ...], steering: Steering) -> Command:

@@ -99,9 +99,10 @@ def box_corners(center_e_m, center_n_m, psi_rad, length_m, width_m) -> np.ndarra
     center_e_m, center_n_m, psi_rad, length_m, width_m = (
         np.atleast_1d(np.asarray(v, dtype=float)) for v in (center_e_m, center_n_m, psi_rad, length_m, width_m))
     shape = np.broadcast_shapes(center_e_m.shape, center_n_m.shape, psi_rad.shape, length_m.shape, width_m.shape)
-    flat = [np.ascontiguousarray(np.broadcast_to(v, shape)).ravel() for v in
-            (center_e_m, center_n_m, -np.sin(psi_rad), np.cos(psi_rad), 0.5 * length_m, 0.5 * width_m)]
-    return compiled.box_corners(*flat).reshape(shape + (4, 2))
+    parts = (center_e_m, center_n_m, -np.sin(psi_rad), np.cos(psi_rad), 0.5 * length_m, 0.5 * width_m)
+    if len(shape) != 1 or any(v.shape != shape for v in parts):
+        parts = [np.ascontiguousarray(np.broadcast_to(v, shape)).ravel() for v in parts]
+    return compiled.box_corners(*parts).reshape(shape + (4, 2))
 
 
 @dataclass(frozen=True)

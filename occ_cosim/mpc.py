@@ -24,6 +24,7 @@ speed controller brakes.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -276,6 +277,21 @@ class QpLayout:
         for var in self.variables:
             var.lin_cost = self.lin_cost[var.sl]
 
+    @functools.cached_property
+    def var_at(self) -> np.ndarray:
+        """(node, column of the per-node table) -> index in z."""
+        return self.per_node(np.arange(self.n_var, dtype=float)).astype(np.int64)
+
+    @functools.cached_property
+    def node_of_var(self) -> np.ndarray:
+        return self.from_per_node(np.repeat(np.arange(self.n_nodes, dtype=float)[:, None], self.var_at.shape[1],
+                                            axis=1)).astype(np.int64)
+
+    @functools.cached_property
+    def col_of_var(self) -> np.ndarray:
+        return self.from_per_node(np.repeat(np.arange(self.var_at.shape[1], dtype=float)[None, :], self.n_nodes,
+                                            axis=0)).astype(np.int64)
+
     def per_node(self, z: np.ndarray) -> np.ndarray:
         """A primal vector as (node, every variable of the node): states, steer, slacks."""
         # The scalar-per-node blocks follow q back to back (checked in __init__): one reshape takes them all.
@@ -470,11 +486,14 @@ class LateralMpc:
 
 def _shifted_primal(layout: QpLayout, plan: _Plan, t_nodes: np.ndarray) -> np.ndarray:
     """The last solution moved to the new nodes' times (states, steer and slacks interpolated in time): a better
-    start than the unshifted one when the MPC runs slower than its short steps."""
-    per_node = layout.per_node(plan.z)
+    start than the unshifted one when the MPC runs slower than its short steps. Each variable is gathered straight
+    from the node before and after (``QpLayout.node_of_var``, ``var_at``), the same arithmetic as interpolating the
+    per-node table."""
     idx = np.clip(np.searchsorted(plan.t_s, t_nodes, side="right") - 1, 0, layout.n_steps - 1)
-    w = np.clip((t_nodes - plan.t_s[idx]) / (plan.t_s[idx + 1] - plan.t_s[idx]), 0.0, 1.0)[:, None]
-    return layout.from_per_node((1.0 - w) * per_node[idx] + w * per_node[idx + 1])
+    w = np.clip((t_nodes - plan.t_s[idx]) / (plan.t_s[idx + 1] - plan.t_s[idx]), 0.0, 1.0)
+    node, col = layout.node_of_var, layout.col_of_var
+    i0, wv = idx[node], w[node]
+    return (1.0 - wv) * plan.z[layout.var_at[i0, col]] + wv * plan.z[layout.var_at[i0 + 1, col]]
 
 
 def _shifted_plan(plan: _Plan | None, t_nodes: np.ndarray, delta_applied_rad: float) -> np.ndarray:

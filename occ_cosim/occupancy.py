@@ -172,8 +172,7 @@ class OcclusionGrid:
         polys = self.footprints_in_grid(sensor_e_m, sensor_n_m, heading, footprints)
         regions = _Regions(polys) if len(polys) else None
         tiles = self.tiles(polys, regions)
-        n_free, n_occupied, n_unobs = compiled.count_states(tiles, 0, tiles.shape[0], 0, tiles.shape[1])
-        n_road, n_lane = self._unobservable_on_road(tiles, sensor_e_m, sensor_n_m, heading)
+        n_free, n_occupied, n_unobs, n_road, n_lane = self._counts(tiles, sensor_e_m, sensor_n_m, heading)
         cand = np.flatnonzero(footprints.kind == KIND_PERSON)
         seen = self.detected(polys, cand, regions)
         visible = tuple(footprints.ids[k] for k, v in zip(cand, seen) if v)
@@ -181,23 +180,26 @@ class OcclusionGrid:
         obs = Observation(int(n_free), int(n_occupied), int(n_unobs), n_road, n_lane, bool(ids), ids, visible)
         return GridResult(tiles, obs, sensor_e_m, sensor_n_m, heading)
 
-    def _unobservable_on_road(self, tiles: np.ndarray, sensor_e_m: float, sensor_n_m: float, heading: float):
-        """Unobservable tiles over the drivable road and over the ego lane."""
+    def _counts(self, tiles: np.ndarray, sensor_e_m: float, sensor_n_m: float, heading: float):
+        """Tiles per state, then the unobservable ones over the drivable road and over the ego lane."""
         road, lane = self.map.road, self.map.ego_lane
         if self.spec.align == "road":
             # Rows and columns map to s and l directly: the road and the lane are rectangles of whole tiles.
             s0, l0 = self.frame.to_path(sensor_e_m, sensor_n_m)
-            r0, r1 = np.searchsorted(s0 + self._x, [road.s_min, road.s_max], side="left")
+            rows = np.searchsorted(s0 + self._x, [road.s_min, road.s_max], side="left")
             ly = l0 + self._y
-            road_c0, road_c1 = np.searchsorted(ly, [road.l_min, road.l_max], side="left")
-            lane_c0, lane_c1 = np.searchsorted(ly, [lane.l_min, lane.l_max], side="left")
-            return (int(compiled.count_states(tiles, r0, r1, road_c0, road_c1)[UNOBSERVABLE]),
-                    int(compiled.count_states(tiles, r0, r1, lane_c0, lane_c1)[UNOBSERVABLE]))
+            road_cols = np.searchsorted(ly, [road.l_min, road.l_max], side="left")
+            lane_cols = np.searchsorted(ly, [lane.l_min, lane.l_max], side="left")
+            return tuple(int(v) for v in compiled.count_states(tiles, rows, road_cols, lane_cols))
+        none = np.zeros(2, dtype=np.int64)
+        n_free, n_occupied, n_unobs = compiled.count_states(tiles, none, none, none)[:3]
         unobs = tiles == UNOBSERVABLE
         s, l = self.tile_path_coords(sensor_e_m, sensor_n_m, heading)
         on_road = (l >= road.l_min) & (l < road.l_max) & (s >= road.s_min) & (s < road.s_max)
         in_lane = on_road & (l >= lane.l_min) & (l < lane.l_max)
-        return int(np.count_nonzero(unobs & on_road)), int(np.count_nonzero(unobs & in_lane))
+        return (int(n_free), int(n_occupied), int(n_unobs), int(np.count_nonzero(unobs & on_road)),
+                int(np.count_nonzero(unobs & in_lane)))
+
 
 class _Regions:
     """The convex regions of one grid, as half-planes (normal . p >= offset, or > for strict), six per region:

@@ -271,5 +271,5 @@ class Vehicle:
 
     @staticmethod
     def _check(values, what: str) -> None:
-        if not all(math.isfinite(v) for v in values):
+        if not all(map(math.isfinite, values)):
             raise VehicleError(f"Vehicle: non-finite {what}: {list(values)!r}")

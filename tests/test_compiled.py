@@ -1,0 +1,77 @@
+"""The compiled inner loops (occ_cosim.compiled) against plain references: the same numbers bit for bit."""
+
+import numpy as np
+import pytest
+
+from occ_cosim import compiled
+from occ_cosim.footprints import crosswalk_index
+from occ_cosim.geometry import box_corners
+from occ_cosim.roadmap import fremont_map
+from occ_cosim.vehicle import Vehicle, VehicleState
+
+
+def test_vehicle_rk4_step_is_the_python_reference_bit_for_bit():
+    rng = np.random.default_rng(11)
+    veh = Vehicle()
+    for _ in range(3000):
+        x = VehicleState(*(rng.normal(size=8) * [1.0, 0.5, 8.0, 1.0, 50.0, 50.0, 30.0, 2.0]))
+        if rng.random() < 0.2:  # near rest, where the slip speed floor and the brake hold act
+            x = x._replace(ux_mps=abs(x.ux_mps) * 0.01)
+        delta, ax, dt = rng.normal() * 0.3, rng.normal() * 4.0, float(rng.choice([0.01, 0.003, 0.1]))
+        assert veh._rk4(x, delta, ax, dt) == veh.rk4_reference(x, delta, ax, dt)
+
+
+def _corners_reference(e, n, psi, length, width):
+    fe, fn = -np.sin(psi), np.cos(psi)
+    out = np.empty(e.shape + (4, 2))
+    for k, (a, b) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
+        out[..., k, 0] = e + a * 0.5 * length * fe + b * 0.5 * width * -fn
+        out[..., k, 1] = n + a * 0.5 * length * fn + b * 0.5 * width * fe
+    return out
+
+
+def _crosswalk_reference(roadmap, corners):
+    """The separating-axis test written with numpy over all boxes (the formulation the kernel replaced)."""
+    s, l = roadmap.frame.to_path(corners[..., 0], corners[..., 1])
+    pts = np.stack([s, l], axis=-1)
+    out = np.full(len(corners), -1, dtype=np.int8)
+    for k in range(len(roadmap.crosswalks) - 1, -1, -1):
+        b = roadmap.crosswalks[k].box
+        cw = np.array([[b.s_min, b.l_min], [b.s_max, b.l_min], [b.s_max, b.l_max], [b.s_min, b.l_max]])
+        hit = (pts[..., 0].max(1) > b.s_min) & (pts[..., 0].min(1) < b.s_max) \
+            & (pts[..., 1].max(1) > b.l_min) & (pts[..., 1].min(1) < b.l_max)
+        for e in (pts[:, 1] - pts[:, 0], pts[:, 3] - pts[:, 0]):
+            axis = np.stack([-e[:, 1], e[:, 0]], axis=-1)
+            proj = np.einsum("nkd,nd->nk", pts, axis)
+            proj_cw = cw[:, :1] * axis[:, 0] + cw[:, 1:] * axis[:, 1]
+            hit &= (proj.max(1) > proj_cw.min(0)) & (proj.min(1) < proj_cw.max(0))
+        out[hit] = k
+    return out
+
+
+def test_box_corners_and_crosswalk_test_match_their_numpy_references():
+    roadmap = fremont_map()
+    rng = np.random.default_rng(5)
+    cw = roadmap.crosswalk.box
+    n = 4000
+    s = rng.uniform(cw.s_min - 4.0, cw.s_max + 4.0, n)
+    l = rng.uniform(cw.l_min - 3.0, cw.l_max + 3.0, n)
+    e, north = roadmap.frame.to_world(s, l)
+    psi = rng.uniform(-np.pi, np.pi, n)
+    length, width = rng.uniform(0.3, 6.0, n), rng.uniform(0.3, 2.5, n)
+    corners = box_corners(e, north, psi, length, width)
+    np.testing.assert_array_equal(corners, _corners_reference(e, north, psi, length, width))
+    got = crosswalk_index(roadmap, corners)
+    np.testing.assert_array_equal(got, _crosswalk_reference(roadmap, corners))
+    assert 0.2 < np.mean(got >= 0) < 0.9  # both outcomes are exercised
+
+
+@pytest.mark.parametrize("n_rows", [1, 7])
+def test_tile_counts_split_by_state_and_rectangle(n_rows):
+    rng = np.random.default_rng(n_rows)
+    tiles = rng.integers(0, 3, size=(n_rows, 9)).astype(np.int8)
+    rows, a, b = np.array([0, n_rows]), np.array([2, 5]), np.array([4, 9])
+    got = compiled.count_states(tiles, rows, a, b)
+    unobs = tiles == compiled.UNOBSERVABLE
+    assert list(got[:3]) == [int(np.sum(tiles == v)) for v in range(3)]
+    assert got[3] == unobs[:, 2:5].sum() and got[4] == unobs[:, 4:9].sum()
