@@ -43,7 +43,7 @@ class ReachParams:
     ped_speed_margin: float = 0.25  # a person seen walking may speed up by this fraction (up to v_ped_max_mps)
     t_memory_s: float = 3.0         # a person lost from view is assumed walking on, unseen, this long
     t_react_s: float = 0.2          # the car's reaction time: perception, decision, actuator lag
-    a_plan_mps2: float = 3.0        # the braking curve down to the creep speed: firm, well below the 7 limit
+    a_plan_mps2: float = 4.0        # the braking curve down to the creep speed: firm, well below the 7 limit
     t_buffer_s: float = 0.5         # the car must have cleared the crosswalk this long before a pedestrian arrives
     v_creep_mps: float = 2.0        # never slower than this for an unseen pedestrian
     a_brake_mps2: float = 7.0       # the actuator's braking limit: closer than it allows, the car is committed
