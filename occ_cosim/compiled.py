@@ -2,10 +2,14 @@
 fill, its detection test and tile counts (``occ_cosim.occupancy``), and the footprints' corners and crosswalk test
 (``occ_cosim.footprints``).
 
-Each is written as plain loops doing the same floating-point operations in the same order as the numpy formulation
-it replaced, so results are the same bit for bit, without numpy's per-call overhead on small arrays or its
-(regions x half-planes x rows) temporaries. Transcendental functions stay in numpy (the callers compute them), whose
-SIMD versions may round differently from the C library's.
+Each is written as plain loops doing the same floating-point operations in the same order as the numpy or Python
+code it replaced, so results are the same bit for bit, without numpy's per-call overhead on small arrays or its
+(regions x half-planes x rows) temporaries (numba contracts no multiply-add into a fused one). Where the replaced
+code called numpy's transcendental functions (whose SIMD versions may round differently from the C library's), the
+callers still do; the vehicle step replaced Python's ``math`` calls and makes the same C-library calls. One
+exception: the crosswalk test projects the crosswalk's corners with a plain multiply and add where the old numpy
+code's matrix product went through BLAS, which fuses them; the two differ only for a box within about 1e-12 m of a
+crosswalk's edge (and the old answer there also depended on how many boxes were tested together).
 
 In the grid, a region is an intersection of six half-planes ``n . p >= c`` (``> c`` where strict); rows [0, n) of the region
 arrays are the footprints' shadows (strict), rows [n, 2n) the footprints themselves (closed).
@@ -41,6 +45,7 @@ def regions(polys, va_idx, vb_idx):
             normals[n + i, k, 0], normals[n + i, k, 1], c[n + i, k] = nx, ny, ck
             if ck > 0.0:  # the edge faces the sensor: the shadow lies beyond it (else 0 . p > -1 always holds)
                 normals[i, 2 + k, 0], normals[i, 2 + k, 1], c[i, 2 + k] = nx, ny, ck
+            if not ck <= 0.0:  # as numpy's all(offsets <= 0): a NaN offset does not put the sensor inside
                 all_behind = False
         inside = inside or all_behind
         ax_, ay_ = polys[i, va_idx[i], 0], polys[i, va_idx[i], 1]

@@ -61,7 +61,7 @@ class Footprints:
 
     def corners(self) -> np.ndarray:
         """Footprint corners, shape (n, 4, 2), counter-clockwise (front-left, rear-left, rear-right, front-right);
-        computed once (read-only: perception, control and the log all use them)."""
+        computed once (read-only: the crosswalk test, the MPC's obstacles, the log and the metrics use them)."""
         c = self.__dict__.get("_corners")
         if c is None:
             c = remember_corners(self, box_corners(self.center_e_m, self.center_n_m, self.psi_rad, self.length_m,

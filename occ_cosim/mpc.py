@@ -421,7 +421,10 @@ class LateralMpc:
                                polishing=False, verbose=False, eps_abs=p.eps_abs, eps_rel=p.eps_rel,
                                max_iter=p.max_iter, check_termination=p.check_termination,
                                adaptive_rho_interval=p.adaptive_rho_interval)
-            self._ext = self._solver._solver  # the compiled solver (see _update)
+            self._ext = getattr(self._solver, "_solver", None)  # the compiled solver (see _update)
+            if not all(hasattr(self._ext, m) for m in ("update_data_vec", "update_data_mat", "warm_start", "solve")):
+                raise RuntimeError(f"osqp {osqp.__version__}: its OSQP wrapper no longer holds the compiled solver "
+                                   "as _solver (occ_cosim.mpc.LateralMpc._update needs it; osqp 1.x does)")
         else:
             self._update(lay)
             if self._plan is not None and p.shift_warm_start:
@@ -443,7 +446,7 @@ class LateralMpc:
             slack_max, blocked = float("nan"), None
             if self._plan is not None:  # restart from the last good iterate, not from a diverged one
                 self._ext.warm_start(self._plan.z, self._plan.y)
-        delta_now = min(max(float(delta_plan[0]), lay.steer.lo[0]), lay.steer.hi[0])
+        delta_now = float(min(max(float(delta_plan[0]), lay.steer.lo[0]), lay.steer.hi[0]))
         return MpcResult(delta_now, not ok, info.status, solve_ms, t_nodes, s_nodes, e_plan, delta_plan,
                          e_min, e_max, slack_max, blocked)
 

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from occ_cosim import network
+from occ_cosim import compiled, network
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, crosswalk_index, remember_corners
-from occ_cosim.geometry import PathFrame, box_corners, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
+from occ_cosim.geometry import PathFrame, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
 from occ_cosim.params import EgoBody
 from occ_cosim.roadmap import RoadMap, fremont_map
 from occ_cosim.scenario import Scenario, StandingPedestrian
@@ -391,7 +391,8 @@ class SumoWorld:
         cn = arr[:, 1] - 0.5 * arr[:, 3] * fn
         psi = np.arctan2(np.sin(psi), np.cos(psi))
         length, width = arr[:, 3].copy(), arr[:, 4].copy()
-        corners = box_corners(ce, cn, psi, length, width)
+        # geometry.box_corners on arrays already flat (without its broadcasting)
+        corners = compiled.box_corners(ce, cn, -np.sin(psi), np.cos(psi), 0.5 * length, 0.5 * width)
         fp = Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, length, width,
                         crosswalk_index(self.map, corners), arr[:, 5].copy())
         remember_corners(fp, corners)

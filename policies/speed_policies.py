@@ -188,7 +188,7 @@ def default_qmdp_path(params: CrosswalkPomdpParams) -> Path:
 
 @functools.lru_cache(maxsize=8)
 def _model(params: CrosswalkPomdpParams) -> CrosswalkPomdp:
-    """One model per parameter set and process (its matrices are read-only): a batch worker builds it once."""
+    """One model per parameter set and process (its matrices are only ever read): a batch worker builds it once."""
     return CrosswalkPomdp(params)
 
 

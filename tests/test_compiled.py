@@ -31,7 +31,9 @@ def _corners_reference(e, n, psi, length, width):
 
 
 def _crosswalk_reference(roadmap, corners):
-    """The separating-axis test written with numpy over all boxes (the formulation the kernel replaced)."""
+    """The separating-axis test written with numpy over all boxes, as the kernel replaced it except for one line: the
+    crosswalk's corners are projected with a plain multiply and add, not a BLAS matrix product (which fuses them, so
+    the old code's answer could differ within about 1e-12 m of an edge; see occ_cosim/compiled.py)."""
     s, l = roadmap.frame.to_path(corners[..., 0], corners[..., 1])
     pts = np.stack([s, l], axis=-1)
     out = np.full(len(corners), -1, dtype=np.int8)
@@ -66,12 +68,59 @@ def test_box_corners_and_crosswalk_test_match_their_numpy_references():
     assert 0.2 < np.mean(got >= 0) < 0.9  # both outcomes are exercised
 
 
-@pytest.mark.parametrize("n_rows", [1, 7])
-def test_tile_counts_split_by_state_and_rectangle(n_rows):
-    rng = np.random.default_rng(n_rows)
+@pytest.mark.parametrize("n_rows, r0, r1", [(1, 0, 1), (7, 0, 7), (7, 2, 5), (7, 3, 3)])
+def test_tile_counts_split_by_state_and_rectangle(n_rows, r0, r1):
+    rng = np.random.default_rng(n_rows + r0)
     tiles = rng.integers(0, 3, size=(n_rows, 9)).astype(np.int8)
-    rows, a, b = np.array([0, n_rows]), np.array([2, 5]), np.array([4, 9])
+    rows, a, b = np.array([r0, r1]), np.array([2, 5]), np.array([4, 9])
     got = compiled.count_states(tiles, rows, a, b)
     unobs = tiles == compiled.UNOBSERVABLE
     assert list(got[:3]) == [int(np.sum(tiles == v)) for v in range(3)]
-    assert got[3] == unobs[:, 2:5].sum() and got[4] == unobs[:, 4:9].sum()
+    assert got[3] == unobs[r0:r1, 2:5].sum() and got[4] == unobs[r0:r1, 4:9].sum()
+
+
+def test_a_footprint_around_the_sensor_hides_every_tile_it_does_not_cover():
+    from occ_cosim.occupancy import FREE, OCCUPIED, UNOBSERVABLE, GridSpec, OcclusionGrid
+
+    grid = OcclusionGrid(GridSpec(n_ahead=30, n_lateral=12, tiles_per_m=1.0))
+    around = np.array([[[2.0, 1.0], [-2.0, 1.0], [-2.0, -1.0], [2.0, -1.0]]])   # the sensor at its centre
+    other = np.array([[[12.0, 3.0], [10.0, 3.0], [10.0, 1.0], [12.0, 1.0]]])
+    tiles = grid.tiles(np.concatenate([around, other]))
+    x, y = grid._x[:, None], grid._y[None, :]
+    in_around = (x <= 2.0) & (np.abs(y) <= 1.0)
+    in_other = (x >= 10.0) & (x <= 12.0) & (y >= 1.0) & (y <= 3.0)
+    assert np.array_equal(tiles == OCCUPIED, in_around | in_other)
+    assert np.all(tiles[~(in_around | in_other)] == UNOBSERVABLE)
+    assert not grid.detected(np.concatenate([around, other]), np.array([1])).any()
+    nan_box = np.full((1, 4, 2), np.nan)  # a non-finite footprint does not put the sensor inside
+    assert (grid.tiles(np.concatenate([other, nan_box])) == FREE).any()  # inside, no tile would be free
+
+
+def test_the_mpc_writes_to_osqp_what_its_public_update_would():
+    """LateralMpc._update feeds OSQP's compiled solver directly; a second solver fed through the public
+    osqp.OSQP.update with the same data and warm start gives the same solution bit for bit."""
+    import osqp
+
+    from occ_cosim.mpc import LateralMpc, _shifted_primal
+    from occ_cosim.vehicle import VehicleState
+
+    mpc = LateralMpc()
+    lay = mpc.layout
+    public = None
+    x = VehicleState(0.0, 0.0, 6.0, mpc._path_heading, 0.0, 0.0, 0.0, 0.3)
+    for k in range(8):
+        t = 0.1 * k
+        plan_before = mpc._plan
+        res = mpc.solve(t, x._replace(lat_m=0.3 - 0.03 * k), 0.0)
+        assert not res.fallback
+        if public is None:
+            public = osqp.OSQP()
+            public.setup(lay.P.copy(), lay.lin_cost, lay.A.copy(), lay.l, lay.u, warm_starting=True, polishing=False,
+                         verbose=False, eps_abs=mpc.p.eps_abs, eps_rel=mpc.p.eps_rel, max_iter=mpc.p.max_iter,
+                         check_termination=mpc.p.check_termination,
+                         adaptive_rho_interval=mpc.p.adaptive_rho_interval)
+        else:
+            public.update(Px=lay.P.data, Ax=lay.A.data, q=lay.lin_cost, l=lay.l, u=lay.u)
+            public.warm_start(x=_shifted_primal(lay, plan_before, res.t_nodes_s), y=plan_before.y)
+        got = public.solve(raise_error=False)
+        assert np.array_equal(got.x, mpc._plan.z)
