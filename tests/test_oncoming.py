@@ -84,3 +84,28 @@ def test_in_sumo_the_ego_waits_behind_the_parked_vehicle_lets_the_oncoming_car_p
     after = np.arange(len(log["t_s"])) > k.max()
     assert log["s_m"][after].max() > STUDY_PARKED.s_max + 10.0     # then went round
     assert m["min_parked_clearance_m"] > 0.3
+
+
+def test_the_ego_footprint_of_one_pose_is_four_corners():
+    from occ_cosim.params import EgoBody
+
+    body = EgoBody()
+    one = body.corners(1.0, 2.0, 0.3)
+    many = body.corners(np.array([1.0, 5.0]), np.array([2.0, 6.0]), np.array([0.3, -0.1]))
+    assert one.shape == (4, 2) and many.shape == (2, 4, 2)
+    np.testing.assert_array_equal(one, many[0])
+    # The corners span the body: length along the heading, width across it.
+    assert np.hypot(*(one[0] - one[1])) == pytest.approx(body.length_m)
+    assert np.hypot(*(one[1] - one[2])) == pytest.approx(body.width_m)
+
+
+@pytest.mark.parametrize("seed", [20280033, 20280161])
+def test_oncoming_cars_do_not_drive_into_the_ego_waiting_in_their_lane(seed):
+    """Two random-flow episodes with traffic where SUMO's oncoming cars once drove into the ego standing in their
+    lane at the crosswalk: the yield check read the ego's footprint with the wrong shape and never held them."""
+    from occ_cosim.scenario import RandomFlowParams
+
+    sc = make_scenario("random", seed=seed, flow_params=RandomFlowParams(oncoming_rate_per_s=0.1))
+    _, summary = simulate(sc, "reach", LoopConfig(duration_s=30.0))
+    assert summary["collision_vehicle"] is False
+    assert summary["min_vehicle_clearance_m"] > 0.3
