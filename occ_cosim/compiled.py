@@ -218,9 +218,12 @@ def crosswalk_index(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n, b
 
 
 # -- the vehicle: the single-track model with Fiala tyres, one RK4 step (occ_cosim.vehicle is the reference) ---------
-# The parameters, packed in this order by ``vehicle.Vehicle``.
+# The parameters, packed in this order (``VehicleParams`` fields, then gravity and the path's heading) by
+# ``vehicle.Vehicle._packed``.
+VEHICLE_FIELDS = ("mass_kg", "iz_kgm2", "a_m", "b_m", "h_cg_m", "drive_front_frac", "brake_front_frac",
+                  "slip_ux_min_mps", "c_alpha_front_npr", "c_alpha_rear_npr", "mu_front", "mu_rear")
 (V_MASS, V_IZ, V_A, V_B, V_H_CG, V_DRIVE_FRONT, V_BRAKE_FRONT, V_SLIP_UX_MIN, V_C_FRONT, V_C_REAR, V_MU_FRONT,
- V_MU_REAR, V_G, V_HEADING) = range(14)
+ V_MU_REAR, V_G, V_HEADING) = range(len(VEHICLE_FIELDS) + 2)
 
 
 @numba.njit(cache=True)

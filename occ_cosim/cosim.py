@@ -397,10 +397,8 @@ class Episode:
         idx = np.flatnonzero(fp.kind == KIND_VEHICLE)
         if not idx.size:
             return ()
-        corners = fp.corners()[idx]
-        speed = fp.speed_mps[idx] if fp.speed_mps is not None else np.zeros(idx.size)
-        v_s = speed * np.cos(fp.psi_rad[idx] - self.map.frame.heading_rad)
-        return tuple(path_bounds_of_points(self.map.frame, c, v) for c, v in zip(corners, v_s))
+        v_s = fp.speed_along_mps(self.map.frame.heading_rad)[idx]
+        return tuple(path_bounds_of_points(self.map.frame, c, v) for c, v in zip(fp.corners()[idx], v_s))
 
     def _persons(self, fp: Footprints, idx: np.ndarray, before: dict[str, PersonSeen],
                  dt_s: float) -> dict[str, PersonSeen]:

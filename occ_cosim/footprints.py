@@ -68,6 +68,11 @@ class Footprints:
                                                    self.width_m))
         return c
 
+    def speed_along_mps(self, heading_rad: float) -> np.ndarray:
+        """Each footprint's speed along the direction ``heading_rad`` (the road's: its speed along s)."""
+        speed = self.speed_mps if self.speed_mps is not None else np.zeros(len(self))
+        return speed * np.cos(self.psi_rad - heading_rad)
+
     def select(self, mask: np.ndarray) -> "Footprints":
         idx = np.flatnonzero(mask)
         return Footprints(tuple(self.ids[i] for i in idx), self.kind[idx], self.center_e_m[idx],

@@ -20,6 +20,8 @@ import numpy as np
 
 from occ_cosim.geometry import PathBox
 from occ_cosim.params import check_ranges
+from occ_cosim.speed import front_track
+
 HORIZON_S = 20.0  # how far ahead the meetings are looked for
 STEP_S = 0.05
 
@@ -38,15 +40,6 @@ class GapParams:
         check_ranges(self, (("pull_out_m", 0.0, 50.0), ("merge_m", 0.0, 50.0), ("t_margin_s", 0.0, 30.0),
                             ("wait_behind_m", 0.0, 50.0), ("committed_lat_m", 0.0, 5.0),
                             ("a_go_mps2", 0.1, 10.0), ("v_max_mps", 0.5, 60.0)))
-
-
-def front_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_mps: float, t_s: np.ndarray):
-    """The front bumper's station and speed at times t, accelerating at a from its speed up to v_max."""
-    v0 = min(max(speed_mps, 0.0), v_max_mps)
-    t_acc = (v_max_mps - v0) / a_mps2
-    ta = np.minimum(t_s, t_acc)
-    s = front_s_m + v0 * ta + 0.5 * a_mps2 * ta * ta + v_max_mps * np.maximum(t_s - t_acc, 0.0)
-    return s, v0 + a_mps2 * ta
 
 
 def capped_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_mps: float, t_s: np.ndarray,

@@ -30,8 +30,7 @@ def _num(v):
 def _ego_box(log: dict, body: EgoBody, k) -> tuple:
     """Centre (E, N) and heading of the ego's footprint at log row(s) ``k``."""
     psi = log["psi_rad"][k]
-    off = body.cg_to_center_m
-    return log["E_m"][k] - off * np.sin(psi), log["N_m"][k] + off * np.cos(psi), psi
+    return (*body.center(log["E_m"][k], log["N_m"][k], psi), psi)
 
 
 def ego_corners(log: dict, body: EgoBody) -> np.ndarray:
@@ -153,7 +152,7 @@ def _ego_on_crosswalks(log: dict, body: EgoBody, crosswalks) -> np.ndarray:
     return out
 
 
-def _reason_to_wait(res: EpisodeResult) -> np.ndarray:
+def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
     """Per log row: somebody is on a crosswalk (the log's ped_on_crosswalk, or a person track's crosswalk_idx) or
     waits at one's kerb (footprint off the road, within KERB_M of the crosswalk's box in the path frame); each SUMO
     step's state holds for the rows until the next SUMO step."""
@@ -195,7 +194,7 @@ def _reason_to_wait(res: EpisodeResult) -> np.ndarray:
         cs, cl = frame.to_path(corners[..., 0].mean(axis=-1), corners[..., 1].mean(axis=-1))
         cs, cl = np.atleast_1d(cs), np.atleast_1d(cl)
         in_lane = (cl > lane.l_min) & (cl < lane.l_max)
-        ahead = (cs > front[k] - EgoBody().length_m) & (cs < front[k] + ONCOMING_AHEAD_M)
+        ahead = (cs > front[k] - body.length_m) & (cs < front[k] + ONCOMING_AHEAD_M)
         if (in_lane & ahead).any():
             reason[k:k_next] = True
     return reason
@@ -237,7 +236,7 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
     reached = np.flatnonzero(log["s_m"] >= goal_s_m)
     time_to_goal = float(t[reached[0]]) if reached.size else None
     # Deadlock: a run of stopped steps longer than DEADLOCK_S with no reason to wait (docs/metrics.md).
-    stuck = (log["Ux_mps"] < STOPPED_MPS) & ~_reason_to_wait(res) & (log["s_m"] < goal_s_m)
+    stuck = (log["Ux_mps"] < STOPPED_MPS) & ~_reason_to_wait(res, body) & (log["s_m"] < goal_s_m)
     longest, run = 0, 0
     for v in stuck:
         run = run + 1 if v else 0

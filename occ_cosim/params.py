@@ -46,11 +46,14 @@ class EgoBody:
         """Signed distance from the centre of gravity forward to the body's geometric centre."""
         return self.cg_to_front_m - 0.5 * self.length_m
 
+    def center(self, cg_e_m, cg_n_m, psi_rad):
+        """The footprint's geometric centre (E, N) for centres of gravity and Gerdes headings."""
+        off = self.cg_to_center_m
+        return cg_e_m - off * np.sin(psi_rad), cg_n_m + off * np.cos(psi_rad)
+
     def corners(self, cg_e_m, cg_n_m, psi_rad) -> np.ndarray:
         """The footprint's corners (..., 4, 2) for centres of gravity (E, N) and Gerdes headings: (4, 2) for
         scalars, (n, 4, 2) for arrays of n."""
         cg_e_m, cg_n_m, psi_rad = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (cg_e_m, cg_n_m, psi_rad)))
-        off = self.cg_to_center_m
-        corners = box_corners(cg_e_m - off * np.sin(psi_rad), cg_n_m + off * np.cos(psi_rad), psi_rad, self.length_m,
-                              self.width_m)
+        corners = box_corners(*self.center(cg_e_m, cg_n_m, psi_rad), psi_rad, self.length_m, self.width_m)
         return corners.reshape(cg_e_m.shape + (4, 2))  # box_corners makes a scalar a batch of one

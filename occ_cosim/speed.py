@@ -49,6 +49,16 @@ def time_to_cover(v0_mps: float, distance_m: float, a_mps2: float, v_max_mps: fl
     return t_acc + (distance_m - d_acc) / v_max_mps
 
 
+def front_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_mps: float, t_s: np.ndarray):
+    """The front bumper's station and speed at times t, accelerating at a from its speed up to v_max (``time_to_cover``
+    the other way round)."""
+    v0 = min(max(speed_mps, 0.0), v_max_mps)
+    t_acc = (v_max_mps - v0) / a_mps2
+    ta = np.minimum(t_s, t_acc)
+    s = front_s_m + v0 * ta + 0.5 * a_mps2 * ta * ta + v_max_mps * np.maximum(t_s - t_acc, 0.0)
+    return s, v0 + a_mps2 * ta
+
+
 class SpeedController:
     def __init__(self, params: SpeedParams | None = None) -> None:
         self.p = params or SpeedParams()

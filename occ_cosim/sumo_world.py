@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from occ_cosim import compiled, network
+from occ_cosim import network
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, crosswalk_index, remember_corners
-from occ_cosim.geometry import PathFrame, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
+from occ_cosim.geometry import PathFrame, box_corners, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
 from occ_cosim.params import EgoBody
 from occ_cosim.roadmap import RoadMap, fremont_map
 from occ_cosim.scenario import Scenario, StandingPedestrian
@@ -391,8 +391,7 @@ class SumoWorld:
         cn = arr[:, 1] - 0.5 * arr[:, 3] * fn
         psi = np.arctan2(np.sin(psi), np.cos(psi))
         length, width = arr[:, 3].copy(), arr[:, 4].copy()
-        # geometry.box_corners on arrays already flat (without its broadcasting)
-        corners = compiled.box_corners(ce, cn, -np.sin(psi), np.cos(psi), 0.5 * length, 0.5 * width)
+        corners = box_corners(ce, cn, psi, length, width)
         fp = Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, length, width,
                         crosswalk_index(self.map, corners), arr[:, 5].copy())
         remember_corners(fp, corners)
@@ -430,11 +429,11 @@ class SumoWorld:
             elif fp.kind[k] == KIND_PERSON:
                 persons.append({"id": aid, "s": round(float(s[k]), 4), "l": round(float(l[k]), 4)})
         vehicles = []
+        v_s = fp.speed_along_mps(self.frame.heading_rad)
         for k, aid in enumerate(fp.ids):
             if fp.kind[k] == KIND_VEHICLE and aid != PARKED_ID:
-                v_s = float(fp.speed_mps[k] * math.cos(fp.psi_rad[k] - self.frame.heading_rad))
                 vehicles.append({"id": aid, "s": round(float(s[k]), 4), "l": round(float(l[k]), 4),
-                                 "v_s_mps": round(v_s, 4)})
+                                 "v_s_mps": round(float(v_s[k]), 4)})
         walkers = {w.id: w for w in self.scenario.walkers}
         emerging = []
         for e in self.scenario.emerging:  # the schedule (the scenario's), not read back: most depart later

@@ -15,7 +15,8 @@ blended towards the kinematic single-track values, fully kinematic below 1.5 m/s
 (AMZ fssim's ``f_kin_correction``). Ux is clamped at 0 with the brakes holding, so the car starts from rest, stops
 without a singularity and never reverses.
 
-Everything runs on Python floats: an 8-element state is faster in scalar ``math`` than in numpy calls.
+The state is Python floats (an 8-element state is faster in scalar ``math`` than in numpy calls); the RK4 step is
+compiled (``occ_cosim.compiled.vehicle_rk4``) and tested against its plain-Python reference, ``rk4_reference``.
 """
 
 from __future__ import annotations
@@ -255,10 +256,8 @@ class Vehicle:
 
     @functools.cached_property
     def _packed(self) -> np.ndarray:
-        p = self.p
-        return np.array([p.mass_kg, p.iz_kgm2, p.a_m, p.b_m, p.h_cg_m, p.drive_front_frac, p.brake_front_frac,
-                         p.slip_ux_min_mps, p.c_alpha_front_npr, p.c_alpha_rear_npr, p.mu_front, p.mu_rear, G_MPS2,
-                         self.frame.heading_rad])
+        return np.array([getattr(self.p, name) for name in compiled.VEHICLE_FIELDS]
+                        + [G_MPS2, self.frame.heading_rad])
 
     def rk4_reference(self, x: VehicleState, delta: float, ax: float, dt_s: float) -> VehicleState:
         """The RK4 step in plain Python over ``derivatives`` (what the compiled step is tested against)."""

@@ -29,7 +29,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from occ_cosim.speed import time_to_cover  # noqa: F401 (the car's own kinematics; also used by the loop)
+from occ_cosim.speed import time_to_cover  # the car's own kinematics
 from policies.speed_policies import PolicyInput, SpeedCommand, SpeedPolicy
 
 UNOBSERVABLE = 2  # occupancy tile state (occ_cosim.occupancy.UNOBSERVABLE)
