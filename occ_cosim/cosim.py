@@ -150,6 +150,7 @@ class Decision:
     v_cap_mps: float | None = None
     cap_s_m: float | None = None
     cap_decel_mps2: float | None = None
+    cap_end_s_m: float | None = None
     p_crossing: float = math.nan
 
 
@@ -280,14 +281,14 @@ class Episode:
         c0 = time.perf_counter()
         cmd = self.policy.command(pin)
         self.timing["policy"] += time.perf_counter() - c0
-        return Decision(cmd.scale, cmd.stop_s_m, cmd.v_cap_mps, cmd.cap_s_m, cmd.cap_decel_mps2,
+        return Decision(cmd.scale, cmd.stop_s_m, cmd.v_cap_mps, cmd.cap_s_m, cmd.cap_decel_mps2, cmd.cap_end_s_m,
                         self.policy.crossing_probability())
 
     def wait_for_gap(self, x: VehicleState, sensed: Sensed, decision: Decision) -> float | None:
         """The stop line behind the parked vehicle while an oncoming car would meet the ego going round it
         (``occ_cosim.gap``), judged at every SUMO step under the policy's speed cap."""
         return gap_stop(x.s_m + self.body.cg_to_front_m, x.lat_m, x.ux_mps, self.body.length_m, sensed.obstacles,
-                        self.map.ego_lane, self.map.opposing_lane, decision.v_cap_mps, decision.cap_s_m, self.gap)
+                        self.map.ego_lane, self.map.opposing_lane, decision, self.gap)
 
     def stops(self, x: VehicleState, known: frozenset[str], sensed: Sensed, decision: Decision,
               steering: Steering, gap_s_m: float | None = None) -> list[float]:
@@ -361,7 +362,7 @@ class Episode:
         fallback = last is not None and last.fallback and not steering.paused
         ax, v_ref = self.speed.command(x.ux_mps, x.s_m + body.cg_to_front_m, decision.scale, stops, horizon_m,
                                        brake=fallback, v_cap_mps=decision.v_cap_mps, cap_s_m=decision.cap_s_m,
-                                       cap_decel_mps2=decision.cap_decel_mps2)
+                                       cap_decel_mps2=decision.cap_decel_mps2, cap_end_s_m=decision.cap_end_s_m)
         solved = False
         if k % self.cfg.every(self.cfg.mpc_period_s) == 0:
             # Held at rest with nothing to drive to: the MPC pauses and the steer is held (Pigeon.jl pauses the X1's

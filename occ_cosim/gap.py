@@ -3,7 +3,8 @@
 To pass a vehicle parked in its lane the ego drives in the opposing lane. Its body is there, roughly, from when its
 front bumper is ``pull_out_m`` before the parked vehicle until its rear bumper is ``merge_m`` past it: a zone of the
 road along s. An oncoming car is predicted at constant speed along its lane, the ego driving on as fast as the
-speed controller lets it (accelerating at ``a_go_mps2`` up to its speed cap): if their fronts would meet inside that
+speed controller lets it (accelerating at ``a_go_mps2``, under the policy's speed cap where and while it holds,
+``occ_cosim.speed.capped_front_track``): if their fronts would meet inside that
 zone, or within ``t_margin_s`` of it at their closing speed, the way round is not free: the ego
 waits behind the parked vehicle, a stop line ``wait_behind_m`` before it (room to pull out from rest), or where it
 is if it is already closer; it goes as soon as the gap is long enough for the pass at the speed it will have. Once
@@ -20,7 +21,7 @@ import numpy as np
 
 from occ_cosim.geometry import PathBox
 from occ_cosim.params import check_ranges
-from occ_cosim.speed import front_track
+from occ_cosim.speed import capped_front_track
 
 HORIZON_S = 20.0  # how far ahead the meetings are looked for
 STEP_S = 0.05
@@ -42,28 +43,11 @@ class GapParams:
                             ("a_go_mps2", 0.1, 10.0), ("v_max_mps", 0.5, 60.0)))
 
 
-def capped_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_mps: float, t_s: np.ndarray,
-                 v_cap_mps: float | None = None, cap_s_m: float | None = None):
-    """``front_track`` under the policy's speed cap: from now (``cap_s_m`` None) or from station ``cap_s_m`` on."""
-    if v_cap_mps is None:
-        return front_track(front_s_m, speed_mps, a_mps2, v_max_mps, t_s)
-    v_cap = min(v_cap_mps, v_max_mps)
-    if cap_s_m is None or cap_s_m <= front_s_m:
-        return front_track(front_s_m, min(speed_mps, v_cap), a_mps2, v_cap, t_s)
-    s, v = front_track(front_s_m, speed_mps, a_mps2, v_max_mps, t_s)
-    past = np.flatnonzero(s >= cap_s_m)
-    if past.size:
-        k = past[0]
-        s2, v2 = front_track(s[k], min(v[k], v_cap), a_mps2, v_cap, t_s[k:] - t_s[k])
-        s, v = np.concatenate([s[:k], s2]), np.concatenate([v[:k], v2])
-    return s, v
-
-
 def gap_stop(front_s_m: float, lat_m: float, speed_mps: float, length_m: float, obstacles, ego_lane: PathBox,
-             opposing_lane: PathBox, v_cap_mps: float | None = None, cap_s_m: float | None = None,
-             params: GapParams | None = None) -> float | None:
+             opposing_lane: PathBox, cap=None, params: GapParams | None = None) -> float | None:
     """The stop line that makes the ego wait for a gap before going round the nearest vehicle parked in its lane
-    ahead, or None when the way round is free (or the ego is past waiting)."""
+    ahead, or None when the way round is free (or the ego is past waiting). ``cap`` is the policy's speed cap, if
+    any: anything with a ``SpeedCommand``'s ``v_cap_mps``, ``cap_s_m``, ``cap_decel_mps2`` and ``cap_end_s_m``."""
     p = params or GapParams()
     parked = [ob for ob in obstacles if ob.v_s_mps == 0.0 and ob.l_max > ego_lane.l_min and ob.l_min < ego_lane.l_max
               and ob.s_max + p.merge_m > front_s_m - length_m]
@@ -82,7 +66,9 @@ def gap_stop(front_s_m: float, lat_m: float, speed_mps: float, length_m: float, 
     # opposing lane (its front between the pull-out point and the merge-back point), or closer to it than
     # t_margin_s at their closing speed, is a conflict.
     t = np.arange(0.0, HORIZON_S, STEP_S)
-    s_ego, v_ego = capped_track(front_s_m, speed_mps, p.a_go_mps2, p.v_max_mps, t, v_cap_mps, cap_s_m)
+    s_ego, v_ego = capped_front_track(front_s_m, speed_mps, p.a_go_mps2, p.v_max_mps, t,
+                                      *((cap.v_cap_mps, cap.cap_s_m, cap.cap_decel_mps2, cap.cap_end_s_m)
+                                        if cap is not None else ()))
     band_lo, band_hi = pv.s_min - p.pull_out_m, pv.s_max + p.merge_m + length_m
     for car in oncoming:
         s_car = car.s_min + car.v_s_mps * t  # its front: it drives towards -s

@@ -59,18 +59,52 @@ def front_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_mps: fl
     return s, v0 + a_mps2 * ta
 
 
+TRACK_DS_M = 0.25  # the station step of ``capped_front_track``: exact on each constant-acceleration piece
+
+
+def capped_front_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_mps: float, t_s: np.ndarray,
+                       v_cap_mps: float | None = None, cap_s_m: float | None = None,
+                       cap_decel_mps2: float | None = None, cap_end_s_m: float | None = None):
+    """``front_track`` under a policy's speed cap, as the speed profile applies it: accelerating at a up to v_max,
+    at most v_cap from ``cap_s_m`` (None: from now) to ``cap_end_s_m`` (None: for ever), the cap approached on its
+    braking curve at ``cap_decel_mps2`` and left accelerating at a. Computed on stations ``TRACK_DS_M`` apart:
+    v(s) is the least of the speed the car can reach by s and the speed it must keep to, and each step's time is
+    2 ds / (v_i + v_i+1), exact for constant acceleration."""
+    if v_cap_mps is None:
+        return front_track(front_s_m, speed_mps, a_mps2, v_max_mps, t_s)
+    v0 = min(max(speed_mps, 0.0), v_max_mps)
+    t_end = float(np.max(t_s)) if np.size(t_s) else 0.0
+    s = front_s_m + TRACK_DS_M * np.arange(int(math.ceil(v_max_mps * t_end / TRACK_DS_M)) + 2)
+    v2 = np.minimum(v_max_mps * v_max_mps, v0 * v0 + 2.0 * a_mps2 * (s - front_s_m))
+    start = front_s_m if cap_s_m is None else cap_s_m
+    end = math.inf if cap_end_s_m is None else cap_end_s_m
+    a_cap = cap_decel_mps2 or SpeedParams.a_comf_mps2  # the profile's default
+    cap2 = np.where(s < start, v_cap_mps * v_cap_mps + 2.0 * a_cap * (start - s),
+                    np.where(s <= end, v_cap_mps * v_cap_mps, v_cap_mps * v_cap_mps + 2.0 * a_mps2 * (s - end)))
+    v = np.sqrt(np.minimum(v2, cap2))
+    dt = 2.0 * TRACK_DS_M / np.maximum(v[:-1] + v[1:], 1e-9)
+    t_grid = np.concatenate([[0.0], np.cumsum(dt)])
+    s_t = np.interp(t_s, t_grid, s)
+    v_t = np.interp(t_s, t_grid, v)
+    beyond = t_s > t_grid[-1]  # past the last station (only at v_max): on at the last speed
+    s_t = np.where(beyond, s[-1] + v[-1] * (t_s - t_grid[-1]), s_t)
+    return s_t, v_t
+
+
 class SpeedController:
     def __init__(self, params: SpeedParams | None = None) -> None:
         self.p = params or SpeedParams()
 
     def profile(self, s_front_m: float, stops_s_m, horizon_m: float, v_cap_mps: float | None = None,
-                cap_s_m: float | None = None, cap_decel_mps2: float | None = None) -> tuple[float, float, float]:
+                cap_s_m: float | None = None, cap_decel_mps2: float | None = None,
+                cap_end_s_m: float | None = None) -> tuple[float, float, float]:
         """(v_des, dv_des/ds, distance from the bumper to the nearest stop) at the front bumper's s, for the stops
         within ``horizon_m`` ahead of it, under an optional speed cap: from now on, or from station ``cap_s_m``
-        on, approached on a braking curve (``cap_decel_mps2``, by default the comfortable one of the stops)."""
+        on, approached on a braking curve (``cap_decel_mps2``, by default the comfortable one of the stops), and up
+        to station ``cap_end_s_m`` (None: for ever)."""
         p = self.p
         v, slope, nearest = p.v_max_mps, 0.0, math.inf
-        if v_cap_mps is not None:
+        if v_cap_mps is not None and (cap_end_s_m is None or s_front_m <= cap_end_s_m):
             d = -math.inf if cap_s_m is None else cap_s_m - s_front_m
             a = cap_decel_mps2 or p.a_comf_mps2
             if d <= 0.0:
@@ -94,10 +128,11 @@ class SpeedController:
 
     def command(self, ux_mps: float, s_front_m: float, scale: float, stops_s_m=(), horizon_m: float = math.inf,
                 brake: bool = False, v_cap_mps: float | None = None, cap_s_m: float | None = None,
-                cap_decel_mps2: float | None = None) -> tuple[float, float]:
+                cap_decel_mps2: float | None = None, cap_end_s_m: float | None = None) -> tuple[float, float]:
         """(a_x command, speed reference) for the current state."""
         p = self.p
-        v_des, slope, d_stop = self.profile(s_front_m, stops_s_m, horizon_m, v_cap_mps, cap_s_m, cap_decel_mps2)
+        v_des, slope, d_stop = self.profile(s_front_m, stops_s_m, horizon_m, v_cap_mps, cap_s_m, cap_decel_mps2,
+                                            cap_end_s_m)
         v_ref = scale * v_des
         ff = max(scale * slope * ux_mps, -p.a_brake_mps2)  # the profile's own deceleration
         ax = p.kp_per_s * (v_ref - ux_mps) + ff

@@ -116,8 +116,9 @@ class ReachPolicy(SpeedPolicy):
             if t_seen < need_s:
                 return SpeedCommand(1.0, stop_s_m=cw.near_s_m)  # someone it sees could: wait for them
             # Able to stop before the near edge: creep speed from t_react before it, on a braking curve at a_plan.
+            # Committed by the near edge at the latest: the cap ends there.
             return SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cw.near_s_m - p.t_react_s * p.v_creep_mps,
-                                cap_decel_mps2=p.a_plan_mps2)
+                                cap_decel_mps2=p.a_plan_mps2, cap_end_s_m=cw.near_s_m)
         return SpeedCommand(1.0)
 
     def _sightings(self, obs: PolicyInput) -> list[tuple[float, object]]:

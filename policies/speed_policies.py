@@ -69,13 +69,15 @@ class SpeedCommand:
     """A policy's command to the speed controller: the scale of the desired speed, and optionally a stop line
     (path station the front bumper must stop before) and a speed cap (m/s) for the front bumper, from now on or
     from station ``cap_s_m`` on, approached on a braking curve at ``cap_decel_mps2`` (default: the controller's
-    comfortable deceleration, as for a stop)."""
+    comfortable deceleration, as for a stop), up to station ``cap_end_s_m`` (default: for ever). The end tells the
+    loop's predictions of the ego's track (the wait for a gap in the oncoming traffic) where the car speeds up again."""
 
     scale: float = 1.0
     stop_s_m: float | None = None
     v_cap_mps: float | None = None
     cap_s_m: float | None = None
     cap_decel_mps2: float | None = None
+    cap_end_s_m: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.scale) and 0.0 <= self.scale <= 1.0):
@@ -88,6 +90,9 @@ class SpeedCommand:
             raise ValueError("SpeedCommand.cap_s_m must be finite and comes with v_cap_mps")
         if self.cap_decel_mps2 is not None and not (math.isfinite(self.cap_decel_mps2) and self.cap_decel_mps2 > 0):
             raise ValueError(f"SpeedCommand.cap_decel_mps2 must be > 0 (got {self.cap_decel_mps2!r})")
+        if self.cap_end_s_m is not None and (self.v_cap_mps is None or not math.isfinite(self.cap_end_s_m)
+                                             or (self.cap_s_m is not None and self.cap_end_s_m < self.cap_s_m)):
+            raise ValueError("SpeedCommand.cap_end_s_m must be finite, not before cap_s_m, and comes with v_cap_mps")
 
 
 class SpeedPolicy:

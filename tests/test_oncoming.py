@@ -5,12 +5,14 @@ import numpy as np
 import pytest
 
 from occ_cosim.cosim import LoopConfig
-from occ_cosim.gap import GapParams, capped_track, gap_stop
+from occ_cosim.gap import GapParams, gap_stop
 from occ_cosim.geometry import PathBox
 from occ_cosim.mpc import LateralMpc
 from occ_cosim.roadmap import fremont_map
 from occ_cosim.runner import simulate
 from occ_cosim.scenario import STUDY_PARKED, make_scenario
+from occ_cosim.speed import capped_front_track, front_track
+from policies.speed_policies import SpeedCommand
 
 MAP = fremont_map()
 P = GapParams()
@@ -36,7 +38,7 @@ def test_the_way_round_is_free_without_oncoming_cars_or_when_they_meet_the_ego_p
 def test_an_oncoming_car_that_would_meet_the_ego_going_round_makes_it_wait_behind_the_parked_vehicle():
     # Ego front at -20 m at 8 m/s, the car's front at 60 m at 10 m/s: they would meet near s = 20 m, beside the
     # parked vehicle (13.65 to 18.35).
-    s_ego, _ = capped_track(-20.0, 8.0, P.a_go_mps2, P.v_max_mps, np.arange(0.0, 10.0, 0.05))
+    s_ego, _ = front_track(-20.0, 8.0, P.a_go_mps2, P.v_max_mps, np.arange(0.0, 10.0, 0.05))
     k = np.flatnonzero(60.0 - 10.0 * np.arange(0.0, 10.0, 0.05) <= s_ego)[0]
     assert STUDY_PARKED.s_min - P.pull_out_m < s_ego[k] < STUDY_PARKED.s_max + P.merge_m + L
     assert _stop(-20.0, (_car(60.0),)) == pytest.approx(STUDY_PARKED.s_min - P.wait_behind_m)
@@ -52,7 +54,40 @@ def test_a_speed_cap_ahead_makes_the_pass_slower_and_the_wait_longer():
     # 2 m/s cap from the parked vehicle on it would still be beside it when they meet.
     front = STUDY_PARKED.s_min - P.wait_behind_m
     assert _stop(front, (_car(110.0),), speed_mps=0.0) is None
-    assert _stop(front, (_car(110.0),), speed_mps=0.0, v_cap_mps=2.0, cap_s_m=STUDY_PARKED.s_min) is not None
+    cap = SpeedCommand(v_cap_mps=2.0, cap_s_m=STUDY_PARKED.s_min, cap_decel_mps2=4.0)
+    assert _stop(front, (_car(110.0),), speed_mps=0.0, cap=cap) is not None
+    # A cap that ends beside the parked vehicle (as reach's ends at the crosswalk) is over sooner: free again.
+    cap = SpeedCommand(v_cap_mps=2.0, cap_s_m=STUDY_PARKED.s_min, cap_decel_mps2=4.0, cap_end_s_m=STUDY_PARKED.s_min + 1)
+    assert _stop(front, (_car(110.0),), speed_mps=0.0, cap=cap) is None
+
+
+def _track_by_small_steps(front, v, a, v_max, t_end, v_cap, cap_s, decel, cap_end, dt=1e-4):
+    """The same car by brute force: each small step at the highest speed it may have by the next station."""
+    s_out, v_out, t = [], [], 0.0
+    while t < t_end + 1e-9:
+        s_out.append(front)
+        v_out.append(v)
+        lim = v_max
+        if front < cap_s:
+            lim = min(lim, np.sqrt(v_cap ** 2 + 2 * decel * (cap_s - front)))
+        elif front <= cap_end:
+            lim = min(lim, v_cap)
+        v_new = min(v + a * dt, lim)
+        front += 0.5 * (v + v_new) * dt
+        v, t = v_new, t + dt
+    return np.array(s_out), np.array(v_out)
+
+
+@pytest.mark.parametrize("v0, cap_end", [(0.0, 30.0), (8.0, 26.0), (3.0, None)])
+def test_the_capped_track_accelerates_brakes_onto_the_cap_creeps_and_speeds_up_again(v0, cap_end):
+    t = np.arange(0.0, 12.0, 0.5)
+    s, v = capped_front_track(0.0, v0, 2.0, 10.0, t, 2.0, 25.0, 4.0, cap_end)
+    s_ref, v_ref = _track_by_small_steps(0.0, v0, 2.0, 10.0, 12.0, 2.0, 25.0, 4.0, np.inf if cap_end is None else cap_end)
+    k = np.round(t / 1e-4).astype(int)
+    assert np.allclose(s, s_ref[k], atol=0.05) and np.allclose(v, v_ref[k], atol=0.05)
+    assert v.max() > 2.5 and (v[(s > 25.1) & (s < (cap_end or 1e9) - 0.1)] <= 2.0 + 1e-9).all()
+    if cap_end is not None:
+        assert v[-1] > 2.5  # it speeds up past the cap's end
 
 
 def test_the_mpc_envelope_closes_where_an_oncoming_car_will_be_not_where_it_is():
