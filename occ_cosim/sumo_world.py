@@ -286,9 +286,10 @@ class SumoWorld:
         """Oncoming cars brake for the ego when it is in their lane ahead of them (going round the parked vehicle,
         or waiting there at the crosswalk). SUMO's car following does not see it there: the ego is mapped onto its
         own route's lane. Each such car gets the speed that stops it ``ONCOMING_MIN_GAP_M`` short of the ego's
-        footprint (of the parked vehicle's far end plus a car length, while the ego is behind or beside it) at
+        footprint (of the parked vehicle's far end plus a car length, while the ego is behind or beside it; of the
+        ego itself for a car already past that point, one that was standing there while the ego pulled out) at
         ``ONCOMING_DECEL_MPS2`` (SUMO's default car decelerates at 4.5 m/s^2); released to SUMO's own driving
-        once the ego is out of its way."""
+        once the ego is out of its way or the car is beside it."""
         if not self._oncoming:
             return
         t, lane, body = self._traci, self.map.opposing_lane, self.config.ego_body
@@ -298,15 +299,16 @@ class SumoWorld:
         if not in_lane and not self._yielding:
             return  # in its own lane, and nobody held back: nothing to do
         # Behind or beside the parked vehicle, the ego needs the lane up to past it to merge back: keep that free.
-        clear_to = float(es.max())
+        ego_front = clear_to = float(es.max())
         parked = self.scenario.parked
         if parked is not None and clear_to < parked.s_max + ONCOMING_MIN_GAP_M:
             clear_to = parked.s_max + body.length_m
         present = set(t.vehicle.getIDList())
         for vid in sorted(self._oncoming & present):
             front_s, _ = self.frame.to_path(*t.vehicle.getPosition(vid))  # it drives towards -s: front is its min
-            gap = float(front_s - clear_to)
-            if in_lane and gap > -1.0:
+            front_s = float(front_s)
+            gap = front_s - (clear_to if front_s > clear_to else ego_front)
+            if in_lane and front_s > ego_front - 1.0:  # not yet beside the ego
                 v = math.sqrt(2.0 * ONCOMING_DECEL_MPS2 * max(gap - ONCOMING_MIN_GAP_M, 0.0))
                 if v < t.vehicle.getAllowedSpeed(vid):
                     t.vehicle.slowDown(vid, v, self.config.step_s)

@@ -144,3 +144,16 @@ def test_oncoming_cars_do_not_drive_into_the_ego_waiting_in_their_lane(seed):
     _, summary = simulate(sc, "reach", LoopConfig(duration_s=30.0))
     assert summary["collision_vehicle"] is False
     assert summary["min_vehicle_clearance_m"] > 0.3
+
+
+def test_an_oncoming_car_that_stood_beside_the_parked_vehicle_does_not_drive_into_the_ego_pulling_out():
+    """Seed 20300863 (random, 0.1 oncoming cars/s): a car stands in the opposing lane beside the parked vehicle's
+    far end, waiting for pedestrians, while the ego pulls out; it then sets off towards the ego. It was released to
+    SUMO's own driving because it was already past the point the ego keeps free, and hit the ego; it now stops
+    short of the ego."""
+    from occ_cosim.scenario import RandomFlowParams
+
+    sc = make_scenario("random", seed=20300863, flow_params=RandomFlowParams(oncoming_rate_per_s=0.1))
+    _, summary = simulate(sc, "reach", LoopConfig(duration_s=22.0))
+    assert summary["collision_vehicle"] is False
+    assert summary["min_vehicle_clearance_m"] > 0.3
