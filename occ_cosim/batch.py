@@ -203,8 +203,11 @@ class _Appender:
 _SINGLE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _local(manifest: dict, tasks, workers: int):
-    """Yields (row, wall_s) as episodes finish, from a pool of ``workers`` processes."""
+def _local(manifest: dict, tasks, workers: int, fn=None, failed_row=None):
+    """Yields (row, wall_s) as episodes finish, from a pool of ``workers`` processes. ``fn(manifest, episode,
+    policy)`` runs one (default ``run_episode``; ``occ-cosim learn`` passes its own), ``failed_row(manifest,
+    episode, policy, status=, error=)`` is the row of one whose process died (default ``_row``)."""
+    fn, failed_row = fn or run_episode, failed_row or _row
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -227,16 +230,16 @@ def _local(manifest: dict, tasks, workers: int):
             task = suspects.pop(0)
             with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
                 try:
-                    yield pool.submit(run_episode, manifest, *task).result()
+                    yield pool.submit(fn, manifest, *task).result()
                 except BrokenProcessPool:
-                    yield _row(manifest, *task, status="failed",
+                    yield failed_row(manifest, *task, status="failed",
                                error="the worker process died running this episode (a crash or a kill)"), 0.0
             continue
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             pending: dict = {}
             while queue and len(pending) < 2 * workers:  # a short queue: a killed batch has few in flight
                 task = queue.pop()
-                pending[pool.submit(run_episode, manifest, *task)] = task
+                pending[pool.submit(fn, manifest, *task)] = task
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for f in done:
@@ -250,7 +253,7 @@ def _local(manifest: dict, tasks, workers: int):
                     if queue and not suspects:
                         nxt = queue.pop()
                         try:
-                            pending[pool.submit(run_episode, manifest, *nxt)] = nxt
+                            pending[pool.submit(fn, manifest, *nxt)] = nxt
                         except BrokenProcessPool:  # it broke meanwhile: the failed future is still to come
                             queue.append(nxt)
         suspects.sort()
@@ -284,11 +287,13 @@ def _ray_connect(workers: int, address: str | None) -> bool:
     return True
 
 
-def _ray(manifest: dict, tasks):
-    """Yields (row, wall_s) as the episodes' Ray tasks finish (one task per episode)."""
+def _ray(manifest: dict, tasks, fn=None, failed_row=None):
+    """Yields (row, wall_s) as the episodes' Ray tasks finish (one task per episode; ``fn`` and ``failed_row`` as
+    for ``_local``)."""
     import ray
 
-    remote = ray.remote(num_cpus=1, max_retries=0)(run_episode)
+    failed_row = failed_row or _row
+    remote = ray.remote(num_cpus=1, max_retries=0)(fn or run_episode)
     task_of = {remote.remote(manifest, *t): t for t in tasks}
     pending = list(task_of)
     while pending:
@@ -297,7 +302,7 @@ def _ray(manifest: dict, tasks):
             yield ray.get(done[0])
         except (ray.exceptions.RayError, OSError) as exc:  # the task's worker died: recorded, the batch goes on
             error = f"the Ray task failed ({type(exc).__name__}): {exc}".replace("\n", " ")[:500]
-            yield _row(manifest, *task_of[done[0]], status="failed", error=error), 0.0
+            yield failed_row(manifest, *task_of[done[0]], status="failed", error=error), 0.0
 
 
 # -- the batch ------------------------------------------------------------------------------------------------------

@@ -204,8 +204,32 @@ def bench_batch(n_episodes: int = 40) -> dict:
     }
 
 
-SECTIONS = {"qmdp": bench_qmdp, "grid": bench_grid, "mpc": bench_mpc, "episode": bench_episode,
-            "batch": bench_batch}
+def bench_pomdp() -> dict:
+    """The learned crossing POMDP (policies.crossing_pomdp): building it and each offline solver, medians of 3."""
+    from policies.crossing_pomdp import CrossingPomdp
+    from policies.learned import load_observation, solve
+
+    observation = load_observation()
+    build_s, times = [], {"qmdp": [], "fib": []}
+    iterations = {}
+    for _ in range(3):
+        t0 = time.perf_counter()
+        model = CrossingPomdp(observation)
+        model.T, model.R, model.O  # noqa: B018  (built lazily: build them now)
+        build_s.append(time.perf_counter() - t0)
+        for solver in times:
+            t0 = time.perf_counter()
+            sol = solve(model, solver)
+            times[solver].append(time.perf_counter() - t0)
+            iterations[solver] = sol.iterations
+    return {"states": model.n_states, "build_s": round(float(np.median(build_s)), 4),
+            **{f"{k}_solve_s": round(float(np.median(v)), 4) for k, v in times.items()},
+            **{f"{k}_iterations": v for k, v in iterations.items()},
+            "goals": {"qmdp_solve_s": "< 0.5", "fib_solve_s": "< 0.5"}}
+
+
+SECTIONS = {"qmdp": bench_qmdp, "pomdp": bench_pomdp, "grid": bench_grid, "mpc": bench_mpc,
+            "episode": bench_episode, "batch": bench_batch}
 
 
 def run(out: Path, only: list[str] | None = None, progress: bool = False) -> dict:

@@ -35,11 +35,12 @@ def _input_errors() -> tuple[type[BaseException], ...]:
     """Errors the work itself raises for bad input, always before it writes anything (status 2, not 1)."""
     from occ_cosim.animate import AnimateError
     from occ_cosim.batch import BatchError
+    from occ_cosim.learn import LearnError
     from occ_cosim.replay import ReplayError
     from occ_cosim.report import ReportError
     from occ_cosim.runner import RunDirError
 
-    return UsageError, RunDirError, BatchError, AnimateError, ReplayError, ReportError
+    return UsageError, RunDirError, BatchError, LearnError, AnimateError, ReplayError, ReportError
 
 
 Work = Callable[[], int]
@@ -235,6 +236,25 @@ def _batch_cmd(args: argparse.Namespace) -> Work:
     return work
 
 
+def _learn_cmd(args: argparse.Namespace) -> Work:
+    from pathlib import Path
+
+    from occ_cosim.learn import LearnSpec
+
+    _, occluded = _family_params(args, "occluded")
+    spec = LearnSpec(args.episodes, args.seed, args.policy, args.duration, occluded)
+
+    def work() -> int:
+        from occ_cosim.learn import learn
+
+        result = learn(spec, Path(args.out), args.workers, args.executor, args.ray_address, args.resume,
+                       progress=not args.quiet, count=args.count)
+        print(json.dumps(result))
+        return 0
+
+    return work
+
+
 def _run_dir(path: str, needs: tuple[str, ...]):
     from pathlib import Path
 
@@ -398,6 +418,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue a batch in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_batch_cmd)
+
+    p = sub.add_parser("learn", help="learn the crossing POMDP's observation model in SUMO (occluded family)")
+    p.add_argument("--episodes", type=int, required=True)
+    p.add_argument("--seed", type=int, default=0, help="episode i uses scenario seed SEED + i")
+    p.add_argument("--policy", default="reach", help="the behaviour policy that drives the episodes (default reach)")
+    p.add_argument("--count", choices=("whole", "road", "ego_lane"),
+                   help="the unobservable count to model (default: the one that tells most about a crossing)")
+    p.add_argument("--duration", type=float, help="simulated seconds per episode (default 30)")
+    p.add_argument("--ped-rate", type=float, help="the occluded family's pedestrian flow (see scenario)")
+    p.add_argument("--oncoming-rate", type=float, help="the occluded family's oncoming cars (see scenario)")
+    p.add_argument("--workers", type=int, help="processes or Ray tasks at once (default: all local cores)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address", help="Ray cluster address (default: start a local Ray for the run)")
+    p.add_argument("--out", required=True, help="the model file (.npz); its samples go to OUT.samples/")
+    p.add_argument("--resume", action="store_true", help="continue the samples in OUT.samples/")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_learn_cmd)
 
     p = sub.add_parser("replay", help="play a run's FCD back in sumo-gui (or headless in sumo)")
     p.add_argument("run_dir", help="a run directory written by 'occ-cosim run'")

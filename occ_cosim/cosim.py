@@ -275,7 +275,8 @@ class Episode:
                       plan_s_m=plan[0], plan_e_m=plan[1])
         if obs is not None:
             pin = PolicyInput(x.ux_mps, x.s_m, getattr(obs, COUNT_FIELDS[self.cfg.count]), obs.ped_detected,
-                              grid=sensed.grid, grid_model=self.grid, **common)
+                              grid=sensed.grid, grid_model=self.grid,
+                              counts={k: getattr(obs, f) for k, f in COUNT_FIELDS.items()}, **common)
         else:
             pin = PolicyInput(x.ux_mps, x.s_m, 0, False, **common)
         c0 = time.perf_counter()

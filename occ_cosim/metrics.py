@@ -152,13 +152,21 @@ def _ego_on_crosswalks(log: dict, body: EgoBody, crosswalks) -> np.ndarray:
     return out
 
 
-def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
+def persons_at_crosswalk(res: EpisodeResult) -> np.ndarray:
     """Per log row: somebody is on a crosswalk (the log's ped_on_crosswalk, or a person track's crosswalk_idx) or
     waits at one's kerb (footprint off the road, within KERB_M of the crosswalk's box in the path frame); each SUMO
-    step's state holds for the rows until the next SUMO step."""
+    step's state holds for the rows until the next SUMO step. Ground truth, for the metrics."""
+    on, near = crosswalk_presence(res, KERB_M)
+    return on | near
+
+
+def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per log row (ground truth): somebody on a crosswalk, and somebody off the road within ``near_m`` of one (the
+    crossing event ``occ-cosim learn`` labels its samples with)."""
     log, roadmap = res.log, res.roadmap
     n = len(log["t_s"])
     reason = np.asarray(log["ped_on_crosswalk"]) > 0.5
+    close = np.zeros(n, dtype=bool)
     steps, persons = _sumo_steps(res, n)
     frame = roadmap.frame
     cw_boxes = []
@@ -175,12 +183,24 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
         off_road = ~((road.s_min <= cs) & (cs <= road.s_max) & (road.l_min <= cl) & (cl <= road.l_max))
         near = np.zeros(len(corners), dtype=bool)
         for box in cw_boxes:
-            near |= box_distance_to_polygons(*box, corners) <= KERB_M
-        why = on_cw | (off_road & near)
+            near |= box_distance_to_polygons(*box, corners) <= near_m
+        near &= off_road
         ends = np.cumsum([len(tr["corners"]) for _, _, tr in held])
         for (k, k_next, _), a, b in zip(held, np.concatenate([[0], ends[:-1]]), ends):
-            if why[a:b].any():
+            if on_cw[a:b].any():
                 reason[k:k_next] = True
+            if near[a:b].any():
+                close[k:k_next] = True
+    return reason, close
+
+
+def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
+    """Per log row: somebody at a crosswalk (``persons_at_crosswalk``), or an oncoming car near (below)."""
+    log, roadmap = res.log, res.roadmap
+    n = len(log["t_s"])
+    reason = persons_at_crosswalk(res)
+    steps = _sumo_steps(res, n)[0]
+    frame = roadmap.frame
     # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front: the way round the
     # parked vehicle may not be free (the wait for a gap, docs/model.md "Oncoming traffic").
     lane = roadmap.opposing_lane

@@ -22,16 +22,19 @@ class RunDirError(ValueError):
 
 
 def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = None,
-             fcd_dir: Path | None = None) -> tuple[EpisodeResult, dict]:
+             fcd_dir: Path | None = None, wrap=None) -> tuple[EpisodeResult, dict]:
     """One closed-loop episode in SUMO; returns the result and its metrics. ``policy_name`` is a policy spec
     (``name[:key=value...]``); without ``config``, the loop's defaults for the scenario family's duration (15 s;
-    occluded 30 s)."""
+    occluded 30 s). ``wrap(policy)``, if given, returns the policy the loop runs (``occ-cosim learn`` records
+    what its behaviour policy sees)."""
     from occ_cosim.sumo_world import SumoWorld, SumoWorldConfig, start_pose
 
     name, settings, loop = parse_policy_spec(policy_name)
     config = replace(config or LoopConfig(duration_s=default_duration_s(scenario.name)
                                           if scenario.name in SCENARIO_NAMES else LoopConfig.duration_s), **loop)
     policy = make_policy(name, **settings)
+    if wrap is not None:
+        policy = wrap(policy)
     wcfg = SumoWorldConfig(step_s=config.sumo_step_s,
                            fcd_file=fcd_dir / "fcd.xml" if fcd_dir else None,
                            person_fcd_file=fcd_dir / "person_fcd.xml" if fcd_dir else None,

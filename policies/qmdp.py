@@ -80,8 +80,10 @@ def solve_qmdp(T: sp.csr_matrix, R: np.ndarray, gamma: float, terminal: np.ndarr
                             f"iterations (last residual {residual:.3g})")
 
 
-def save_npz(path: Path, model, solution: QmdpSolution, tol: float) -> None:
-    """Export alphas and the model without pickles (docs/policies.md): another tool can check them."""
+def save_npz(path: Path, model, solution: QmdpSolution, tol: float, digest: str | None = None,
+             solver: str = "qmdp") -> None:
+    """Export alphas and the model without pickles (docs/policies.md): another tool can check them. ``digest``
+    identifies the export (default: the model's parameters' digest), ``solver`` says which solver made it."""
     T = model.T
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,7 +95,7 @@ def save_npz(path: Path, model, solution: QmdpSolution, tol: float) -> None:
                  residual=np.float64(solution.residual), tol=np.float64(tol),
                  iterations=np.int64(solution.iterations),
                  params_json=np.array(json.dumps(model.params.__dict__, sort_keys=True)),
-                 model_digest=np.array(model.params.digest()))
+                 solver=np.array(solver), model_digest=np.array(digest or model.params.digest()))
         tmp.replace(path)  # complete or absent
     except BaseException:
         tmp.unlink(missing_ok=True)

@@ -46,7 +46,7 @@ class PersonSeen:
 class PolicyInput:
     """What a policy sees at one decision: the ego's speed and station, and the perception's observation: the
     unobservable count the loop is set to show (``LoopConfig.count``) and the detection flag; for policies that want
-    more, the whole grid (``grid``: an ``occupancy.GridResult``, with ``grid_model`` the ``OcclusionGrid`` that made
+    more, all three counts (``counts``), the whole grid (``grid``: an ``occupancy.GridResult``, with ``grid_model`` the ``OcclusionGrid`` that made
     it), the persons seen, the map, the ego's state (``vehicle.VehicleState``) and the lateral plan's stations and
     offsets (``plan_s_m``, ``plan_e_m``; empty before the first plan)."""
 
@@ -62,6 +62,7 @@ class PolicyInput:
     ego: object | None = None
     plan_s_m: tuple[float, ...] = ()
     plan_e_m: tuple[float, ...] = ()
+    counts: dict | None = None  # every unobservable count by name (whole, road, ego_lane), whichever one is shown
 
 
 @dataclass(frozen=True)
@@ -225,20 +226,28 @@ def load_or_solve(params: CrosswalkPomdpParams | None = None, path: Path | None 
     cache), it is used unsaved, with a warning too."""
     model = _model(params or CrosswalkPomdpParams())
     path = Path(path) if path is not None else default_qmdp_path(model.params)
+    return model, cached_alpha(model, path, model.params.digest(), "QMDP",
+                               lambda: solve_qmdp(model.T, model.R, model.params.gamma, model.terminal, tol=QMDP_TOL))
+
+
+def cached_alpha(model, path: Path, digest: str, what: str, solve, solver: str = "qmdp") -> np.ndarray:
+    """A model's alpha vectors from the export at ``path`` made for ``digest``, or ``solve()``d and exported there
+    (``load_or_solve``'s rules: a stale file is re-solved, an unreadable one too with a warning, an unwritable cache
+    used unsaved)."""
     try:
-        alpha = _load_alpha(path, model.params.digest(), (model.n_actions, model.n_states))
+        alpha = _load_alpha(path, digest, (model.n_actions, model.n_states))
     except CorruptExportError as exc:
-        log.warning("occ-cosim: warning: the cached QMDP model %s; re-solving it", exc)
+        log.warning("occ-cosim: warning: the cached %s model %s; re-solving it", what, exc)
         alpha = None
     if alpha is None:
-        solution = solve_qmdp(model.T, model.R, model.params.gamma, model.terminal, tol=QMDP_TOL)
+        solution = solve()
         try:
-            save_npz(path, model, solution, QMDP_TOL)
+            save_npz(path, model, solution, QMDP_TOL, digest=digest, solver=solver)
         except OSError as exc:
-            log.warning("occ-cosim: warning: cannot write the solved QMDP model to %s (%s: %s); using it unsaved",
-                        path, type(exc).__name__, " ".join(str(exc).split()))
+            log.warning("occ-cosim: warning: cannot write the solved %s model to %s (%s: %s); using it unsaved",
+                        what, path, type(exc).__name__, " ".join(str(exc).split()))
         alpha = solution.alpha
-    return model, alpha
+    return alpha
 
 
 class QmdpPolicy(SpeedPolicy):
@@ -318,9 +327,11 @@ def _grid_weights(x: float, step: float, n: int) -> np.ndarray:
     return w
 
 
-from policies.reach import ReachPolicy  # noqa: E402  (it builds on the classes above)
+from policies.learned import PomdpPolicy  # noqa: E402  (they build on the classes above)
+from policies.reach import ReachPolicy  # noqa: E402
 
-POLICIES = {"oracle": OraclePolicy, "baseline": BaselinePolicy, "qmdp": QmdpPolicy, "reach": ReachPolicy}
+POLICIES = {"oracle": OraclePolicy, "baseline": BaselinePolicy, "qmdp": QmdpPolicy, "reach": ReachPolicy,
+            "pomdp": PomdpPolicy}
 
 
 def make_policy(name: str, **settings) -> SpeedPolicy:

@@ -1,0 +1,160 @@
+"""``pomdp``: the position-aware crossing POMDP with the observation model learned in SUMO (docs/policies.md,
+"pomdp"), solved offline by QMDP (``pomdp``) or the fast informed bound (``pomdp:solver=fib``), run online with the
+study's discrete belief filter.
+
+Every decision period (0.5 s) the policy finds the next crosswalk on the map that the ego has not cleared, updates its
+belief with the observation (the learned model's count and the detection flag) after its last action, conditions
+the belief on its own measured speed and station relative to the crosswalk (the car knows them; what it does not know
+is C), and takes argmax_a alpha_a . b. With no crosswalk ahead it drives at full speed. The solved alphas are
+cached like the study's QMDP (``~/.cache/occ-cosim``, or ``OCC_COSIM_CACHE``), keyed by the model's digest (which
+includes the learned file's) and the solver; the learned file itself is checked against its own digest and format.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from occ_cosim.params import EgoBody
+from policies.belief import DiscreteBeliefFilter
+from policies.crossing_pomdp import (N_C, STOP, CrossingPomdp, CrossingPomdpParams, ObservationModel, StaleModelError,
+                                     seen_at_crosswalk)
+from policies.fib import solve_fib_observed
+from policies.qmdp import solve_qmdp
+from policies.speed_policies import QMDP_TOL, PolicyInput, SpeedCommand, SpeedPolicy, _grid_weights, cached_alpha
+
+DEFAULT_OBSERVATION_MODEL = Path(__file__).parent / "data" / "crossing_observation.npz"
+SOLVERS = ("qmdp", "fib")
+_PARAM_SETTINGS = ("gamma", "reward_goal", "reward_not_yielding", "x_min_m", "x_step_m", "x_fine_m", "x_fine_step_m")
+
+
+@functools.lru_cache(maxsize=8)
+def _observation(path: str, mtime_ns: int, size: int) -> ObservationModel:
+    return ObservationModel.load(Path(path))
+
+
+def load_observation(path: Path | None = None) -> ObservationModel:
+    """The learned observation model at ``path`` (default: the one shipped with the package), read once per process
+    for the file as it is now."""
+    path = Path(path or DEFAULT_OBSERVATION_MODEL)
+    try:
+        st = path.stat()
+    except OSError:
+        raise StaleModelError(f"{path}: no learned observation model there (learn one with occ-cosim learn)") \
+            from None
+    return _observation(str(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _crossing_model(observation: ObservationModel, params: CrossingPomdpParams) -> CrossingPomdp:
+    return CrossingPomdp(observation, params)
+
+
+def export_digest(model: CrossingPomdp, solver: str) -> str:
+    return hashlib.sha256(f"{model.params.digest()}:{solver}".encode()).hexdigest()[:16]
+
+
+def default_path(model: CrossingPomdp, solver: str) -> Path:
+    cache = Path(os.environ.get("OCC_COSIM_CACHE", Path.home() / ".cache" / "occ-cosim"))
+    return cache / f"pomdp-{solver}-{export_digest(model, solver)}.npz"
+
+
+def solve(model: CrossingPomdp, solver: str):
+    """The model solved now by ``solver`` (qmdp or fib)."""
+    p = model.params
+    if solver == "qmdp":
+        return solve_qmdp(model.T, model.R, p.gamma, model.terminal, tol=QMDP_TOL)
+    return solve_fib_observed(model.K, model.P_c, model.O, model.R, p.gamma, model.terminal_k, tol=QMDP_TOL)
+
+
+def load_or_solve(solver: str = "qmdp", observation: ObservationModel | None = None,
+                  params: CrossingPomdpParams | None = None, path: Path | None = None):
+    """The model and its alphas, from the cache when solved for exactly this model and solver, else solved now."""
+    model = _crossing_model(observation or load_observation(), params or CrossingPomdpParams())
+    path = Path(path) if path is not None else default_path(model, solver)
+    alpha = cached_alpha(model, path, export_digest(model, solver), f"pomdp ({solver})",
+                         lambda: solve(model, solver), solver=solver)
+    return model, alpha
+
+
+class PomdpPolicy(SpeedPolicy):
+    name = "pomdp"
+    settings = {"solver": str, "model": str,
+                **{f.name: float for f in fields(CrossingPomdpParams) if f.name in _PARAM_SETTINGS}}
+
+    @classmethod
+    def validate(cls, **settings) -> None:  # without solving
+        cls._check_solver(settings.get("solver", "qmdp"))
+        try:
+            load_observation(settings.get("model"))
+        except StaleModelError as exc:
+            raise ValueError(f"model: {exc}") from None
+        CrossingPomdpParams(**{k: v for k, v in settings.items() if k in _PARAM_SETTINGS})
+
+    @staticmethod
+    def _check_solver(solver: str) -> None:
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)} (got {solver!r})")
+
+    def __init__(self, solver: str = "qmdp", model: str | None = None, **params) -> None:
+        self._check_solver(solver)
+        body = EgoBody()
+        base = CrossingPomdpParams(body_length_m=body.length_m)
+        self.model, self.alpha = load_or_solve(solver, load_observation(model), replace(base, **params))
+        self.solver = solver
+        self.filter = DiscreteBeliefFilter(self.model.T, self.model.O)
+        self.cg_to_front_m, self.length_m = body.cg_to_front_m, body.length_m
+        self.reset()
+
+    def reset(self) -> None:
+        self.belief = self.filter.initial()
+        self.last_action: int | None = None
+
+    @property
+    def decision_period_s(self) -> float:
+        return self.model.params.decision_period_s
+
+    def _next_crosswalk(self, obs: PolicyInput):
+        """The next crosswalk the ego has not cleared (its rear bumper not past the far edge), or None."""
+        if obs.roadmap is None:
+            return None
+        rear = obs.s_m + self.cg_to_front_m - self.length_m
+        return next((cw for cw in obs.roadmap.crosswalks if cw.far_s_m >= rear), None)
+
+    def scale(self, obs: PolicyInput) -> float:
+        return self.command(obs).scale
+
+    def command(self, obs: PolicyInput) -> SpeedCommand:
+        cw = self._next_crosswalk(obs)
+        x = None if cw is None else obs.s_m + self.cg_to_front_m - cw.near_s_m
+        if x is None or x >= self.model.params.x_goal_m:
+            self.last_action = None
+            return SpeedCommand(1.0)
+        m = self.model
+        n = (obs.counts or {}).get(m.observation.count, obs.n_unobservable)
+        seen = seen_at_crosswalk(obs.persons, cw.box, obs.roadmap.road, m.observation.near_m)
+        o = m.observation.observation_index(n, seen)
+        if self.last_action is not None:
+            self.belief = self.filter.update(self.belief, self.last_action, o)
+        else:  # the first observation weighs the uniform prior (b0) before the first action
+            weighted = self.belief * m.O[:, o]
+            self.belief = weighted / weighted.sum()
+        # The car knows its speed and station: the belief that remains is the one in C.
+        p_c = self.belief.reshape(-1, N_C).sum(axis=0)
+        w_v = _grid_weights(obs.speed_mps, 1.0, m.n_v)
+        w_x = _grid_weights(m.position_index(x), 1.0, m.n_x)
+        self.belief = (w_v[:, None, None] * w_x[None, :, None] * p_c[None, None, :]).ravel()
+        self.last_action = int(np.argmax(self.alpha @ self.belief))
+        action = float(m.actions[self.last_action])
+        if action == STOP:
+            return SpeedCommand(1.0, stop_s_m=cw.near_s_m)
+        return SpeedCommand(action)
+
+    def crossing_probability(self) -> float:
+        return float(1.0 - self.belief[0::N_C].sum())  # somebody on the crosswalk or about to step on
+
