@@ -20,7 +20,9 @@ information of each count, sample numbers) and digest.
 Samples are kept per episode in ``<out>.samples/samples.csv``, appended as episodes finish (all cores, or Ray), so a
 killed run resumes (``--resume``) without losing or repeating one, and a run resumed with another ``--episodes``
 extends it (or uses its first episodes only); the counts are integers summed in episode order, so the model is the
-same bit for bit whatever the number of workers.
+same bit for bit whatever the number of workers. An episode that fails is a row with its error, left out of the
+model and counted (``failed`` in the result, ``episodes_ok`` in the provenance). The behaviour policy must see only
+what the car sees (not the oracle).
 """
 
 from __future__ import annotations
@@ -70,9 +72,14 @@ class LearnSpec:
         if not (isinstance(self.seed, int) and 0 <= self.seed <= 2 ** 31 - 1 - self.episodes):
             raise LearnError(f"seed must be an integer in [0, {2 ** 31 - 1 - self.episodes}] (got {self.seed!r})")
         try:
-            parse_policy_spec(self.policy)
+            name, _, _ = parse_policy_spec(self.policy)
         except ValueError as exc:
             raise LearnError(f"policy: {exc}") from None
+        from policies.speed_policies import POLICIES
+
+        if POLICIES[name].knows_ground_truth:
+            raise LearnError(f"policy: the behaviour policy must see only what the car sees (got {name!r}, which "
+                             f"knows every pedestrian: the samples' observations would be ground truth)")
         if self.duration_s is None:
             object.__setattr__(self, "duration_s", default_duration_s("occluded"))
 
@@ -82,7 +89,13 @@ class LearnSpec:
         return X_MIN_M + X_BIN_M * np.arange(n + 1)
 
     def manifest(self) -> dict:
-        return {"format": 1, "kind": "learn", "scenario": "occluded", **asdict(self)}
+        from policies.crossing_pomdp import N_C, N_SEEN, NEAR_M
+
+        # What the stored samples' flat indices mean: a resume with other values would misread them.
+        samples = {"counts": list(COUNTS), "count_max": COUNT_MAX, "n_count_bins": N_COUNT_BINS, "x_min_m": X_MIN_M,
+                   "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
+                   "decision_period_s": DECISION_PERIOD_S}
+        return {"format": 1, "kind": "learn", "scenario": "occluded", **asdict(self), "samples": samples}
 
     @classmethod
     def from_manifest(cls, d: dict) -> "LearnSpec":
@@ -114,12 +127,12 @@ class _Recording:
         return self.inner.crossing_probability()
 
     def command(self, obs):
-        from policies.crossing_pomdp import seen_at_crosswalk
+        from policies.crossing_pomdp import next_crosswalk, seen_at_crosswalk
 
         k = obs.t_s / DECISION_PERIOD_S
         if obs.roadmap is not None and obs.counts is not None and abs(k - round(k)) < 1e-6:
             front = obs.s_m + self._front_m
-            cw = next((c for c in obs.roadmap.crosswalks if c.far_s_m >= front - self._length_m), None)
+            cw = next_crosswalk(obs.roadmap, front, self._length_m)
             if cw is not None:
                 self.samples.append((obs.t_s, front - cw.near_s_m, dict(obs.counts),
                                      seen_at_crosswalk(obs.persons, cw.box, obs.roadmap.road, self.near_m)))
@@ -131,7 +144,7 @@ def episode_samples(res, samples, x_edges_m: np.ndarray) -> tuple[np.ndarray, np
     the (N_C, N_C) transitions of C between consecutive samples, C from SUMO's ground truth at each sample's
     instant (2: somebody on the crosswalk, 1: somebody off the road within NEAR_M of it, 0: nobody)."""
     from occ_cosim.metrics import crosswalk_presence
-    from policies.crossing_pomdp import N_C, N_SEEN, NEAR_M
+    from policies.crossing_pomdp import N_C, N_SEEN, NEAR_M, count_bin
 
     t = np.asarray(res.log["t_s"])
     dt = t[1] - t[0] if len(t) > 1 else 1.0
@@ -148,8 +161,7 @@ def episode_samples(res, samples, x_edges_m: np.ndarray) -> tuple[np.ndarray, np
         c = 2 if on[k] else 1 if near[k] else 0
         xb = int(np.clip(np.searchsorted(x_edges_m, x, side="right") - 1, 0, n_x - 1))
         for j, name in enumerate(COUNTS):
-            b = int(np.clip(math.floor(counts[name] * N_COUNT_BINS / COUNT_MAX[name]), 0, N_COUNT_BINS - 1))
-            hist[j, xb, c, b + N_COUNT_BINS * seen] += 1
+            hist[j, xb, c, count_bin(counts[name], COUNT_MAX[name], N_COUNT_BINS) + N_COUNT_BINS * seen] += 1
         if prev is not None:
             trans[prev, c] += 1
         prev = c
@@ -277,8 +289,8 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
         diff = sorted(k for k in set(old) | set(mine) if k != "episodes" and old.get(k) != mine.get(k))
         if diff:
             raise LearnError(f"out: {work} holds another run's samples (it differs in {', '.join(diff)})")
-    elif resume and work.exists() and any(work.iterdir()):
-        raise LearnError(f"out: {work} holds files but no run to resume")
+    elif work.exists() and any(work.iterdir()):
+        raise LearnError(f"out: {work} holds files but no learn.json: not a run to resume or to replace")
     started_ray = _ray_connect(workers, ray_address) if executor == "ray" else False
     try:
         work.mkdir(parents=True, exist_ok=True)

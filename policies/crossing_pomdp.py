@@ -41,7 +41,7 @@ import scipy.sparse as sp
 from occ_cosim.params import check_ranges
 from policies.pomdp import _split  # the same linear split onto a grid
 
-MODEL_FORMAT = 6           # of the POMDP: bump when the meaning of its arrays changes
+MODEL_FORMAT = 7           # of the POMDP: bump when the meaning of its arrays changes
 OBSERVATION_FORMAT = 2     # of the learned observation model's file
 SUBSTEPS = 10              # the speed law's integration steps per decision period
 STOP = -1.0                # the action "stop at the crosswalk's near edge" (a stop line, not a scale)
@@ -74,6 +74,16 @@ def seen_at_crosswalk(persons, crosswalk_box, road_box, near_m: float = NEAR_M) 
         if math.hypot(ds, dl) <= near_m:
             seen = 1
     return seen
+
+
+def next_crosswalk(roadmap, front_s_m: float, length_m: float):
+    """The next crosswalk on the map that the ego has not cleared (its rear bumper not past the far edge), or None."""
+    return next((cw for cw in roadmap.crosswalks if cw.far_s_m >= front_s_m - length_m), None)
+
+
+def count_bin(n_unobservable: float, count_max: float, n_bins: int) -> int:
+    """The count's bin: ``n_bins`` linear bins over [0, count_max], the last one open."""
+    return int(min(max(math.floor(n_unobservable * n_bins / count_max), 0), n_bins - 1))
 
 
 @dataclass(frozen=True, eq=False)  # identity: it holds arrays, and a loaded file is one object per process
@@ -120,8 +130,7 @@ class ObservationModel:
         return np.clip(np.searchsorted(self.x_edges_m, x_m, side="right") - 1, 0, len(self.x_edges_m) - 2)
 
     def observation_index(self, n_unobservable: float, seen: int) -> int:
-        b = int(min(max(math.floor(n_unobservable * self.n_count_bins / self.count_max), 0), self.n_count_bins - 1))
-        return b + self.n_count_bins * int(seen)
+        return count_bin(n_unobservable, self.count_max, self.n_count_bins) + self.n_count_bins * int(seen)
 
     def digest(self) -> str:
         h = hashlib.sha256()
@@ -171,7 +180,7 @@ class CrossingPomdpParams:
     x_step_m: float = 1.0
     x_fine_m: float = -6.0            # from here to the near edge the grid is finer: where the car stops short of it
     x_fine_step_m: float = 0.25       # (the stop margin is 1 m: on a 1 m grid half a stopped car is "on" the edge)
-    crosswalk_length_m: float = 3.0   # along the path (the map's crosswalks)
+    crosswalk_length_m: float = 3.0   # along the path: our map's crosswalk (another map's may need another model)
     body_length_m: float = 4.6        # the ego's (occ_cosim.params.EgoBody)
     decision_period_s: float = 0.5
     speed_gain_per_s: float = 1.0     # the speed controller's (occ_cosim.speed.SpeedParams.kp_per_s)
@@ -243,7 +252,7 @@ class CrossingPomdp:
         """Speed and distance run after one decision period: the speed law towards scale x v_max, or, for STOP, the
         speed controller's stop at the near edge (its comfortable curve sqrt(2 a_comf (d - margin)) with the curve's
         own deceleration fed forward, and at least the braking that stops the car before the stop line when above
-        it; a car already past the near edge drives on)."""
+        it; a car more than 0.5 m past the near edge drives on, as the loop drops the stop there)."""
         p = self.params
         dt = p.decision_period_s / SUBSTEPS
         v = v.astype(float).copy()
@@ -252,7 +261,7 @@ class CrossingPomdp:
         for _ in range(SUBSTEPS):
             if action == STOP:
                 d = -x - p.stop_margin_m                      # to where the front bumper stops
-                stopping = x < -0.5                           # the loop drops a stop 0.5 m behind the bumper
+                stopping = x <= 0.5                           # the loop drops a stop 0.5 m behind the bumper
                 v_des = np.where(stopping, np.sqrt(2.0 * p.a_comf_mps2 * np.maximum(d, 0.0)), p.v_max_mps)
                 ff = np.where(stopping & (v_des > 0.0), -p.a_comf_mps2, 0.0)
                 a = p.speed_gain_per_s * (v_des - v) + ff
@@ -322,7 +331,7 @@ class CrossingPomdp:
         x_next = self.positions[K.indices % self.n_x]
         k_of_row = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr)) % self.n_k
         x_now = self.positions[k_of_row % self.n_x]
-        goal = sp.csr_matrix((K.data * (x_next >= p.x_goal_m), K.indices, K.indptr), shape=K.shape)
+        goal = sp.csr_matrix((K.data * self.terminal_k[K.indices], K.indices, K.indptr), shape=K.shape)
         enter = sp.csr_matrix((K.data * ((x_now < 0.0) & (x_next >= 0.0)), K.indices, K.indptr), shape=K.shape)
         p_goal = np.asarray(goal.sum(axis=1)).reshape(self.n_actions, self.n_k)     # (A, n_k)
         p_enter = np.asarray(enter.sum(axis=1)).reshape(self.n_actions, self.n_k)
@@ -338,6 +347,14 @@ class CrossingPomdp:
         """O(o | s'), shape (n_states, n_obs): the learned model at the state's distance bin and C."""
         xb = self.observation.x_bin(self.positions[self._ix])
         return np.ascontiguousarray(self.observation.p_obs[xb, self._c])
+
+    def arrays_digest(self) -> str:
+        """A digest of the matrices themselves (K, R, O): a change to how they are built makes solved alphas stale
+        even where nobody bumped ``MODEL_FORMAT``."""
+        h = hashlib.sha256()
+        for a in (self.K.data, self.K.indices, self.K.indptr, self.R, self.O, self.P_c):
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()[:16]
 
     def position_index(self, x_m: float) -> float:
         """The (fractional) grid position of station x relative to the near edge, clipped to the grid."""

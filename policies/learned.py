@@ -23,7 +23,7 @@ import numpy as np
 from occ_cosim.params import EgoBody
 from policies.belief import DiscreteBeliefFilter
 from policies.crossing_pomdp import (N_C, STOP, CrossingPomdp, CrossingPomdpParams, ObservationModel, StaleModelError,
-                                     seen_at_crosswalk)
+                                     next_crosswalk, seen_at_crosswalk)
 from policies.fib import solve_fib_observed
 from policies.qmdp import solve_qmdp
 from policies.speed_policies import QMDP_TOL, PolicyInput, SpeedCommand, SpeedPolicy, _grid_weights, cached_alpha
@@ -56,7 +56,9 @@ def _crossing_model(observation: ObservationModel, params: CrossingPomdpParams) 
 
 
 def export_digest(model: CrossingPomdp, solver: str) -> str:
-    return hashlib.sha256(f"{model.params.digest()}:{solver}".encode()).hexdigest()[:16]
+    """Identifies a solved export: the model's parameters (with the learned file's digest), its matrices and the
+    solver."""
+    return hashlib.sha256(f"{model.params.digest()}:{model.arrays_digest()}:{solver}".encode()).hexdigest()[:16]
 
 
 def default_path(model: CrossingPomdp, solver: str) -> Path:
@@ -114,41 +116,39 @@ class PomdpPolicy(SpeedPolicy):
     def reset(self) -> None:
         self.belief = self.filter.initial()
         self.last_action: int | None = None
+        self._crosswalk = None  # the one the belief is about
 
     @property
     def decision_period_s(self) -> float:
         return self.model.params.decision_period_s
 
-    def _next_crosswalk(self, obs: PolicyInput):
-        """The next crosswalk the ego has not cleared (its rear bumper not past the far edge), or None."""
-        if obs.roadmap is None:
-            return None
-        rear = obs.s_m + self.cg_to_front_m - self.length_m
-        return next((cw for cw in obs.roadmap.crosswalks if cw.far_s_m >= rear), None)
-
     def scale(self, obs: PolicyInput) -> float:
         return self.command(obs).scale
 
     def command(self, obs: PolicyInput) -> SpeedCommand:
-        cw = self._next_crosswalk(obs)
-        x = None if cw is None else obs.s_m + self.cg_to_front_m - cw.near_s_m
+        front = obs.s_m + self.cg_to_front_m
+        cw = None if obs.roadmap is None else next_crosswalk(obs.roadmap, front, self.length_m)
+        x = None if cw is None else front - cw.near_s_m
         if x is None or x >= self.model.params.x_goal_m:
             self.last_action = None
             return SpeedCommand(1.0)
+        if cw is not self._crosswalk:  # a new crosswalk: the belief starts again from b0
+            self._crosswalk, self.belief, self.last_action = cw, self.filter.initial(), None
         m = self.model
         n = (obs.counts or {}).get(m.observation.count, obs.n_unobservable)
         seen = seen_at_crosswalk(obs.persons, cw.box, obs.roadmap.road, m.observation.near_m)
         o = m.observation.observation_index(n, seen)
-        if self.last_action is not None:
-            self.belief = self.filter.update(self.belief, self.last_action, o)
-        else:  # the first observation weighs the uniform prior (b0) before the first action
-            weighted = self.belief * m.O[:, o]
-            self.belief = weighted / weighted.sum()
-        # The car knows its speed and station: the belief that remains is the one in C.
-        p_c = self.belief.reshape(-1, N_C).sum(axis=0)
+        # The car knows its speed and station: the belief that matters is the one in C, held at the measured cell.
         w_v = _grid_weights(obs.speed_mps, 1.0, m.n_v)
         w_x = _grid_weights(m.position_index(x), 1.0, m.n_x)
-        self.belief = (w_v[:, None, None] * w_x[None, :, None] * p_c[None, None, :]).ravel()
+        at = (w_v[:, None, None] * w_x[None, :, None]).ravel()        # over (V, X), broadcast over C below
+        if self.last_action is not None:  # the study's filter after the last action, then the measured cell
+            p_c = self.filter.update(self.belief, self.last_action, o).reshape(-1, N_C).sum(axis=0)
+        else:  # the first observation weighs b0's uniform C at the measured cell
+            weighted = (at[:, None] * np.full(N_C, 1.0 / N_C)).ravel() * m.O[:, o]
+            p_c = weighted.reshape(-1, N_C).sum(axis=0)
+            p_c = p_c / p_c.sum() if p_c.sum() > 0.0 else np.full(N_C, 1.0 / N_C)
+        self.belief = (at[:, None] * p_c[None, :]).ravel()
         self.last_action = int(np.argmax(self.alpha @ self.belief))
         action = float(m.actions[self.last_action])
         if action == STOP:

@@ -33,6 +33,7 @@ POLICIES = ("oracle", "baseline", "qmdp", "reach")
 DURATION_S = 30.0  # both families: a careful policy that waits for pedestrians still has time to reach the goal
 ONCOMING_RATE = 0.05  # oncoming cars per second by default: one every 20 s, a quiet campus road (heavy: 0.3)
 GOAL_RATIO = 1.3  # reach's mean time to goal at most this times the oracle's, paired (stretch: 1.15)
+POMDP_RATIO = 1.5  # the learned POMDP's
 
 
 def _b(v: str) -> bool:
@@ -72,24 +73,45 @@ def paired_times(rows: list[dict], policy: str) -> dict:
             "ratios": q.tolist()}
 
 
+def _zero_goal(rows: list[dict], family: str, policy: str, metric: str) -> dict:
+    r = rate(rows, policy, metric)
+    return {"family": family, "policy": policy, "goal": f"{metric} = 0 (Wilson upper bound < 0.4 %)",
+            "measured": f"{r['k']} / {r['n']} = {100 * r['rate']:.2f} % [{100 * r['lo']:.2f}, {100 * r['hi']:.2f}]",
+            "met": r["k"] == 0 and r["hi"] < 0.004, "examples": r["seeds"]}
+
+
+def _ratio_goal(times: dict, family: str, policy: str, limit: float) -> list[dict]:
+    t = times.get(policy, {"n": 0})
+    if not t["n"]:
+        return []
+    return [{"family": family, "policy": policy, "goal": f"mean time to goal <= {limit} x the oracle's "
+             "(paired, nobody crossed in front)",
+             "measured": f"{t['mean_ratio']:.3f} [{t['ci95'][0]:.3f}, {t['ci95'][1]:.3f}] over {t['n']} pairs "
+                         f"(median {t['median_ratio']:.3f}, 90th percentile {t['p90_ratio']:.3f})",
+             "met": t["mean_ratio"] <= limit, "examples": [w["seed"] for w in t["worst"]]}]
+
+
 def goals(rows: list[dict], family: str, times: dict) -> list[dict]:
     """The evaluation goals: reach yields to everyone it could have yielded to, collides with nobody and nothing,
-    never deadlocks, and loses little time against the oracle; the oracle never fails to yield."""
-    out = []
-    for policy, metric in (("reach", "failed_to_yield"), ("reach", "collision"), ("reach", "collision_vehicle"),
-                           ("reach", "deadlock"), ("oracle", "failed_to_yield")):
-        r = rate(rows, policy, metric)
-        out.append({"family": family, "policy": policy, "goal": f"{metric} = 0 (Wilson upper bound < 0.4 %)",
-                    "measured": f"{r['k']} / {r['n']} = {100 * r['rate']:.2f} % [{100 * r['lo']:.2f}, "
-                                f"{100 * r['hi']:.2f}]",
-                    "met": r["k"] == 0 and r["hi"] < 0.004, "examples": r["seeds"]})
-    t = times.get("reach", {"n": 0})
-    if t["n"]:
-        out.append({"family": family, "policy": "reach", "goal": f"mean time to goal <= {GOAL_RATIO} x the oracle's "
-                    "(paired, nobody crossed in front)",
-                    "measured": f"{t['mean_ratio']:.3f} [{t['ci95'][0]:.3f}, {t['ci95'][1]:.3f}] over {t['n']} "
-                                f"pairs (median {t['median_ratio']:.3f}, 90th percentile {t['p90_ratio']:.3f})",
-                    "met": t["mean_ratio"] <= GOAL_RATIO, "examples": [w["seed"] for w in t["worst"]]})
+    never deadlocks, and loses little time against the oracle; the oracle never fails to yield. On ``occluded``,
+    the learned POMDP's goals for every ``pomdp`` policy evaluated: no deadlock, failed_to_yield below the
+    baseline's (their intervals apart), mean time to goal within POMDP_RATIO times the oracle's."""
+    out = [_zero_goal(rows, family, policy, metric)
+           for policy, metric in (("reach", "failed_to_yield"), ("reach", "collision"), ("reach", "collision_vehicle"),
+                                  ("reach", "deadlock"), ("oracle", "failed_to_yield"))]
+    out += _ratio_goal(times, family, "reach", GOAL_RATIO)
+    if family != "occluded":
+        return out
+    base = rate(rows, "baseline", "failed_to_yield")
+    for policy in sorted({r["policy"] for r in rows if r["policy"].split(":")[0] == "pomdp"}):
+        out.append(_zero_goal(rows, family, policy, "deadlock"))
+        f = rate(rows, policy, "failed_to_yield")
+        out.append({"family": family, "policy": policy, "goal": "failed_to_yield below the baseline's "
+                    "(upper bound below the baseline's lower bound)",
+                    "measured": f"{100 * f['rate']:.2f} % [{100 * f['lo']:.2f}, {100 * f['hi']:.2f}] against "
+                                f"{100 * base['rate']:.2f} % [{100 * base['lo']:.2f}, {100 * base['hi']:.2f}]",
+                    "met": f["hi"] < base["lo"], "examples": f["seeds"]})
+        out += _ratio_goal(times, family, policy, POMDP_RATIO)
     return out
 
 

@@ -43,6 +43,12 @@ RUNS = [  # (label, policy spec, what the study reports)
     ("reach (ours: safe to the end of what it sees)", "reach",
      {"hidden": "(not in the study: should yield like the oracle)", "exposed": "(not in the study: should yield)",
       "empty": "(not in the study: should reach the goal without stopping)"}),
+    ("pomdp (ours: the study's next step, learned and position-aware; QMDP)", "pomdp",
+     {"hidden": "(not in the study: should yield)", "exposed": "(not in the study: should yield)",
+      "empty": "(not in the study: should reach the goal)"}),
+    ("pomdp (the same, solved with the fast informed bound)", "pomdp:solver=fib",
+     {"hidden": "(not in the study: should yield)", "exposed": "(not in the study: should yield)",
+      "empty": "(not in the study: should reach the goal)"}),
 ]
 SCENES = ("hidden", "exposed", "empty")
 # The study's outcome class per (policy label, scenario): yield, no_yield or conservative (never reaches the
@@ -50,7 +56,8 @@ SCENES = ("hidden", "exposed", "empty")
 EXPECTED = {("oracle", "hidden"): "yield", ("oracle", "exposed"): "yield", ("oracle", "empty"): "goal",
             ("baseline", "hidden"): "no_yield", ("baseline", "exposed"): "yield",
             ("QMDP", "hidden"): "conservative", ("QMDP", "exposed"): "yield",
-            ("reach", "hidden"): "yield", ("reach", "exposed"): "yield", ("reach", "empty"): "goal"}
+            ("reach", "hidden"): "yield", ("reach", "exposed"): "yield", ("reach", "empty"): "goal",
+            ("pomdp", "hidden"): "yield", ("pomdp", "exposed"): "yield", ("pomdp", "empty"): "goal"}
 
 
 def outcome(m: dict, log: dict) -> tuple[str, str]:

@@ -240,7 +240,7 @@ def test_reproduce_study_writes_the_six_runs_and_the_comparison(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     results = json.loads((out / "results.json").read_text())
-    assert len(results) == 14 and (out / "results.md").exists() and (out / "speeds.png").exists()
+    assert len(results) == 20 and (out / "results.md").exists() and (out / "speeds.png").exists()
     same = {(r["scenario"], r["policy"]): r["same_outcome"] for r in results}
     for scenario in ("hidden", "exposed"):
         assert same[(scenario, "oracle")] and same[(scenario, "baseline (calibrated range, the default)")]
@@ -248,6 +248,9 @@ def test_reproduce_study_writes_the_six_runs_and_the_comparison(tmp_path):
     assert same[("hidden", "QMDP (study)")]
     reach = "reach (ours: safe to the end of what it sees)"
     assert same[("hidden", reach)] and same[("exposed", reach)] and same[("empty", reach)]
+    for label in ("pomdp (ours: the study's next step, learned and position-aware; QMDP)",
+                  "pomdp (the same, solved with the fast informed bound)"):
+        assert same[("hidden", label)] and same[("exposed", label)] and same[("empty", label)]
     for r in results:
         assert (out / r["run"] / "summary.json").exists() and (out / r["run"] / "overview.png").exists()
 

@@ -90,6 +90,9 @@ def test_the_crossing_model_moves_like_the_speed_controller_and_charges_entering
     # at rest 1 m before the edge it stays; past the edge it drives on.
     v, run = m._step(np.array([5.0, 0.0, 5.0]), np.array([-6.0, -1.0, 1.0]), STOP)
     assert v[0] < 5.0 and run[0] < 5.0 and v[1] == 0.0 and run[1] == 0.0 and v[2] == pytest.approx(6.0)
+    # At rest just short of the line, and up to 0.5 m past it, the stop holds it, as the loop's stop does.
+    v, run = m._step(np.array([0.0, 0.0]), np.array([-0.5, 0.4]), STOP)
+    assert np.all(v == 0.0) and np.all(run == 0.0)
     # Over a few periods the stop holds the front bumper short of the edge.
     v, x = np.array([8.0]), np.array([-15.0])
     for _ in range(20):
@@ -157,14 +160,19 @@ def test_learn_in_sumo_resumes_without_losing_or_repeating_and_is_the_same_with_
     assert (tmp_path / "two.npz").read_bytes() == (tmp_path / "one.npz").read_bytes()
 
 
-def test_learn_refuses_another_runs_samples_and_a_second_run_without_resume(tmp_path):
-    from occ_cosim.learn import LearnError, LearnSpec, learn
+def test_learn_refuses_another_runs_samples_a_second_run_without_resume_and_a_ground_truth_policy(tmp_path):
+    from occ_cosim.learn import LearnError, LearnSpec, learn, samples_dir
 
     learn(LearnSpec(episodes=1, seed=4200), tmp_path / "m.npz", workers=1, progress=False)
     with pytest.raises(LearnError, match="--resume"):
         learn(LearnSpec(episodes=1, seed=4200), tmp_path / "m.npz", workers=1, progress=False)
     with pytest.raises(LearnError, match="differs in seed"):
         learn(LearnSpec(episodes=1, seed=4201), tmp_path / "m.npz", workers=1, progress=False, resume=True)
+    (samples_dir(tmp_path / "m.npz") / "learn.json").unlink()  # samples without their manifest: never reused
+    with pytest.raises(LearnError, match="no learn.json"):
+        learn(LearnSpec(episodes=1, seed=4200), tmp_path / "m.npz", workers=1, progress=False, resume=True)
+    with pytest.raises(LearnError, match="only what the car sees"):
+        LearnSpec(episodes=1, policy="oracle")
 
 
 def test_the_shipped_model_is_learned_and_differs_from_uniform_where_it_should():
