@@ -178,8 +178,11 @@ def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
                 labels.append(f"{p} (n={t['n']})")
         if data:
             ax.boxplot(data, tick_labels=labels, showfliers=True)
+            ax.tick_params(axis="x", labelrotation=15, labelsize=8)
         ax.axhline(1.0, color="0.5", lw=0.8)
-        ax.axhline(GOAL_RATIO, color="tab:red", lw=0.8, ls="--", label=f"goal {GOAL_RATIO}")
+        ax.axhline(GOAL_RATIO, color="tab:red", lw=0.8, ls="--", label=f"goal {GOAL_RATIO} (reach)")
+        if family == "occluded" and any(p.split(":")[0] == "pomdp" for p in policies):
+            ax.axhline(POMDP_RATIO, color="tab:purple", lw=0.8, ls=":", label=f"goal {POMDP_RATIO} (pomdp)")
         ax.set_ylabel("time to goal / oracle's (paired)")
         ax.set_title(f"{family}: time lost where nobody crossed in front", fontsize=10)
         ax.legend(fontsize=7)

@@ -250,7 +250,16 @@ def test_reproduce_study_writes_the_six_runs_and_the_comparison(tmp_path):
     assert same[("hidden", reach)] and same[("exposed", reach)] and same[("empty", reach)]
     for label in ("pomdp (ours: the study's next step, learned and position-aware; QMDP)",
                   "pomdp (the same, solved with the fast informed bound)"):
-        assert same[("hidden", label)] and same[("exposed", label)] and same[("empty", label)]
+        assert same[("hidden", label)] and same[("empty", label)]
+    from occ_cosim.roadmap import fremont_map
+
+    near_edge_m = fremont_map().crosswalk.near_s_m
+    # The exposed pedestrian: neither solver enters the crosswalk (QMDP is still creeping up to its stop line, 1.5 m
+    # short of it, when the 15 s end, so the table does not call it a stop).
+    for r in results:
+        if r["scenario"] == "exposed" and r["policy"].startswith("pomdp"):
+            m = json.loads((out / r["run"] / "summary.json").read_text())
+            assert not m["yield_violation"] and not m["collision"] and m["final_front_s_m"] < near_edge_m
     for r in results:
         assert (out / r["run"] / "summary.json").exists() and (out / r["run"] / "overview.png").exists()
 
