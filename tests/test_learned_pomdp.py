@@ -158,6 +158,14 @@ def test_learn_in_sumo_resumes_without_losing_or_repeating_and_is_the_same_with_
     assert again["episodes_run"] == 2
     assert len(read_rows(samples)) == 3
     assert (tmp_path / "two.npz").read_bytes() == (tmp_path / "one.npz").read_bytes()
+    # An episode that failed (its worker killed, say) is run again on resume, not lost.
+    lines = samples.read_text().splitlines(keepends=True)
+    failed = lines[3].split(",")
+    failed[4:] = ["failed", "killed", "\n"]
+    samples.write_text("".join(lines[:3]) + ",".join(failed))
+    again = learn(spec, tmp_path / "two.npz", workers=1, progress=False, resume=True)
+    assert again["episodes_run"] == 1 and again["failed"] == 0
+    assert (tmp_path / "two.npz").read_bytes() == (tmp_path / "one.npz").read_bytes()
 
 
 def test_learn_refuses_another_runs_samples_a_second_run_without_resume_and_a_ground_truth_policy(tmp_path):
