@@ -38,16 +38,20 @@ import numpy as np
 
 from occ_cosim.atomic import write_text
 from occ_cosim.cosim import COUNT_FIELDS
+from occ_cosim.params import EgoBody
 from occ_cosim.scenario import OccludedParams, default_duration_s
+from policies.crossing_pomdp import (N_C, N_SEEN, NEAR_M, CrossingPomdpParams, ObservationModel, count_bin,
+                                     next_crosswalk, seen_at_crosswalk)
+from policies.speed_policies import REFERENCE_COUNTS
 
 COUNTS = tuple(COUNT_FIELDS)  # whole, road, ego_lane
-# Each count's range: twice its value from the study's start pose in the study's scene, the baseline's rule
-# (policies.speed_policies.BaselinePolicy: 3264, 2130 and 1537 tiles).
-COUNT_MAX = {"whole": 6528.0, "road": 4260.0, "ego_lane": 3074.0}
+# Each count's range: twice its value from the study's start pose in the study's scene, the baseline's rule.
+COUNT_MAX = {name: 2.0 * REFERENCE_COUNTS[name] for name in COUNTS}
 N_COUNT_BINS = 10
-X_MIN_M, X_BIN_M = -40.0, 2.0   # distance bins from 40 m before the near edge to the goal (CrossingPomdpParams)
+_MODEL = CrossingPomdpParams()  # the model the samples are for: its distances and decision period
+X_MIN_M, X_BIN_M = _MODEL.x_min_m, 2.0  # distance bins from the model's farthest station to its goal
 SMOOTHING = 5.0                 # pseudo-samples towards C's distribution over all distances
-DECISION_PERIOD_S = 0.5
+DECISION_PERIOD_S = _MODEL.decision_period_s
 COLUMNS = ["episode", "policy", "scenario", "seed", "status", "error", "samples"]
 
 
@@ -62,7 +66,7 @@ class LearnSpec:
     policy: str = "reach"                     # the behaviour policy
     duration_s: float | None = None           # None: the family's 30 s
     occluded: OccludedParams = field(default_factory=OccludedParams)
-    x_goal_m: float = 8.0                     # CrossingPomdpParams().x_goal_m
+    x_goal_m: float = _MODEL.x_goal_m
 
     def __post_init__(self) -> None:
         from policies.speed_policies import parse_policy_spec
@@ -89,8 +93,6 @@ class LearnSpec:
         return X_MIN_M + X_BIN_M * np.arange(n + 1)
 
     def manifest(self) -> dict:
-        from policies.crossing_pomdp import N_C, N_SEEN, NEAR_M
-
         # What the stored samples' flat indices mean: a resume with other values would misread them.
         samples = {"counts": list(COUNTS), "count_max": COUNT_MAX, "n_count_bins": N_COUNT_BINS, "x_min_m": X_MIN_M,
                    "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
@@ -113,12 +115,11 @@ class _Recording:
     station relative to the next crosswalk, the three counts and ``seen_at_crosswalk`` of the persons it sees."""
 
     def __init__(self, inner, near_m: float) -> None:
-        from occ_cosim.params import EgoBody
-
+        body = EgoBody()
         self.inner, self.near_m, self.samples = inner, near_m, []
         self.name, self.knows_ground_truth = inner.name, inner.knows_ground_truth
         self.decision_period_s = inner.decision_period_s
-        self._front_m, self._length_m = EgoBody().cg_to_front_m, EgoBody().length_m
+        self._front_m, self._length_m = body.cg_to_front_m, body.length_m
 
     def reset(self) -> None:
         self.inner.reset()
@@ -127,8 +128,6 @@ class _Recording:
         return self.inner.crossing_probability()
 
     def command(self, obs):
-        from policies.crossing_pomdp import next_crosswalk, seen_at_crosswalk
-
         k = obs.t_s / DECISION_PERIOD_S
         if obs.roadmap is not None and obs.counts is not None and abs(k - round(k)) < 1e-6:
             front = obs.s_m + self._front_m
@@ -144,7 +143,6 @@ def episode_samples(res, samples, x_edges_m: np.ndarray) -> tuple[np.ndarray, np
     the (N_C, N_C) transitions of C between consecutive samples, C from SUMO's ground truth at each sample's
     instant (2: somebody on the crosswalk, 1: somebody off the road within NEAR_M of it, 0: nobody)."""
     from occ_cosim.metrics import crosswalk_presence
-    from policies.crossing_pomdp import N_C, N_SEEN, NEAR_M, count_bin
 
     t = np.asarray(res.log["t_s"])
     dt = t[1] - t[0] if len(t) > 1 else 1.0
@@ -173,7 +171,6 @@ def learn_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, floa
     from occ_cosim.cosim import LoopConfig
     from occ_cosim.runner import simulate
     from occ_cosim.scenario import make_scenario
-    from policies.crossing_pomdp import NEAR_M
 
     row = _row(manifest, episode, policy)
     t0 = time.perf_counter()
@@ -235,8 +232,6 @@ def mutual_information(hist_c: np.ndarray, p_obs: np.ndarray) -> float:
 
 
 def build_model(spec: LearnSpec, rows: list[dict], count: str | None = None):
-    from policies.crossing_pomdp import N_C, N_SEEN, NEAR_M, ObservationModel
-
     x_edges = spec.x_edges_m
     hist, trans = _summed(rows, (len(COUNTS), len(x_edges) - 1, N_C, N_SEEN * N_COUNT_BINS))
     info = {}

@@ -165,7 +165,7 @@ def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, n
     crossing event ``occ-cosim learn`` labels its samples with)."""
     log, roadmap = res.log, res.roadmap
     n = len(log["t_s"])
-    reason = np.asarray(log["ped_on_crosswalk"]) > 0.5
+    on = np.asarray(log["ped_on_crosswalk"]) > 0.5
     close = np.zeros(n, dtype=bool)
     steps, persons = _sumo_steps(res, n)
     frame = roadmap.frame
@@ -188,10 +188,10 @@ def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, n
         ends = np.cumsum([len(tr["corners"]) for _, _, tr in held])
         for (k, k_next, _), a, b in zip(held, np.concatenate([[0], ends[:-1]]), ends):
             if on_cw[a:b].any():
-                reason[k:k_next] = True
+                on[k:k_next] = True
             if near[a:b].any():
                 close[k:k_next] = True
-    return reason, close
+    return on, close
 
 
 def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:

@@ -31,7 +31,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -223,8 +223,6 @@ class CrossingPomdp:
         if abs(observation.decision_period_s - p.decision_period_s) > 1e-9:
             raise ValueError(f"the observation model was learned for decisions every {observation.decision_period_s:g}"
                              f" s, the POMDP decides every {p.decision_period_s:g} s")
-        from dataclasses import replace
-
         self.params = p = replace(p, observation_digest=observation.digest())
         self.observation = observation
         self.speeds = np.arange(0.0, p.v_max_mps + 0.5, 1.0)
@@ -311,14 +309,10 @@ class CrossingPomdp:
     def T(self) -> sp.csr_matrix:
         """All transitions stacked, row ``a * n_states + s`` is T(. | s, a): K times C's chain (terminal states
         absorb, C kept)."""
-        T = sp.kron(self.K, sp.csr_matrix(self.P_c), format="csr")
-        # Terminal states absorb, their C kept (their value is zero whatever C does).
-        T = T.tolil()
-        for a in range(self.n_actions):
-            for s in np.flatnonzero(self.terminal):
-                r = a * self.n_states + s
-                T.rows[r], T.data[r] = [int(s)], [1.0]
-        T = T.tocsr()
+        live = sp.diags(np.tile(~self.terminal, self.n_actions).astype(float))
+        absorb = sp.vstack([sp.diags(self.terminal.astype(float))] * self.n_actions)  # C kept there
+        T = (live @ sp.kron(self.K, sp.csr_matrix(self.P_c)) + absorb).tocsr()
+        T.eliminate_zeros()
         T.sort_indices()
         return T
 

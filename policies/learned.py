@@ -108,7 +108,6 @@ class PomdpPolicy(SpeedPolicy):
         body = EgoBody()
         base = CrossingPomdpParams(body_length_m=body.length_m)
         self.model, self.alpha = load_or_solve(solver, load_observation(model), replace(base, **params))
-        self.solver = solver
         self.filter = DiscreteBeliefFilter(self.model.T, self.model.O)
         self.cg_to_front_m, self.length_m = body.cg_to_front_m, body.length_m
         self.reset()

@@ -46,8 +46,8 @@ class PersonSeen:
 class PolicyInput:
     """What a policy sees at one decision: the ego's speed and station, and the perception's observation: the
     unobservable count the loop is set to show (``LoopConfig.count``) and the detection flag; for policies that want
-    more, all three counts (``counts``), the whole grid (``grid``: an ``occupancy.GridResult``, with ``grid_model`` the ``OcclusionGrid`` that made
-    it), the persons seen, the map, the ego's state (``vehicle.VehicleState``) and the lateral plan's stations and
+    more, all three counts (``counts``), the whole grid (``grid``: an ``occupancy.GridResult``, with ``grid_model``
+    the ``OcclusionGrid`` that made it), the persons seen, the map, the ego's state (``vehicle.VehicleState``) and the lateral plan's stations and
     offsets (``plan_s_m``, ``plan_e_m``; empty before the first plan)."""
 
     speed_mps: float
@@ -143,9 +143,10 @@ class OraclePolicy(SpeedPolicy):
 
 # The baseline's bin range (tiles). The study's is 1800; ours is calibrated to our grid by the rule in BaselinePolicy.
 STUDY_COUNT_MAX = 1800.0
-# Whole-grid unobservable count from the study's start pose in the study's scene (the `hidden` scenario, ego at
-# s = l = 0, road-aligned 210 x 48 grid): `occ-cosim grid --scenario hidden --s 0 --l 0` prints n_unobservable.
-REFERENCE_COUNT = 3264
+# The unobservable counts from the study's start pose in the study's scene (the `hidden` scenario, ego at s = l = 0,
+# road-aligned 210 x 48 grid): `occ-cosim grid --scenario hidden --s 0 --l 0` prints them.
+REFERENCE_COUNTS = {"whole": 3264, "road": 2130, "ego_lane": 1537}
+REFERENCE_COUNT = REFERENCE_COUNTS["whole"]
 CALIBRATED_COUNT_MAX = 2.0 * REFERENCE_COUNT  # 6528 tiles
 
 
