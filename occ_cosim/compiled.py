@@ -296,3 +296,77 @@ def vehicle_rk4(x, delta, ax, dt, p):
     for i in range(8):
         out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return out
+
+
+# -- the lateral MPC's per-solve data (occ_cosim.mpc_model, occ_cosim.mpc) -----------------------------------------------
+# Elementwise only: the matrix products of the exponentials stay numpy's (BLAS), whose rounding a loop would not match.
+@numba.njit(cache=True)
+def augmented_matrices(m, iz, a, b, ux, cf, cr, fy0f, fy0r, dt):
+    """``mpc_model.augmented_matrices``: (n, 7, 7), rows 0 to 3 scaled by each step's length."""
+    n = ux.shape[0]
+    M = np.zeros((n, 7, 7))
+    for k in range(n):
+        u = ux[k]
+        M[k, 0, 0] = -(cf[k] + cr[k]) / (m * u)
+        M[k, 0, 1] = -(a * cf[k] - b * cr[k]) / (m * u) - u
+        M[k, 1, 0] = -(a * cf[k] - b * cr[k]) / (iz * u)
+        M[k, 1, 1] = -(a * a * cf[k] + b * b * cr[k]) / (iz * u)
+        M[k, 2, 1] = 1.0
+        M[k, 3, 0] = 1.0
+        M[k, 3, 2] = u
+        M[k, 0, 4] = cf[k] / m
+        M[k, 1, 4] = a * cf[k] / iz
+        M[k, 0, 6] = (fy0f[k] + fy0r[k]) / m
+        M[k, 1, 6] = (a * fy0f[k] - b * fy0r[k]) / iz
+        for i in range(4):
+            for j in range(7):
+                M[k, i, j] *= dt[k]
+        M[k, 4, 5] = 1.0
+    return M
+
+
+@numba.njit(cache=True)
+def interpolate_rows(table, pos, out):
+    """out[k] = the table linearly interpolated at fractional row pos[k] (pos >= 0, below the last row)."""
+    for k in range(pos.shape[0]):
+        i0 = int(pos[k])
+        w = pos[k] - i0
+        for i in range(table.shape[1]):
+            for j in range(table.shape[2]):
+                out[k, i, j] = (1.0 - w) * table[i0, i, j] + w * table[i0 + 1, i, j]
+
+
+@numba.njit(cache=True)
+def step_matrices(E, n_short, nq):
+    """(phi, g0, g1, gamma) of every step from the exponentials E: row 0 the short step (all ``n_short`` share it),
+    then one row per later step; columns nq, nq + 1, nq + 2 the hold, ramp and offset. The short steps hold delta:
+    their ramp column is 0."""
+    n = n_short + E.shape[0] - 1
+    phi, g0, g1, gamma = np.empty((n, nq, nq)), np.empty((n, nq)), np.empty((n, nq)), np.empty((n, nq))
+    for k in range(n):
+        r = 0 if k < n_short else k - n_short + 1
+        for i in range(nq):
+            for j in range(nq):
+                phi[k, i, j] = E[r, i, j]
+            ramp = 0.0 if k < n_short else E[r, i, nq + 1]
+            g1[k, i] = ramp
+            g0[k, i] = E[r, i, nq] - ramp
+            gamma[k, i] = E[r, i, nq + 2]
+    return phi, g0, g1, gamma
+
+
+@numba.njit(cache=True)
+def shifted_primal(plan_t, plan_z, t_nodes, node_of_var, col_of_var, var_at):
+    """``mpc._shifted_primal``: each variable interpolated in time between the last plan's nodes around it."""
+    n_steps = plan_t.shape[0] - 1
+    idx = np.empty(t_nodes.shape[0], dtype=np.int64)
+    w = np.empty(t_nodes.shape[0])
+    for i in range(t_nodes.shape[0]):
+        j = min(max(np.searchsorted(plan_t, t_nodes[i], side="right") - 1, 0), n_steps - 1)
+        idx[i] = j
+        w[i] = min(max((t_nodes[i] - plan_t[j]) / (plan_t[j + 1] - plan_t[j]), 0.0), 1.0)
+    out = np.empty(node_of_var.shape[0])
+    for v in range(node_of_var.shape[0]):
+        i0, wv, c = idx[node_of_var[v]], w[node_of_var[v]], col_of_var[v]
+        out[v] = (1.0 - wv) * plan_z[var_at[i0, c]] + wv * plan_z[var_at[i0 + 1, c]]
+    return out

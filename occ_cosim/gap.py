@@ -49,19 +49,38 @@ def gap_stop(front_s_m: float, lat_m: float, speed_mps: float, length_m: float, 
     ahead, or None when the way round is free (or the ego is past waiting). ``cap`` is the policy's speed cap, if
     any: anything with a ``SpeedCommand``'s ``v_cap_mps``, ``cap_s_m``, ``cap_decel_mps2`` and ``cap_end_s_m``."""
     p = params or GapParams()
-    parked = [ob for ob in obstacles if ob.v_s_mps == 0.0 and ob.l_max > ego_lane.l_min and ob.l_min < ego_lane.l_max
-              and ob.s_max + p.merge_m > front_s_m - length_m]
-    if not parked:
+    pv = parked_ahead(front_s_m, length_m, obstacles, ego_lane, p)
+    if pv is None:
         return None
-    pv = min(parked, key=lambda ob: ob.s_min)
     centre = 0.5 * (ego_lane.l_min + ego_lane.l_max)
     if front_s_m > pv.s_min - p.pull_out_m or (front_s_m > pv.s_min - p.wait_behind_m
                                                 and lat_m - centre > p.committed_lat_m):
         return None  # past its stop line and pulling out, or about to pass it: committed
+    if not pass_conflict(front_s_m, speed_mps, length_m, pv, obstacles, opposing_lane, cap, p):
+        return None
+    return max(pv.s_min - p.wait_behind_m, front_s_m)  # or where it is, if already closer
+
+
+def parked_ahead(front_s_m: float, length_m: float, obstacles, ego_lane: PathBox,
+                 params: GapParams | None = None) -> PathBox | None:
+    """The nearest standing vehicle in the ego's lane that the ego has not yet passed (its rear ``merge_m`` past
+    it), or None."""
+    p = params or GapParams()
+    parked = [ob for ob in obstacles if ob.v_s_mps == 0.0 and ob.l_max > ego_lane.l_min and ob.l_min < ego_lane.l_max
+              and ob.s_max + p.merge_m > front_s_m - length_m]
+    return min(parked, key=lambda ob: ob.s_min) if parked else None
+
+
+def pass_conflict(front_s_m: float, speed_mps: float, length_m: float, parked: PathBox, obstacles,
+                  opposing_lane: PathBox, cap=None, params: GapParams | None = None) -> bool:
+    """Would an oncoming car meet the ego going round ``parked``, the ego driving on from here as fast as the speed
+    controller lets it (under ``cap``, as in ``gap_stop``)? Without a cap, the fastest pass the car can make: a
+    conflict then is a reason for any policy to wait (``occ_cosim.metrics``, deadlock)."""
+    p = params or GapParams()
     oncoming = [ob for ob in obstacles if ob.v_s_mps < 0.0 and ob.l_max > opposing_lane.l_min
                 and ob.l_min < opposing_lane.l_max]
     if not oncoming:
-        return None
+        return False
     # Where would the ego's front meet each oncoming car's front, driving on? A meeting where the ego is in the
     # opposing lane (its front between the pull-out point and the merge-back point), or closer to it than
     # t_margin_s at their closing speed, is a conflict.
@@ -69,7 +88,7 @@ def gap_stop(front_s_m: float, lat_m: float, speed_mps: float, length_m: float, 
     s_ego, v_ego = capped_front_track(front_s_m, speed_mps, p.a_go_mps2, p.v_max_mps, t,
                                       *((cap.v_cap_mps, cap.cap_s_m, cap.cap_decel_mps2, cap.cap_end_s_m)
                                         if cap is not None else ()))
-    band_lo, band_hi = pv.s_min - p.pull_out_m, pv.s_max + p.merge_m + length_m
+    band_lo, band_hi = parked.s_min - p.pull_out_m, parked.s_max + p.merge_m + length_m
     for car in oncoming:
         s_car = car.s_min + car.v_s_mps * t  # its front: it drives towards -s
         met = np.flatnonzero(s_car <= s_ego)
@@ -78,5 +97,5 @@ def gap_stop(front_s_m: float, lat_m: float, speed_mps: float, length_m: float, 
         k = met[0]
         margin = p.t_margin_s * (v_ego[k] - car.v_s_mps)
         if band_lo - margin <= s_ego[k] <= band_hi + margin:
-            return max(pv.s_min - p.wait_behind_m, front_s_m)  # or where it is, if already closer
-    return None
+            return True
+    return False

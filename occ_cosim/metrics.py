@@ -9,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from occ_cosim.cosim import EpisodeResult
-from occ_cosim.geometry import box_distance_to_polygons, boxes_distance_to_polygons
+from occ_cosim.gap import parked_ahead, pass_conflict
+from occ_cosim.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_bounds_of_points
 from occ_cosim.params import EgoBody
 from occ_cosim.sumo_world import EGO_ID
 
@@ -195,29 +196,50 @@ def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, n
 
 
 def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
-    """Per log row: somebody at a crosswalk (``persons_at_crosswalk``), or an oncoming car near (below)."""
+    """Per log row: somebody at a crosswalk (``persons_at_crosswalk``), or an oncoming car in the way (below)."""
     log, roadmap = res.log, res.roadmap
     n = len(log["t_s"])
     reason = persons_at_crosswalk(res)
     steps = _sumo_steps(res, n)[0]
     frame = roadmap.frame
-    # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front: the way round the
-    # parked vehicle may not be free (the wait for a gap, docs/model.md "Oncoming traffic").
-    lane = roadmap.opposing_lane
+    # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front, or one that even
+    # the fastest pass round the parked vehicle from where the ego stands would meet: the way round is not free
+    # (the wait for a gap, docs/model.md "Oncoming traffic").
+    ego_lane, lane = roadmap.ego_lane, roadmap.opposing_lane
     vehicles = {int(tr["k"]): tr for tr in res.vehicle_tracks}
-    front = np.asarray(log["front_s_m"])
+    front, ux = np.asarray(log["front_s_m"]), np.asarray(log["Ux_mps"])
+    last: dict[str, tuple[float, float]] = {}  # vehicle id -> (t, s of its centre) at its last SUMO step
     for k, k_next in zip(steps, _hold_ends(steps, n)):
         tr = vehicles.get(int(k))
-        if tr is None or reason[k]:
+        if tr is None:
             continue
         corners = np.asarray(tr["corners"], dtype=float)
         cs, cl = frame.to_path(corners[..., 0].mean(axis=-1), corners[..., 1].mean(axis=-1))
         cs, cl = np.atleast_1d(cs), np.atleast_1d(cl)
+        t_k = float(tr["t_s"])
+        v_s = np.zeros(len(cs))  # along the road, from the last SUMO step (0 at a vehicle's first)
+        for i, vid in enumerate(tr["ids"]):
+            if vid in last and t_k > last[vid][0]:
+                v_s[i] = (cs[i] - last[vid][1]) / (t_k - last[vid][0])
+            last[vid] = (t_k, float(cs[i]))
+        if reason[k]:
+            continue
         in_lane = (cl > lane.l_min) & (cl < lane.l_max)
         ahead = (cs > front[k] - body.length_m) & (cs < front[k] + ONCOMING_AHEAD_M)
-        if (in_lane & ahead).any():
+        if (in_lane & ahead).any() or ((ux[k:k_next] < STOPPED_MPS).any() and _fastest_pass_blocked(
+                front[k], body, frame, corners, v_s, ego_lane, lane)):
             reason[k:k_next] = True
     return reason
+
+
+def _fastest_pass_blocked(front_s_m: float, body: EgoBody, frame, corners: np.ndarray, v_s: np.ndarray,
+                          ego_lane, opposing_lane) -> bool:
+    """Would the fastest pass round the vehicle parked ahead, setting off now (the loop's gap rule under the
+    default speed controller, no policy's cap), meet an oncoming car? Vehicles slower than STOPPED_MPS stand."""
+    v_s = np.where(np.abs(v_s) < STOPPED_MPS, 0.0, v_s)
+    boxes = [path_bounds_of_points(frame, c, v) for c, v in zip(corners.reshape(-1, 4, 2), v_s)]
+    parked = parked_ahead(front_s_m, body.length_m, boxes, ego_lane)
+    return parked is not None and pass_conflict(front_s_m, 0.0, body.length_m, parked, boxes, opposing_lane)
 
 
 # -- vehicles ----------------------------------------------------------------------------------------------------------

@@ -33,6 +33,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from occ_cosim import compiled
 from occ_cosim.geometry import PathBox, PathFrame, wrap_angle
 from occ_cosim.mpc_model import NQ, Q_DPSI, Q_E, Q_UY, Q_YAW_RATE, discretise, expm_batch
 from occ_cosim.params import EgoBody, check_ranges
@@ -491,12 +492,8 @@ def _shifted_primal(layout: QpLayout, plan: _Plan, t_nodes: np.ndarray) -> np.nd
     """The last solution moved to the new nodes' times (states, steer and slacks interpolated in time): a better
     start than the unshifted one when the MPC runs slower than its short steps. Each variable is gathered straight
     from the node before and after (``QpLayout.node_of_var``, ``var_at``), the same arithmetic as interpolating the
-    per-node table."""
-    idx = np.clip(np.searchsorted(plan.t_s, t_nodes, side="right") - 1, 0, layout.n_steps - 1)
-    w = np.clip((t_nodes - plan.t_s[idx]) / (plan.t_s[idx + 1] - plan.t_s[idx]), 0.0, 1.0)
-    node, col = layout.node_of_var, layout.col_of_var
-    i0, wv = idx[node], w[node]
-    return (1.0 - wv) * plan.z[layout.var_at[i0, col]] + wv * plan.z[layout.var_at[i0 + 1, col]]
+    per-node table (compiled: ``occ_cosim.compiled.shifted_primal``)."""
+    return compiled.shifted_primal(plan.t_s, plan.z, t_nodes, layout.node_of_var, layout.col_of_var, layout.var_at)
 
 
 def _shifted_plan(plan: _Plan | None, t_nodes: np.ndarray, delta_applied_rad: float) -> np.ndarray:

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from occ_cosim import compiled
 from occ_cosim.vehicle import G_MPS2, VehicleParams, VehicleState, derated_max, fiala_lateral, fiala_stiffness
 
 NQ = 4  # q = [Uy, r, dpsi, e]
@@ -43,22 +44,8 @@ def augmented_matrices(v: VehicleParams, ux, cf, cr, fy0f, fy0r, dt) -> np.ndarr
     """The augmented matrices (n, 7, 7) over [Uy, r, dpsi, e | delta, delta ramp, 1] of n steps at speeds ``ux``,
     scaled by each step's length, whose exponentials give Phi, the zero- and first-order-hold input columns and the
     offset. Tyre forces: Fy = fy0 - C alpha per axle."""
-    m, iz, a, b = v.mass_kg, v.iz_kgm2, v.a_m, v.b_m
-    M = np.zeros((len(ux), 7, 7))
-    M[:, 0, 0] = -(cf + cr) / (m * ux)
-    M[:, 0, 1] = -(a * cf - b * cr) / (m * ux) - ux
-    M[:, 1, 0] = -(a * cf - b * cr) / (iz * ux)
-    M[:, 1, 1] = -(a * a * cf + b * b * cr) / (iz * ux)
-    M[:, 2, 1] = 1.0
-    M[:, 3, 0] = 1.0
-    M[:, 3, 2] = ux
-    M[:, 0, 4] = cf / m
-    M[:, 1, 4] = a * cf / iz
-    M[:, 0, 6] = (fy0f + fy0r) / m
-    M[:, 1, 6] = (a * fy0f - b * fy0r) / iz
-    M[:, :4, :] *= np.asarray(dt)[:, None, None]
-    M[:, 4, 5] = 1.0  # delta ramps by (delta_{k+1} - delta_k) over the normalised step
-    return M
+    per_step = (np.ascontiguousarray(arr, dtype=float) for arr in (ux, cf, cr, fy0f, fy0r, dt))
+    return compiled.augmented_matrices(v.mass_kg, v.iz_kgm2, v.a_m, v.b_m, *per_step)  # numpy's arithmetic, compiled
 
 
 def straight_ahead(v: VehicleParams, ux: np.ndarray, dt_s: float) -> np.ndarray:
@@ -133,13 +120,7 @@ def discretise(v: VehicleParams, x: VehicleState, delta_applied_rad: float, ux_n
         u_grid, table = long_step_table(v, dt_long_s, ux_min_mps)
         pos = (ux[2:] - u_grid[0]) / TABLE_DU
         if pos.max() < len(u_grid) - 1:
-            i0 = pos.astype(np.int64)
-            w = (pos - i0)[:, None, None]
-            E[2:] = (1.0 - w) * table[i0] + w * table[i0 + 1]
+            compiled.interpolate_rows(table, pos, E[2:])
         else:  # beyond the table: exact
             E[2:] = expm_batch(straight_ahead(v, ux[2:], dt_long_s))
-    E = E[np.concatenate([np.zeros(n_short, dtype=np.int64), np.arange(1, n_long + 1)])]
-    phi, g_hold, g_ramp, gamma = E[:, :NQ, :NQ], E[:, :NQ, 4], E[:, :NQ, 5], E[:, :NQ, 6]
-    g1 = g_ramp.copy()
-    g1[:n_short] = 0.0  # zero-order hold on the short steps: delta_{k+1} does not act within them
-    return StepMatrices(phi, g_hold - g1, g1, gamma)
+    return StepMatrices(*compiled.step_matrices(E, n_short, NQ))

@@ -124,3 +124,68 @@ def test_the_mpc_writes_to_osqp_what_its_public_update_would():
             public.warm_start(x=_shifted_primal(lay, plan_before, res.t_nodes_s), y=plan_before.y)
         got = public.solve(raise_error=False)
         assert np.array_equal(got.x, mpc._plan.z)
+
+
+def _augmented_reference(v, ux, cf, cr, fy0f, fy0r, dt):
+    """The numpy code ``compiled.augmented_matrices`` replaced."""
+    m, iz, a, b = v.mass_kg, v.iz_kgm2, v.a_m, v.b_m
+    M = np.zeros((len(ux), 7, 7))
+    M[:, 0, 0] = -(cf + cr) / (m * ux)
+    M[:, 0, 1] = -(a * cf - b * cr) / (m * ux) - ux
+    M[:, 1, 0] = -(a * cf - b * cr) / (iz * ux)
+    M[:, 1, 1] = -(a * a * cf + b * b * cr) / (iz * ux)
+    M[:, 2, 1] = 1.0
+    M[:, 3, 0] = 1.0
+    M[:, 3, 2] = ux
+    M[:, 0, 4] = cf / m
+    M[:, 1, 4] = a * cf / iz
+    M[:, 0, 6] = (fy0f + fy0r) / m
+    M[:, 1, 6] = (a * fy0f - b * fy0r) / iz
+    M[:, :4, :] *= np.asarray(dt)[:, None, None]
+    M[:, 4, 5] = 1.0
+    return M
+
+
+def test_the_mpc_models_per_solve_kernels_match_their_numpy_references():
+    """The augmented matrices, the long-step table's interpolation and the split into step matrices."""
+    from occ_cosim.mpc_model import NQ, augmented_matrices
+    from occ_cosim.vehicle import VehicleParams
+
+    v, rng = VehicleParams(), np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(1, 30))
+        ux = rng.uniform(0.5, 40.0, n)
+        cf, cr = rng.uniform(0.05, 1.0, (2, n)) * [[v.c_alpha_front_npr], [v.c_alpha_rear_npr]]
+        fy0f, fy0r, dt = rng.normal(0.0, 2000.0, n), rng.normal(0.0, 2000.0, n), rng.uniform(0.001, 0.3, n)
+        assert np.array_equal(augmented_matrices(v, ux, cf, cr, fy0f, fy0r, dt),
+                              _augmented_reference(v, ux, cf, cr, fy0f, fy0r, dt))
+        table, pos = rng.normal(size=(50, 7, 7)), rng.uniform(0.0, 48.999, n)
+        out = np.empty((n, 7, 7))
+        compiled.interpolate_rows(table, pos, out)
+        i0 = pos.astype(np.int64)
+        w = (pos - i0)[:, None, None]
+        assert np.array_equal(out, (1.0 - w) * table[i0] + w * table[i0 + 1])
+        n_short = int(rng.integers(1, 12))
+        E = rng.normal(size=(n + 1, 7, 7))
+        E = E[np.concatenate([np.zeros(n_short, dtype=np.int64), np.arange(1, n + 1)])]
+        phi, g0, g1, gamma = compiled.step_matrices(E[n_short - 1:], n_short, NQ)
+        ramp = E[:, :NQ, 5].copy()
+        ramp[:n_short] = 0.0
+        assert np.array_equal(phi, E[:, :NQ, :NQ]) and np.array_equal(g1, ramp)
+        assert np.array_equal(g0, E[:, :NQ, 4] - ramp) and np.array_equal(gamma, E[:, :NQ, 6])
+
+
+def test_the_shifted_warm_start_matches_its_numpy_reference():
+    from occ_cosim.mpc import LateralMpc, _Plan, _shifted_primal
+
+    lay, rng = LateralMpc().layout, np.random.default_rng(4)
+    for _ in range(200):
+        t0 = rng.uniform(0.0, 30.0)
+        plan_t = t0 + np.concatenate([[0.0], np.cumsum(rng.uniform(0.005, 0.3, lay.n_steps))])
+        plan = _Plan(plan_t, np.zeros(lay.n_nodes), rng.normal(size=lay.n_var), np.zeros(1))
+        t_nodes = plan_t + rng.uniform(-0.2, 0.5)
+        idx = np.clip(np.searchsorted(plan.t_s, t_nodes, side="right") - 1, 0, lay.n_steps - 1)
+        w = np.clip((t_nodes - plan.t_s[idx]) / (plan.t_s[idx + 1] - plan.t_s[idx]), 0.0, 1.0)
+        node, col = lay.node_of_var, lay.col_of_var
+        ref = (1.0 - w[node]) * plan.z[lay.var_at[idx[node], col]] + w[node] * plan.z[lay.var_at[idx[node] + 1, col]]
+        assert np.array_equal(_shifted_primal(lay, plan, t_nodes), ref)

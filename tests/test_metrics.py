@@ -414,3 +414,24 @@ def test_waiting_for_an_oncoming_car_within_reach_of_the_pass_is_no_deadlock(car
     n = len(s)
     cars = [_vehicle_track(k, car_s_m, 3.6, vid="car") for k in range(0, n, 10)]
     assert episode_metrics(_result(s, ux, vehicle_tracks=cars))["deadlock"] is deadlock
+
+
+def _parked_and_oncoming(k, car_s0_m, car_v_mps=20.0):
+    """One SUMO step's vehicle track: a car parked in the ego lane ahead of the waiting ego (19.75 to 24.25 m) and
+    one in the opposing lane driving towards it at ``car_v_mps`` from ``car_s0_m`` at t = 0."""
+    parked, car = _vehicle_track(k, 22.0, 0.0, vid="parked"), _vehicle_track(k, car_s0_m - car_v_mps * k * DT, 3.6)
+    return {**parked, "ids": ("parked", "car"), "corners": np.concatenate([parked["corners"], car["corners"]])}
+
+
+@pytest.mark.parametrize("car_s0_m, deadlock", [(160.0, False), (300.0, True)])
+def test_an_oncoming_car_the_fastest_pass_would_meet_is_a_reason_to_wait_beyond_60_m(car_s0_m, deadlock):
+    # Stopped from 1 s to the end (9 s) at front 12.1 m behind a parked car; a car at 20 m/s in the opposing lane.
+    # From 160 m it is beyond ONCOMING_AHEAD_M until 4.4 s (3.4 s of waiting), but a pass from rest at the speed
+    # controller's 2 m/s^2 (about 4.5 s to be back in its lane) would meet it all along: a reason to wait until it
+    # has passed (7.7 s). From 300 m that pass is free until 6.7 s: almost 6 s of waiting for nothing.
+    s, ux = _stop_then_go(stop_s=20.0, total_s=9.0)
+    cars = [_parked_and_oncoming(k, car_s0_m) for k in range(0, len(s), 10)]
+    assert episode_metrics(_result(s, ux, vehicle_tracks=cars))["deadlock"] is deadlock
+    # A car standing there (a second parked car, not oncoming) is no reason to wait when it is beyond 60 m.
+    standing = [_parked_and_oncoming(k, car_s0_m, car_v_mps=0.0) for k in range(0, len(s), 10)]
+    assert episode_metrics(_result(s, ux, vehicle_tracks=standing))["deadlock"]
