@@ -1,6 +1,7 @@
 """The hot inner loops, compiled with numba (docs/design.md, "How fast"): the occlusion grid's per-row interval
-fill, its detection test and tile counts (``occ_cosim.occupancy``), and the footprints' corners and crosswalk test
-(``occ_cosim.footprints``).
+fill, its detection test and tile counts (``occ_cosim.occupancy``), the footprints' corners and crosswalk test
+(``occ_cosim.footprints``), the vehicle's RK4 step (``occ_cosim.vehicle``) and the lateral MPC's per-solve
+elementwise work (``occ_cosim.mpc_model``, ``occ_cosim.mpc``).
 
 Each is written as plain loops doing the same floating-point operations in the same order as the numpy or Python
 code it replaced, so results are the same bit for bit, without numpy's per-call overhead on small arrays or its

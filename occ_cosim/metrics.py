@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from occ_cosim.cosim import EpisodeResult
-from occ_cosim.gap import parked_ahead, pass_conflict
+from occ_cosim.gap import GapParams, parked_ahead, pass_conflict
 from occ_cosim.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_bounds_of_points
 from occ_cosim.params import EgoBody
 from occ_cosim.sumo_world import EGO_ID
@@ -234,12 +234,18 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
 
 def _fastest_pass_blocked(front_s_m: float, body: EgoBody, frame, corners: np.ndarray, v_s: np.ndarray,
                           ego_lane, opposing_lane) -> bool:
-    """Would the fastest pass round the vehicle parked ahead, setting off now (the loop's gap rule under the
-    default speed controller, no policy's cap), meet an oncoming car? Vehicles slower than STOPPED_MPS stand."""
+    """Would the fastest pass round the vehicle parked ahead, setting off now from rest (the loop's gap rule under
+    the default speed controller, no policy's cap), meet an oncoming car? A pass from no farther back than the gap
+    rule's own stop line: a car standing farther back could have driven up to it. Vehicles slower than STOPPED_MPS
+    stand."""
     v_s = np.where(np.abs(v_s) < STOPPED_MPS, 0.0, v_s)
     boxes = [path_bounds_of_points(frame, c, v) for c, v in zip(corners.reshape(-1, 4, 2), v_s)]
-    parked = parked_ahead(front_s_m, body.length_m, boxes, ego_lane)
-    return parked is not None and pass_conflict(front_s_m, 0.0, body.length_m, parked, boxes, opposing_lane)
+    gap = GapParams()
+    parked = parked_ahead(front_s_m, body.length_m, boxes, ego_lane, gap)
+    if parked is None:
+        return False
+    start_s_m = max(front_s_m, parked.s_min - gap.wait_behind_m)
+    return pass_conflict(start_s_m, 0.0, body.length_m, parked, boxes, opposing_lane, params=gap)
 
 
 # -- vehicles ----------------------------------------------------------------------------------------------------------
