@@ -44,7 +44,9 @@ def augmented_matrices(v: VehicleParams, ux, cf, cr, fy0f, fy0r, dt) -> np.ndarr
     """The augmented matrices (n, 7, 7) over [Uy, r, dpsi, e | delta, delta ramp, 1] of n steps at speeds ``ux``,
     scaled by each step's length, whose exponentials give Phi, the zero- and first-order-hold input columns and the
     offset. Tyre forces: Fy = fy0 - C alpha per axle."""
-    per_step = (np.ascontiguousarray(arr, dtype=float) for arr in (ux, cf, cr, fy0f, fy0r, dt))
+    per_step = [np.ascontiguousarray(arr, dtype=float) for arr in (ux, cf, cr, fy0f, fy0r, dt)]
+    if any(arr.shape != per_step[0].shape for arr in per_step) or per_step[0].ndim != 1:
+        raise ValueError("augmented_matrices: ux, cf, cr, fy0f, fy0r and dt must be 1-D arrays of one length")
     return compiled.augmented_matrices(v.mass_kg, v.iz_kgm2, v.a_m, v.b_m, *per_step)  # numpy's arithmetic, compiled
 
 
@@ -72,8 +74,11 @@ def expm_batch(M: np.ndarray, order: int = 10) -> np.ndarray:
     X = M / (2.0 ** squarings)
     eye = np.eye(M.shape[-1])
     E = eye + X / order
-    for j in range(order - 1, 0, -1):
-        E = eye + (X @ E) / j
+    XE = np.empty_like(E)
+    for j in range(order - 1, 0, -1):  # E = eye + (X @ E) / j, in place
+        np.matmul(X, E, out=XE)
+        np.divide(XE, j, out=E)
+        E += eye
     for _ in range(squarings):
         E = E @ E
     return E

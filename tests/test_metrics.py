@@ -435,3 +435,20 @@ def test_an_oncoming_car_the_fastest_pass_would_meet_is_a_reason_to_wait_beyond_
     # A car standing there (a second parked car, not oncoming) is no reason to wait when it is beyond 60 m.
     standing = [_parked_and_oncoming(k, car_s0_m, car_v_mps=0.0) for k in range(0, len(s), 10)]
     assert episode_metrics(_result(s, ux, vehicle_tracks=standing))["deadlock"]
+
+
+def test_the_fastest_pass_starts_no_farther_back_than_the_gap_stop_line():
+    # Standing 20 m behind the gap rule's stop line (front -7.9 m; the line is 8 m before the parked car, 11.75 m)
+    # while a car comes at 10 m/s from 140 m: a pass from where the ego stands would meet it, one from the stop line
+    # (where the ego could have driven) not until 4.1 s. 4.1 s of waiting for nothing.
+    s, ux = _stop_then_go(stop_s=20.0, s_stop_m=-10.0, total_s=6.0)
+    cars = [_parked_and_oncoming(k, 140.0, car_v_mps=10.0) for k in range(0, len(s), 10)]
+    assert episode_metrics(_result(s, ux, vehicle_tracks=cars))["deadlock"]
+
+
+@pytest.mark.parametrize("car_s0_m, car_v_mps", [(0.0, 10.0), (90.0, -10.0)])
+def test_a_car_in_the_opposing_lane_behind_the_ego_or_going_its_way_is_no_reason_to_wait(car_s0_m, car_v_mps):
+    # Behind the waiting ego and driving away from it, or ahead beyond 60 m and driving away in the ego's direction.
+    s, ux = _stop_then_go(stop_s=20.0, total_s=9.0)
+    cars = [_parked_and_oncoming(k, car_s0_m, car_v_mps) for k in range(0, len(s), 10)]
+    assert episode_metrics(_result(s, ux, vehicle_tracks=cars))["deadlock"]
