@@ -32,7 +32,7 @@ import numpy as np
 
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
 from occ_cosim.gap import GapParams, gap_stop
-from occ_cosim.geometry import PathBox
+from occ_cosim.geometry import PathBox, path_boxes
 from occ_cosim.mpc import LateralMpc, MpcParams, MpcResult
 from occ_cosim.occupancy import UNOBSERVABLE, GridResult, GridSpec, OcclusionGrid, Observation
 from occ_cosim.params import EgoBody, check_ranges
@@ -399,11 +399,7 @@ class Episode:
         idx = np.flatnonzero(fp.kind == KIND_VEHICLE)
         if not idx.size:
             return ()
-        v_s = fp.speed_along_mps(self.map.frame.heading_rad)[idx]
-        corners = fp.corners()[idx]
-        s, l = self.map.frame.to_path(corners[..., 0], corners[..., 1])  # all at once, as path_bounds_of_points
-        return tuple(PathBox(float(a), float(b), float(c), float(d), float(v)) for a, b, c, d, v in
-                     zip(s.min(axis=1), s.max(axis=1), l.min(axis=1), l.max(axis=1), v_s))
+        return path_boxes(self.map.frame, fp.corners()[idx], fp.speed_along_mps(self.map.frame.heading_rad)[idx])
 
     def _persons(self, fp: Footprints, idx: np.ndarray, before: dict[str, PersonSeen],
                  dt_s: float) -> dict[str, PersonSeen]:

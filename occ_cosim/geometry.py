@@ -143,10 +143,11 @@ class PathBox:
         return {k: round(getattr(self, k), ndigits) for k in ("s_min", "s_max", "l_min", "l_max")}
 
 
-def path_bounds_of_points(frame: PathFrame, points_en: np.ndarray, v_s_mps: float = 0.0) -> PathBox:
-    """Smallest path-frame box around world points (N x 2), moving along s at ``v_s_mps``."""
-    s, l = frame.to_path(points_en[:, 0], points_en[:, 1])
-    return PathBox(float(np.min(s)), float(np.max(s)), float(np.min(l)), float(np.max(l)), float(v_s_mps))
+def path_boxes(frame: PathFrame, corners_en: np.ndarray, v_s_mps) -> tuple[PathBox, ...]:
+    """The smallest path-frame box around each footprint's corners (n, 4, 2), moving along s at its ``v_s_mps``."""
+    s, l = frame.to_path(corners_en[..., 0], corners_en[..., 1])
+    return tuple(PathBox(float(a), float(b), float(c), float(d), float(v)) for a, b, c, d, v in
+                 zip(s.min(axis=1), s.max(axis=1), l.min(axis=1), l.max(axis=1), v_s_mps))
 
 
 def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -41,7 +41,7 @@ from occ_cosim.cosim import COUNT_FIELDS
 from occ_cosim.params import EgoBody
 from occ_cosim.scenario import OccludedParams, default_duration_s
 from policies.crossing_pomdp import (N_C, N_SEEN, NEAR_M, CrossingPomdpParams, ObservationModel, count_bin,
-                                     next_crosswalk, seen_at_crosswalk)
+                                     distance_bin, next_crosswalk, seen_at_crosswalk)
 from policies.speed_policies import REFERENCE_COUNTS
 
 COUNTS = tuple(COUNT_FIELDS)  # whole, road, ego_lane
@@ -157,7 +157,7 @@ def episode_samples(res, samples, x_edges_m: np.ndarray) -> tuple[np.ndarray, np
             continue
         k = min(int(round(t_s / dt)), len(t) - 1)
         c = 2 if on[k] else 1 if near[k] else 0
-        xb = int(np.clip(np.searchsorted(x_edges_m, x, side="right") - 1, 0, n_x - 1))
+        xb = int(distance_bin(x_edges_m, x))
         for j, name in enumerate(COUNTS):
             hist[j, xb, c, count_bin(counts[name], COUNT_MAX[name], N_COUNT_BINS) + N_COUNT_BINS * seen] += 1
         if prev is not None:

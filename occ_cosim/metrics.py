@@ -10,7 +10,7 @@ import numpy as np
 
 from occ_cosim.cosim import EpisodeResult
 from occ_cosim.gap import GapParams, parked_ahead, pass_conflict
-from occ_cosim.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_bounds_of_points
+from occ_cosim.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_boxes
 from occ_cosim.params import EgoBody
 from occ_cosim.sumo_world import EGO_ID
 
@@ -20,6 +20,7 @@ KERB_M = 1.5             # a person off the road this close to a crosswalk is wa
 ONCOMING_AHEAD_M = 60.0  # a car in the opposing lane this close ahead (6 s at the limit) is a reason to wait too
 A_STOP_MPS2 = 7.0        # the hardest braking the actuator gives (a_x >= -7 m/s^2)
 T_REACT_S = 0.2          # reaction time charged before the brakes act
+_GAP = GapParams()       # the loop's gap rule under the default speed controller (deadlock: the fastest pass)
 
 
 def _num(v):
@@ -238,14 +239,12 @@ def _fastest_pass_blocked(front_s_m: float, body: EgoBody, frame, corners: np.nd
     the default speed controller, no policy's cap), meet an oncoming car? A pass from no farther back than the gap
     rule's own stop line: a car standing farther back could have driven up to it. Vehicles slower than STOPPED_MPS
     stand."""
-    v_s = np.where(np.abs(v_s) < STOPPED_MPS, 0.0, v_s)
-    boxes = [path_bounds_of_points(frame, c, v) for c, v in zip(corners.reshape(-1, 4, 2), v_s)]
-    gap = GapParams()
-    parked = parked_ahead(front_s_m, body.length_m, boxes, ego_lane, gap)
+    boxes = path_boxes(frame, corners.reshape(-1, 4, 2), np.where(np.abs(v_s) < STOPPED_MPS, 0.0, v_s))
+    parked = parked_ahead(front_s_m, body.length_m, boxes, ego_lane, _GAP)
     if parked is None:
         return False
-    start_s_m = max(front_s_m, parked.s_min - gap.wait_behind_m)
-    return pass_conflict(start_s_m, 0.0, body.length_m, parked, boxes, opposing_lane, params=gap)
+    start_s_m = max(front_s_m, parked.s_min - _GAP.wait_behind_m)
+    return pass_conflict(start_s_m, 0.0, body.length_m, parked, boxes, opposing_lane, params=_GAP)
 
 
 # -- vehicles ----------------------------------------------------------------------------------------------------------

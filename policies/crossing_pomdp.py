@@ -39,7 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from occ_cosim.params import check_ranges
-from policies.pomdp import _split  # the same linear split onto a grid
+from policies.pomdp import _split, stacked_transitions  # the same split onto a grid, the same assembly
 
 MODEL_FORMAT = 7           # of the POMDP: bump when the meaning of its arrays changes
 OBSERVATION_FORMAT = 2     # of the learned observation model's file
@@ -79,6 +79,12 @@ def seen_at_crosswalk(persons, crosswalk_box, road_box, near_m: float = NEAR_M) 
 def next_crosswalk(roadmap, front_s_m: float, length_m: float):
     """The next crosswalk on the map that the ego has not cleared (its rear bumper not past the far edge), or None."""
     return next((cw for cw in roadmap.crosswalks if cw.far_s_m >= front_s_m - length_m), None)
+
+
+def distance_bin(x_edges_m: np.ndarray, x_m):
+    """The distance bin(s) of stations x (front bumper to the near edge) between the edges; outside, the first or
+    last."""
+    return np.clip(np.searchsorted(x_edges_m, x_m, side="right") - 1, 0, len(x_edges_m) - 2)
 
 
 def count_bin(n_unobservable: float, count_max: float, n_bins: int) -> int:
@@ -127,7 +133,7 @@ class ObservationModel:
                    n_count_bins, np.asarray(p_c, dtype=float), decision_period_s)
 
     def x_bin(self, x_m) -> np.ndarray:
-        return np.clip(np.searchsorted(self.x_edges_m, x_m, side="right") - 1, 0, len(self.x_edges_m) - 2)
+        return distance_bin(self.x_edges_m, x_m)
 
     def observation_index(self, n_unobservable: float, seen: int) -> int:
         return count_bin(n_unobservable, self.count_max, self.n_count_bins) + self.n_count_bins * int(seen)
@@ -296,14 +302,7 @@ class CrossingPomdp:
                     rows.append(a * self.n_k + k_idx[keep])
                     cols.append((iv_n * self.n_x + ix_n)[keep])
                     vals.append(w[keep])
-            rows.append(a * self.n_k + k_idx[self.terminal_k])
-            cols.append(k_idx[self.terminal_k])
-            vals.append(np.ones(int(self.terminal_k.sum())))
-        K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(self.n_actions * self.n_k, self.n_k))
-        K.sum_duplicates()
-        K.sort_indices()
-        return K
+        return stacked_transitions(rows, cols, vals, self.terminal_k, self.n_actions)
 
     @cached_property
     def T(self) -> sp.csr_matrix:

@@ -27,10 +27,7 @@ import scipy.sparse as sp
 from policies.qmdp import NotConvergedError, QmdpSolution
 
 
-def _check(T, R, gamma):
-    n_s, n_a = R.shape
-    if T.shape != (n_a * n_s, n_s):
-        raise ValueError(f"T must have shape ({n_a * n_s}, {n_s}) (got {T.shape})")
+def _check_gamma(gamma: float) -> None:
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1) (got {gamma!r})")
 
@@ -38,8 +35,10 @@ def _check(T, R, gamma):
 def solve_fib(T: sp.csr_matrix, R: np.ndarray, O: np.ndarray, gamma: float, terminal: np.ndarray | None = None,
               tol: float = 1e-6, max_iterations: int = 100_000) -> QmdpSolution:
     """FIB on a tabular POMDP, iterated until max |Q_k+1 - Q_k| < tol (``NotConvergedError`` otherwise)."""
-    _check(T, R, gamma)
     n_s, n_a = R.shape
+    if T.shape != (n_a * n_s, n_s):
+        raise ValueError(f"T must have shape ({n_a * n_s}, {n_s}) (got {T.shape})")
+    _check_gamma(gamma)
     if O.shape[0] != n_s:
         raise ValueError(f"O must have {n_s} rows, one per state (got {O.shape})")
     terminal = np.zeros(n_s, dtype=bool) if terminal is None else np.asarray(terminal, dtype=bool)
@@ -70,8 +69,7 @@ def solve_fib_observed(K: sp.csr_matrix, P_h: np.ndarray, O: np.ndarray, R: np.n
     n_k = n_s // n_h
     if n_k * n_h != n_s or K.shape != (n_a * n_k, n_k):
         raise ValueError(f"K must have shape ({n_a} x n_k, n_k) with n_k x {n_h} = {n_s} states (got {K.shape})")
-    if not 0.0 <= gamma < 1.0:
-        raise ValueError(f"gamma must be in [0, 1) (got {gamma!r})")
+    _check_gamma(gamma)
     terminal_k = np.zeros(n_k, dtype=bool) if terminal_k is None else np.asarray(terminal_k, dtype=bool)
     t0 = time.perf_counter()
     O3 = O.reshape(n_k, n_h, -1)                       # O(o | k', h')

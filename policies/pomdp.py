@@ -123,15 +123,8 @@ class CrosswalkPomdp:
                         rows.append(a * self.n_states + s_idx[keep])
                         cols.append(self.state_index(iv_n, id_n, c_next)[keep])
                         vals.append(w[keep])
-            # Terminal states are absorbing (their value is forced to zero by the solver).
-            rows.append(a * self.n_states + s_idx[self.terminal])
-            cols.append(s_idx[self.terminal])
-            vals.append(np.ones(int(self.terminal.sum())))
-        T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(self.n_actions * self.n_states, self.n_states))
-        T.sum_duplicates()
-        T.sort_indices()
-        return T
+        # Terminal states are absorbing (their value is forced to zero by the solver).
+        return stacked_transitions(rows, cols, vals, self.terminal, self.n_actions)
 
     # -- rewards ----------------------------------------------------------------------------------------------------
     @cached_property
@@ -163,6 +156,20 @@ class CrosswalkPomdp:
 
     def observation_index(self, n_unobservable: float, ped_detected: bool) -> int:
         return self.count_bin(n_unobservable) + self.params.n_count_bins * int(bool(ped_detected))
+
+
+def stacked_transitions(rows: list, cols: list, vals: list, terminal: np.ndarray, n_actions: int) -> sp.csr_matrix:
+    """The stacked transition matrix (row ``a * n + s`` is T(. | s, a), n = len(terminal)) from the entries of the
+    live states' rows (row, column, probability arrays; repeated entries add up), the terminal states absorbing in
+    every action."""
+    n = len(terminal)
+    t_idx = np.flatnonzero(terminal)
+    rows = [*rows, *(a * n + t_idx for a in range(n_actions))]
+    cols, vals = [*cols, *[t_idx] * n_actions], [*vals, *[np.ones(t_idx.size)] * n_actions]
+    T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_actions * n, n))
+    T.sum_duplicates()
+    T.sort_indices()
+    return T
 
 
 def _split(x: np.ndarray, step: float, n: int):
