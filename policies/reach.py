@@ -1,13 +1,15 @@
 """``reach``: a reachability speed policy, safe to the end of what the car can see (docs/policies.md, "reach").
 
-For each crosswalk ahead that the ego has not yet cleared, it asks how soon a pedestrian could step onto it: from
-the nearest unobservable tile that could hold a pedestrian (on a sidewalk or on the road) and from every person the
-car sees, distance to the crosswalk divided by ``v_ped_max_mps`` (Autoware's occlusion-spot idea: an assumed
-pedestrian speed and a safety time buffer). Then:
+For each crosswalk ahead that the ego has not yet cleared, it asks how soon a pedestrian could step onto it, and how
+soon one could be in the ego's way on it (its corridor: its width plus a margin about the lateral offsets it will
+have there): from the nearest unobservable tile that could hold a pedestrian (on a sidewalk or on the road) and
+from every person the car sees, the distance divided by ``v_ped_max_mps`` (Autoware's occlusion-spot idea: an
+assumed pedestrian speed and a safety time buffer). Then:
 
-- if the ego, driving on as fast as the speed controller lets it, will have cleared the crosswalk (its rear bumper
-  past the far edge) ``t_buffer_s`` before any pedestrian could step on, nothing is commanded;
-- if a pedestrian it sees could step on first, it gives the speed controller a stop line at the crosswalk's near
+- if the ego, driving on as fast as the speed controller lets it, will have its front bumper on the crosswalk
+  ``t_buffer_s`` before any pedestrian could step on (it yields to anyone on it first, wherever on it), and its
+  rear bumper past the far edge ``t_buffer_s`` before any could be in its corridor, nothing is commanded;
+- if a pedestrian it sees could beat either, it gives the speed controller a stop line at the crosswalk's near
   edge (and releases it as soon as that is no longer so: it never waits at a stop line it can see is clear);
 - if only an unseen pedestrian could, it caps the speed at ``v_creep_mps`` from ``t_react_s`` before the near edge
   on, approached on a braking curve at ``a_plan_mps2``: the car stays able to stop before the crosswalk until it
@@ -29,6 +31,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from occ_cosim.geometry import PathBox
 from occ_cosim.speed import time_to_cover  # the car's own kinematics
 from policies.speed_policies import PolicyInput, SpeedCommand, SpeedPolicy
 
@@ -44,22 +47,24 @@ class ReachParams:
     t_memory_s: float = 3.0         # a person lost from view is assumed walking on, unseen, this long
     t_react_s: float = 0.2          # the car's reaction time: perception, decision, actuator lag
     a_plan_mps2: float = 4.0        # the braking curve down to the creep speed: firm, well below the 7 limit
-    t_buffer_s: float = 0.5         # the car must have cleared the crosswalk this long before a pedestrian arrives
+    t_buffer_s: float = 0.5         # on the crosswalk, and out of its way, this long before a pedestrian could be
     v_creep_mps: float = 2.0        # never slower than this for an unseen pedestrian
     a_brake_mps2: float = 7.0       # the actuator's braking limit: closer than it allows, the car is committed
     a_go_mps2: float = 2.0          # the speed controller's acceleration cap: how fast the car can clear
     v_max_mps: float = 10.0         # the desired speed (the speed limit)
     ped_radius_m: float = 0.25      # half a pedestrian's footprint
+    corridor_margin_m: float = 0.3  # the car's way across the crosswalk: its width plus this each side (the loop's)
     cg_to_front_m: float = 2.115    # the ego's body (occ_cosim.params.EgoBody)
     length_m: float = 4.6
+    width_m: float = 1.85
 
     def __post_init__(self) -> None:
         ranges = {"v_ped_max_mps": (0.1, 10.0), "ped_speed_margin": (0.0, 10.0),
                   "t_memory_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "a_plan_mps2": (0.5, 10.0),
                   "t_buffer_s": (0.0, 10.0), "v_creep_mps": (0.0, 10.0), "a_brake_mps2": (0.5, 15.0),
                   "a_go_mps2": (0.1, 10.0),
-                  "v_max_mps": (0.5, 60.0), "ped_radius_m": (0.0, 2.0), "cg_to_front_m": (0.1, 8.0),
-                  "length_m": (1.0, 10.0)}
+                  "v_max_mps": (0.5, 60.0), "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0),
+                  "cg_to_front_m": (0.1, 8.0), "length_m": (1.0, 10.0), "width_m": (0.5, 5.0)}
         for f in fields(self):
             lo, hi = ranges[f.name]
             v = getattr(self, f.name)
@@ -108,18 +113,36 @@ class ReachPolicy(SpeedPolicy):
                 # On it, or so close that it could not stop before it even braking at the limit: committed, it
                 # clears it (the loop still brakes for anyone it sees in its path).
                 return SpeedCommand(1.0)
+            # Two deadlines: the front bumper on the crosswalk before anyone could step onto it (the yield), and
+            # the rear past its far edge before anyone could be in the car's way there (its corridor).
+            need_on_s = time_to_cover(obs.speed_mps, d_near, p.a_go_mps2, p.v_max_mps) + p.t_buffer_s
             need_s = time_to_cover(obs.speed_mps, cw.far_s_m - rear, p.a_go_mps2, p.v_max_mps) + p.t_buffer_s
-            t_seen = self._seen_reach_s(sightings, cw.box)
-            t_hidden = self._hidden_reach_s(obs, cw.box, need_s * p.v_ped_max_mps)
-            if min(t_seen, t_hidden) >= need_s:
-                return SpeedCommand(1.0)  # clears it before anyone could get there
-            if t_seen < need_s:
+            way = self._corridor(obs, cw)
+            seen_first = (self._seen_reach_s(sightings, cw.box) < need_on_s
+                          or self._seen_reach_s(sightings, way) < need_s)
+            hidden_first = (self._hidden_reach_s(obs, cw.box, need_on_s * p.v_ped_max_mps) < need_on_s
+                            or self._hidden_reach_s(obs, way, need_s * p.v_ped_max_mps) < need_s)
+            if not (seen_first or hidden_first):
+                return SpeedCommand(1.0)  # on it and out of the way before anyone could get there
+            if seen_first:
                 return SpeedCommand(1.0, stop_s_m=cw.near_s_m)  # someone it sees could: wait for them
             # Able to stop before the near edge: creep speed from t_react before it, on a braking curve at a_plan.
             # Committed by the near edge at the latest: the cap ends there.
             return SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cw.near_s_m - p.t_react_s * p.v_creep_mps,
                                 cap_decel_mps2=p.a_plan_mps2, cap_end_s_m=cw.near_s_m)
         return SpeedCommand(1.0)
+
+    def _corridor(self, obs: PolicyInput, cw) -> PathBox:
+        """The part of the crosswalk the car will sweep: its stations, and the car's width plus ``corridor_margin_m``
+        about every lateral offset it will have there: where it is now, its plan's offsets while its body is on the
+        crosswalk, and its lane's centre, where it returns to."""
+        p = self.p
+        offsets = [0.0] + ([obs.ego.lat_m] if obs.ego is not None else [])
+        lo_s, hi_s = cw.near_s_m - p.cg_to_front_m, cw.far_s_m + p.length_m - p.cg_to_front_m
+        offsets += [e for s, e in zip(obs.plan_s_m, obs.plan_e_m) if lo_s <= s <= hi_s]
+        half = 0.5 * p.width_m + p.corridor_margin_m
+        box = cw.box
+        return PathBox(box.s_min, box.s_max, max(box.l_min, min(offsets) - half), min(box.l_max, max(offsets) + half))
 
     def _sightings(self, obs: PolicyInput) -> list[tuple[float, object]]:
         """(seconds since seen, person) for every person seen now (0) and every person lost from view less than

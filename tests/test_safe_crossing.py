@@ -155,6 +155,47 @@ def test_reach_remembers_a_pedestrian_that_walks_out_of_view_towards_the_crosswa
     assert t_forget < 1.5 + 3.0 < t_mem < 1.5 + 3.0 + 2.0  # forgotten, the car goes at once; remembered, it waits
 
 
+def test_reach_drives_on_for_a_far_side_walker_who_could_not_reach_its_way_in_time():
+    # Walks along the far sidewalk (l = 6.4) towards the crosswalk at 1.3 m/s, 4.6 m past its far end, and on past
+    # it. It could step onto the crosswalk (4.66 m) in 2.3 s at v_ped_max (as it counts when first seen, standing)
+    # or 2.9 s at its pace plus the margin: after the car at 10 m/s is on it (2.24 s with the buffer) but before
+    # its rear is past the far edge (3.0 s); the car's way, its own lane, is 6.7 m from the walker. So the car
+    # drives on. With a corridor as wide as the road (the whole crosswalk as the car's way) it brakes for it.
+    walker = ScriptedActor("w", True, CROSSWALK.far_s_m + 0.25 + 4.6, 6.4, 0.5, 0.5, v_s_mps=-1.3)
+    runs = {margin: Episode(Scenario("scripted", parked=None, ego_start_speed_mps=10.0),
+                            ReachPolicy(corridor_margin_m=margin), ScriptedWorld([walker]),
+                            LoopConfig(duration_s=6.0)).run() for margin in (0.3, 5.0)}
+    assert runs[0.3].log["Ux_mps"].min() > 9.9
+    assert runs[5.0].log["Ux_mps"].min() < 5.0
+
+
+class _Recording(ReachPolicy):
+    """reach, its commands kept."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.commands = []
+
+    def command(self, obs):
+        cmd = super().command(obs)
+        self.commands.append((obs.t_s, cmd))
+        return cmd
+
+
+def test_reach_yields_to_a_person_on_the_far_end_of_the_crosswalk_outside_its_way():
+    # Stands on the crosswalk in the opposing lane (l = 4.5, 3.3 m from the car's way) for 8 s, then is gone (remembered for 3 s): reach
+    # itself holds the stop line at the near edge (not only the loop's rule for a pedestrian on the crosswalk),
+    # and releases it once the crosswalk is clear.
+    person = ScriptedActor("p", True, 21.0, 4.5, 0.5, 0.5, leave_s=8.0)
+    policy = _Recording()
+    res = Episode(Scenario("scripted", parked=None), policy, ScriptedWorld([person]), LoopConfig(duration_s=16.0)).run()
+    stops = [cmd.stop_s_m for t, cmd in policy.commands if 1.0 <= t < 8.0]
+    assert stops and all(s == CROSSWALK.near_s_m for s in stops)
+    assert all(cmd.stop_s_m is None for t, cmd in policy.commands if t >= 11.2)  # remembered 3 s
+    t = res.log["t_s"]
+    assert res.log["front_s_m"][t < 8.0].max() < CROSSWALK.near_s_m and res.log["s_m"][-1] > 40.0
+
+
 def test_reach_creeps_up_to_a_crosswalk_hidden_behind_a_parked_vehicle_and_never_stops_there():
     parked = ScriptedActor("parked", False, 16.0, -0.2, 4.7, 2.17)
     res = _reach_run([parked], duration_s=20.0)
