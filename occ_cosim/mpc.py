@@ -17,9 +17,11 @@ penalised linearly (exact penalty).
 
 The QP is built once with OSQP and its sparsity pattern never changes: ``QpLayout`` names its variable blocks and
 constraint blocks, each of which knows its rows and where its entries sit in the CSC data of A (or P), so each solve
-writes the changing values by name, in place, and warm-starts. A solve that does not end OSQP_SOLVED is never
-applied: the previous plan, shifted to the current time, is used instead and the result says ``fallback``, so the
-speed controller brakes.
+writes the changing values by name, in place, and warm-starts. A solve is applied when OSQP ends it solved, or
+stops it (iteration limit, or solved inaccurate) with an iterate that meets the constraints within ``eps_abs``: a
+plan that keeps the car's dynamics, limits and envelope is better than the last one shifted on. Otherwise the
+previous plan, shifted to the current time, is used instead and the result says ``fallback``, so the speed
+controller brakes.
 """
 
 from __future__ import annotations
@@ -103,6 +105,17 @@ class MpcResult:
     e_max_m: np.ndarray
     env_slack_max_m: float
     blocked_s_m: float | None = None  # near edge of an obstacle the plan cannot clear (None: the plan is clear)
+
+
+_STOPPED_EARLY = (osqp.SolverStatus.OSQP_MAX_ITER_REACHED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+def _usable(info, eps_abs: float) -> bool:
+    """Solved, or stopped early with a primal iterate within ``eps_abs`` of every constraint (only the cost's
+    optimality is short). Round a long parked vehicle close ahead the solver can stall on the dual residual; the
+    stale plan then steered the car back into its lane beside the vehicle (random seed 20340505)."""
+    return info.status_val == osqp.SolverStatus.OSQP_SOLVED or (info.status_val in _STOPPED_EARLY
+                                                                  and info.prim_res <= eps_abs)
 
 
 @dataclass
@@ -433,7 +446,7 @@ class LateralMpc:
         self._ext.solve()
         info, sol = self._ext.info, self._ext.solution
         z, y = sol.x, sol.y
-        ok = info.status_val == osqp.SolverStatus.OSQP_SOLVED and bool(np.isfinite(z).all())
+        ok = _usable(info, p.eps_abs) and bool(np.isfinite(z).all())
         solve_ms = 1e3 * (time.perf_counter() - t0)
         if ok:
             delta_plan = lay.delta.of(z).copy()

@@ -255,6 +255,19 @@ def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():
     assert np.all(np.isfinite(res.log["delta_rad"]))
 
 
+def test_a_solve_stopped_early_but_feasible_is_applied_round_a_long_parked_vehicle_close_ahead():
+    """In SUMO, random seed 20340505: a 5.8 m parked vehicle whose rear is 7.8 m ahead of the front bumper, the car
+    from rest at full speed. Three solves in a row stop at OSQP's iteration limit with the constraints met (primal
+    residual at most 2e-4): taken as failures, the stale plan steered the car back into its lane beside the vehicle
+    and it touched it; applied, the car passes it with its clearance."""
+    from occ_cosim.runner import simulate
+    from occ_cosim.scenario import make_scenario
+
+    res, m = simulate(make_scenario("random", seed=20340505), "oracle", LoopConfig(duration_s=8.0))
+    assert m["mpc_failures"] == 0 and not m["collision_vehicle"]
+    assert m["min_parked_clearance_m"] > 0.3
+
+
 def test_mpc_params_out_of_range_are_rejected():
     with pytest.raises(ValueError, match=r"MpcParams.n_long must be an integer in \[1, 100\]"):
         MpcParams(n_long=0)
