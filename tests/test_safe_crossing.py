@@ -183,9 +183,10 @@ class _Recording(ReachPolicy):
 
 
 def test_reach_yields_to_a_person_on_the_far_end_of_the_crosswalk_outside_its_way():
-    # Stands on the crosswalk in the opposing lane (l = 4.5, 3.3 m from the car's way) for 8 s, then is gone (remembered for 3 s): reach
-    # itself holds the stop line at the near edge (not only the loop's rule for a pedestrian on the crosswalk),
-    # and releases it once the crosswalk is clear.
+    # Stands on the crosswalk in the opposing lane (l = 4.5, 3.0 m from the car's way) for 8 s, then is gone
+    # (remembered for 3 s): reach itself holds the stop line at the near edge (not only the loop's rule for a
+    # pedestrian on the crosswalk), and releases it once the crosswalk is clear. (Standing, it could reach the
+    # corridor too; the walker test below is the one only the first deadline stops for.)
     person = ScriptedActor("p", True, 21.0, 4.5, 0.5, 0.5, leave_s=8.0)
     policy = _Recording()
     res = Episode(Scenario("scripted", parked=None), policy, ScriptedWorld([person]), LoopConfig(duration_s=16.0)).run()
@@ -194,6 +195,20 @@ def test_reach_yields_to_a_person_on_the_far_end_of_the_crosswalk_outside_its_wa
     assert all(cmd.stop_s_m is None for t, cmd in policy.commands if t >= 11.2)  # remembered 3 s
     t = res.log["t_s"]
     assert res.log["front_s_m"][t < 8.0].max() < CROSSWALK.near_s_m and res.log["s_m"][-1] > 40.0
+
+
+def test_reach_yields_to_a_person_walking_off_the_crosswalk_on_the_far_side():
+    # On the crosswalk in the opposing lane, walking away from the car's way towards the far kerb at 1.3 m/s: it
+    # can never be in the car's corridor (walking away, more than 1 m from it), so only the first deadline, nobody
+    # on the crosswalk when the front bumper gets there, holds the car. It does, until the person is off it.
+    person = ScriptedActor("p", True, 21.0, 3.3, 0.5, 0.5, v_l_mps=1.3, leave_s=3.0)
+    policy = _Recording()
+    Episode(Scenario("scripted", parked=None, ego_start_speed_mps=8.0), policy, ScriptedWorld([person]),
+            LoopConfig(duration_s=6.0)).run()
+    # reach's own stop line (not only the loop's rule for a person on the crosswalk) while it is on it: off it
+    # (l > 5.4 + 0.25) from 1.8 s.
+    on = [cmd.stop_s_m for t, cmd in policy.commands if 0.2 <= t <= 1.6]
+    assert on and all(s == CROSSWALK.near_s_m for s in on)
 
 
 def test_reach_creeps_up_to_a_crosswalk_hidden_behind_a_parked_vehicle_and_never_stops_there():

@@ -255,6 +255,28 @@ def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():
     assert np.all(np.isfinite(res.log["delta_rad"]))
 
 
+def test_which_osqp_ends_the_mpc_applies():
+    """Real OSQP on min x^2 s.t. x >= 1: solved is applied; stopped at the iteration limit, only within eps_abs of
+    the constraint (its primal residual); a primal infeasible problem (x >= 2 and x <= 1) never."""
+    import osqp
+    import scipy.sparse as sp
+    from occ_cosim.mpc import _usable
+
+    def info(A, l, u, **settings):
+        s = osqp.OSQP()
+        s.setup(sp.csc_matrix([[1.0]]), np.zeros(1), sp.csc_matrix(A), np.array(l), np.array(u), verbose=False,
+                **settings)
+        return s.solve(raise_error=False).info
+
+    assert info([[1.0]], [1.0], [np.inf]).status_val == osqp.SolverStatus.OSQP_SOLVED
+    assert _usable(info([[1.0]], [1.0], [np.inf]), 1e-3)
+    early = info([[1.0]], [1.0], [np.inf], max_iter=10, eps_abs=1e-12, eps_rel=1e-12, check_termination=1)
+    assert early.status_val == osqp.SolverStatus.OSQP_MAX_ITER_REACHED and early.prim_res > 0.0
+    assert _usable(early, 2.0 * early.prim_res) and not _usable(early, 0.5 * early.prim_res)
+    infeasible = info([[1.0], [1.0]], [2.0, -np.inf], [np.inf, 1.0])
+    assert infeasible.status_val == osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE and not _usable(infeasible, 1e9)
+
+
 def test_a_solve_stopped_early_but_feasible_is_applied_round_a_long_parked_vehicle_close_ahead():
     """In SUMO, random seed 20340505: a 5.8 m parked vehicle whose rear is 7.8 m ahead of the front bumper, the car
     from rest at full speed. Three solves in a row stop at OSQP's iteration limit with the constraints met (primal
