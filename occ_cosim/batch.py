@@ -168,7 +168,7 @@ def read_rows(path: Path) -> list[dict]:
     return [r for r in rows if r.get("status") in ("ok", "failed")]
 
 
-def _csv_text(rows: list[dict], columns: list[str]) -> str:
+def csv_text(rows: list[dict], columns: list[str]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     w.writeheader()
@@ -176,7 +176,7 @@ def _csv_text(rows: list[dict], columns: list[str]) -> str:
     return buf.getvalue()
 
 
-class _Appender:
+class Appender:
     """Appends rows to a CSV file, each flushed and synced to disk before the next."""
 
     def __init__(self, path: Path, columns: list[str]) -> None:
@@ -203,7 +203,7 @@ class _Appender:
 _SINGLE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _local(manifest: dict, tasks, workers: int, fn=None, failed_row=None):
+def pool_results(manifest: dict, tasks, workers: int, fn=None, failed_row=None):
     """Yields (row, wall_s) as episodes finish, from a pool of ``workers`` processes. ``fn(manifest, episode,
     policy)`` runs one (default ``run_episode``; ``occ-cosim learn`` passes its own), ``failed_row(manifest,
     episode, policy, status=, error=)`` is the row of one whose process died (default ``_row``)."""
@@ -259,7 +259,7 @@ def _local(manifest: dict, tasks, workers: int, fn=None, failed_row=None):
         suspects.sort()
 
 
-def _ray_connect(workers: int, address: str | None) -> bool:
+def ray_connect(workers: int, address: str | None) -> bool:
     """Connect to the Ray cluster at ``address``, or start a local Ray of ``workers`` CPUs; True if we started it
     (and so must shut it down). Done before anything is written, so a failed connection leaves nothing behind."""
     try:
@@ -287,9 +287,9 @@ def _ray_connect(workers: int, address: str | None) -> bool:
     return True
 
 
-def _ray(manifest: dict, tasks, fn=None, failed_row=None):
+def ray_results(manifest: dict, tasks, fn=None, failed_row=None):
     """Yields (row, wall_s) as the episodes' Ray tasks finish (one task per episode; ``fn`` and ``failed_row`` as
-    for ``_local``)."""
+    for ``pool_results``)."""
     import ray
 
     failed_row = failed_row or _row
@@ -337,7 +337,7 @@ def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: 
     if not (isinstance(workers, int) and 1 <= workers <= 4096):
         raise BatchError(f"workers must be an integer in [1, 4096] (got {workers!r})")
     prepare_out(spec, out, resume)
-    started_ray = _ray_connect(workers, ray_address) if executor == "ray" else False
+    started_ray = ray_connect(workers, ray_address) if executor == "ray" else False
     try:
         return _run(spec, out, workers, executor, progress)
     finally:
@@ -361,15 +361,15 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
     done = {(int(r["episode"]), r["policy"]) for r in read_rows(episodes_path)}
     todo = [t for t in spec.tasks() if t not in done]
     manifest = spec.manifest()
-    rows_out = _Appender(episodes_path, COLUMNS)
-    times_out = _Appender(out / "timings.csv", ["episode", "policy", "wall_s"])
+    rows_out = Appender(episodes_path, COLUMNS)
+    times_out = Appender(out / "timings.csv", ["episode", "policy", "wall_s"])
     t0 = time.perf_counter()
     try:
         from tqdm import tqdm
 
         bar = tqdm(total=len(spec.tasks()), initial=len(done), unit="episode", disable=not progress,
                    desc=f"batch {spec.scenario}")
-        source = _local(manifest, todo, workers) if executor == "local" else _ray(manifest, todo)
+        source = pool_results(manifest, todo, workers) if executor == "local" else ray_results(manifest, todo)
         for row, wall_s in source:
             rows_out.add(row)
             times_out.add({"episode": row["episode"], "policy": row["policy"], "wall_s": f"{wall_s:.4f}"})
@@ -385,7 +385,7 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
         raise BatchRunError(f"episodes.csv in {out} holds a repeated episode; it was written by more than one batch")
     order = {p: k for k, p in enumerate(spec.policies)}
     rows.sort(key=lambda r: (int(r["episode"]), order[r["policy"]]))
-    write_text(episodes_path, _csv_text(rows, COLUMNS))
+    write_text(episodes_path, csv_text(rows, COLUMNS))
     table = summarize(rows)
     write_text(out / "summary.csv", table.to_csv(index=False))
     write_text(out / "summary.md", summary_markdown(table, spec))

@@ -183,7 +183,7 @@ def bench_episode() -> dict:
 def bench_batch(n_episodes: int = 40) -> dict:
     """Throughput of the batch's local process pool with 1 and 2 workers: over the whole batch (pool start
     included), and steady (after each worker's first episode, so process start and imports are left out)."""
-    from occ_cosim.batch import BatchSpec, _local
+    from occ_cosim.batch import BatchSpec, pool_results
     from policies.speed_policies import load_or_solve
 
     load_or_solve()
@@ -191,7 +191,7 @@ def bench_batch(n_episodes: int = 40) -> dict:
     whole, steady = {}, {}
     for workers in (1, 2):
         t0 = time.perf_counter()
-        arrivals = [time.perf_counter() - t0 for _ in _local(spec.manifest(), spec.tasks(), workers)]
+        arrivals = [time.perf_counter() - t0 for _ in pool_results(spec.manifest(), spec.tasks(), workers)]
         whole[workers] = n_episodes / arrivals[-1]
         steady[workers] = (n_episodes - workers) / (arrivals[-1] - arrivals[workers - 1])
     return {

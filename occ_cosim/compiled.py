@@ -299,7 +299,7 @@ def vehicle_rk4(x, delta, ax, dt, p):
     return out
 
 
-# -- the lateral MPC's per-solve data (occ_cosim.mpc_model, occ_cosim.mpc) -----------------------------------------------
+# -- the lateral MPC's per-solve data (occ_cosim.mpc_model, occ_cosim.mpc) ---------------------------------------------
 # Elementwise only: the matrix products of the exponentials stay numpy's (BLAS), whose rounding a loop would not match.
 @numba.njit(cache=True)
 def augmented_matrices(m, iz, a, b, ux, cf, cr, fy0f, fy0r, dt):

@@ -21,8 +21,8 @@ Samples are kept per episode in ``<out>.samples/samples.csv``, appended as episo
 killed run resumes (``--resume``) without losing or repeating one, and a run resumed with another ``--episodes``
 extends it (or uses its first episodes only); the counts are integers summed in episode order, so the model is the
 same bit for bit whatever the number of workers. An episode that fails is a row with its error, left out of the
-model and counted (``failed`` in the result, ``episodes_ok`` in the provenance); a resumed run tries it again. The behaviour policy must see only
-what the car sees (not the oracle).
+model and counted (``failed`` in the result, ``episodes_ok`` in the provenance); a resumed run tries it again. The
+behaviour policy must see only what the car sees (not the oracle).
 """
 
 from __future__ import annotations
@@ -262,7 +262,7 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
           ray_address: str | None = None, resume: bool = False, progress: bool = True,
           count: str | None = None) -> dict:
     """Run (or resume) the episodes, then write the model to ``out`` (complete or absent)."""
-    from occ_cosim.batch import _Appender, _csv_text, _local, _ray, _ray_connect, read_rows
+    from occ_cosim.batch import Appender, csv_text, pool_results, ray_results, ray_connect, read_rows
 
     out = Path(out)
     if count is not None and count not in COUNTS:
@@ -286,24 +286,24 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
             raise LearnError(f"out: {work} holds another run's samples (it differs in {', '.join(diff)})")
     elif work.exists() and any(work.iterdir()):
         raise LearnError(f"out: {work} holds files but no learn.json: not a run to resume or to replace")
-    started_ray = _ray_connect(workers, ray_address) if executor == "ray" else False
+    started_ray = ray_connect(workers, ray_address) if executor == "ray" else False
     try:
         work.mkdir(parents=True, exist_ok=True)
         write_text(manifest_path, json.dumps(mine, indent=2) + "\n")
         rows = read_rows(samples_path)
         if any(r["status"] != "ok" for r in rows):  # a resumed run tries its failed episodes again
             rows = [r for r in rows if r["status"] == "ok"]
-            write_text(samples_path, _csv_text(rows, COLUMNS))
+            write_text(samples_path, csv_text(rows, COLUMNS))
         done = {int(r["episode"]) for r in rows}
         todo = [(i, spec.policy) for i in range(spec.episodes) if i not in done]
-        appender = _Appender(samples_path, COLUMNS)
+        appender = Appender(samples_path, COLUMNS)
         t0 = time.perf_counter()
         try:
             from tqdm import tqdm
 
             bar = tqdm(total=spec.episodes, initial=len(done), unit="episode", disable=not progress, desc="learn")
-            source = (_local(mine, todo, workers, learn_episode, _row) if executor == "local"
-                      else _ray(mine, todo, learn_episode, _row))
+            source = (pool_results(mine, todo, workers, learn_episode, _row) if executor == "local"
+                      else ray_results(mine, todo, learn_episode, _row))
             for row, _ in source:
                 appender.add(row)
                 bar.update(1)

@@ -20,9 +20,8 @@ constraint blocks, each of which knows its rows and where its entries sit in the
 writes the changing values by name, in place, and warm-starts. A solve is applied when OSQP ends it solved, or
 stops it (iteration limit, or solved inaccurate) with an iterate that meets every constraint row within ``eps_abs``
 (its cost's distance from the optimum unbounded): a plan that keeps the car's dynamics, limits and envelope is
-better than the last one shifted on. Otherwise the
-previous plan, shifted to the current time, is used instead and the result says ``fallback``, so the speed
-controller brakes.
+better than the last one shifted on. Otherwise the previous plan, shifted to the current time, is used instead and
+the result says ``fallback``, so the speed controller brakes.
 """
 
 from __future__ import annotations
@@ -113,8 +112,8 @@ _STOPPED_EARLY = (osqp.SolverStatus.OSQP_MAX_ITER_REACHED, osqp.SolverStatus.OSQ
 
 def _usable(info, eps_abs: float) -> bool:
     """Solved, or stopped early with a primal iterate within ``eps_abs`` of every constraint row (OSQP's unscaled
-    primal residual; the cost's optimality is not known). Round a long parked vehicle close ahead the solver can stall on the dual residual; the
-    stale plan then steered the car back into its lane beside the vehicle (random seed 20340505)."""
+    primal residual; the cost's optimality is not known). Round a long parked vehicle close ahead the solver can
+    stall; the stale plan then steered the car back into its lane beside the vehicle (random seed 20340505)."""
     return info.status_val == osqp.SolverStatus.OSQP_SOLVED or (info.status_val in _STOPPED_EARLY
                                                                   and info.prim_res <= eps_abs)
 

@@ -47,8 +47,8 @@ class PolicyInput:
     """What a policy sees at one decision: the ego's speed and station, and the perception's observation: the
     unobservable count the loop is set to show (``LoopConfig.count``) and the detection flag; for policies that want
     more, all three counts (``counts``), the whole grid (``grid``: an ``occupancy.GridResult``, with ``grid_model``
-    the ``OcclusionGrid`` that made it), the persons seen, the map, the ego's state (``vehicle.VehicleState``) and the lateral plan's stations and
-    offsets (``plan_s_m``, ``plan_e_m``; empty before the first plan)."""
+    the ``OcclusionGrid`` that made it), the persons seen, the map, the ego's state (``vehicle.VehicleState``) and
+    the lateral plan's stations and offsets (``plan_s_m``, ``plan_e_m``; empty before the first plan)."""
 
     speed_mps: float
     s_m: float

@@ -254,7 +254,7 @@ def test_reproduce_study_writes_the_six_runs_and_the_comparison(tmp_path):
     from occ_cosim.roadmap import fremont_map
 
     near_edge_m = fremont_map().crosswalk.near_s_m
-    # The exposed pedestrian: neither solver enters the crosswalk (QMDP is still creeping up to its stop line, 1.5 m
+    # The exposed pedestrian: neither solver enters the crosswalk (QMDP is still rolling at its stop line, 1.0 m
     # short of it, when the 15 s end, so the table does not call it a stop).
     for r in results:
         if r["scenario"] == "exposed" and r["policy"].startswith("pomdp"):
