@@ -8,7 +8,9 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-SUMO_NET_DIR = Path(__file__).resolve().parent.parent / "sumo_net"
+import sumo_net
+
+SUMO_NET_DIR = Path(sumo_net.__file__).resolve().parent  # package data: found in a checkout and in a wheel
 NET_FILE = SUMO_NET_DIR / "fremont.net.xml"
 SUMOCFG_FILE = SUMO_NET_DIR / "fremont.sumocfg"
 VTYPES_FILE = SUMO_NET_DIR / "vtypes.add.xml"
