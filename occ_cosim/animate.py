@@ -22,9 +22,10 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 
 from occ_cosim.atomic import atomic_path  # noqa: E402
 from occ_cosim.frames import Frames, load_frames  # noqa: E402
+from occ_cosim.site import recorded_site  # noqa: E402
 from occ_cosim.occupancy import OcclusionGrid  # noqa: E402
 from occ_cosim.params import EgoBody  # noqa: E402
-from occ_cosim.roadmap import RoadMap, fremont_map  # noqa: E402
+from occ_cosim.roadmap import RoadMap  # noqa: E402
 
 FPS_DEFAULT = 10.0  # one frame per SUMO step of 0.1 s: real time
 
@@ -105,7 +106,7 @@ def animate_run(run_dir: Path, every: int = 1, fps: float = FPS_DEFAULT, mp4: bo
 
 def _figure(log: dict, frames: Frames, summary: dict, dpi: float):
     """The figure and a function that draws log row k into it."""
-    roadmap, body = fremont_map(), EgoBody()
+    roadmap, body = recorded_site(summary).map, EgoBody()
     grid = OcclusionGrid(frames.grid_spec, roadmap)
     fig = plt.figure(figsize=(10, 6.2), dpi=dpi)
     gs = fig.add_gridspec(2, 1, height_ratios=[3, 1])

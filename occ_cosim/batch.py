@@ -32,6 +32,7 @@ from pathlib import Path
 from occ_cosim.atomic import write_text
 from occ_cosim.cosim import LoopConfig
 from occ_cosim.scenario import SCENARIO_NAMES, OccludedParams, RandomFlowParams, default_duration_s, make_scenario
+from occ_cosim.site import DEFAULT_SITE, check_site_arg, load_site
 
 KEY_COLUMNS = ["episode", "policy", "scenario", "seed", "status", "error"]
 METRIC_COLUMNS = ["collision", "collision_sumo_reported", "collision_vehicle", "yield_violation", "failed_to_yield",
@@ -65,9 +66,16 @@ class BatchSpec:
     duration_s: float | None = None  # None: the scenario family's default (15 s; occluded 30 s)
     flow: RandomFlowParams = field(default_factory=RandomFlowParams)
     occluded: OccludedParams = field(default_factory=OccludedParams)  # the occluded family's parameters
+    site: str = DEFAULT_SITE       # a shipped site's name or a network or site file (occ_cosim.site)
+    route: str | None = None       # FROM_EDGE,TO_EDGE for a network file whose route is not the default one
 
     def __post_init__(self) -> None:
-        from policies.speed_policies import parse_policy_spec
+        from policies.registry import parse_policy_spec
+
+        try:  # recorded as the site's ref (a file's absolute path), so that every worker finds the same network
+            object.__setattr__(self, "site", check_site_arg(self.site, self.route).ref)
+        except ValueError as exc:
+            raise BatchError(str(exc).replace("--site: ", "site: ", 1)) from None
 
         if self.scenario not in SCENARIO_NAMES:
             raise BatchError(f"scenario must be one of {', '.join(SCENARIO_NAMES)} (got {self.scenario!r})")
@@ -94,6 +102,9 @@ class BatchSpec:
         d["policies"] = list(self.policies)
         if self.scenario != "occluded":  # only the occluded family's manifest holds its parameters
             del d["occluded"]
+        for key, default in (("site", DEFAULT_SITE), ("route", None)):  # as before sites: Fremont's batches
+            if d[key] == default:
+                del d[key]
         return {"format": 1, **d}
 
     @classmethod
@@ -102,7 +113,8 @@ class BatchSpec:
         d.pop("format", None)
         return cls(scenario=d["scenario"], episodes=d["episodes"], policies=tuple(d["policies"]), seed=d["seed"],
                    duration_s=d["duration_s"], flow=RandomFlowParams(**d["flow"]),
-                   occluded=OccludedParams(**d.get("occluded", {})))
+                   occluded=OccludedParams(**d.get("occluded", {})), site=d.get("site", DEFAULT_SITE),
+                   route=d.get("route"))
 
     def tasks(self) -> list[tuple[int, str]]:
         return [(i, p) for i in range(self.episodes) for p in self.policies]
@@ -140,8 +152,10 @@ def run_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, float]
     t0 = time.perf_counter()
     try:
         spec = BatchSpec.from_manifest(manifest)
-        scenario = make_scenario(spec.scenario, seed=seed, flow_params=spec.flow, occluded_params=spec.occluded)
-        _, m = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s))
+        site = load_site(spec.site, spec.route)
+        scenario = make_scenario(spec.scenario, seed=seed, flow_params=spec.flow, occluded_params=spec.occluded,
+                                 roadmap=site.map)
+        _, m = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s), site=site)
         m["n_persons"] = len(scenario.persons)
         m["parked_s_min_m"] = scenario.parked.s_min if scenario.parked else None
         m["parked_length_m"] = scenario.parked.length_m if scenario.parked else None
@@ -217,7 +231,7 @@ def pool_results(manifest: dict, tasks, workers: int, fn=None, failed_row=None):
     # the imports take. One BLAS thread per worker: the workers are the parallelism.
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(["occ_cosim.batch", "occ_cosim.runner", "occ_cosim.sumo_world",
-                                "policies.speed_policies", "libsumo"])
+                                "policies.registry", "libsumo"])
     for var in _SINGLE_THREAD_ENV:
         os.environ.setdefault(var, "1")
     queue = list(tasks)
@@ -269,6 +283,8 @@ def ray_connect(workers: int, address: str | None) -> bool:
     if ray.is_initialized():
         return False
     env = {"env_vars": {var: "1" for var in _SINGLE_THREAD_ENV}}
+    if os.environ.get("PYTHONPATH"):  # a user's policy module named as module:Class imports in the tasks too
+        env["env_vars"]["PYTHONPATH"] = os.environ["PYTHONPATH"]
     try:
         if address:
             ray.init(address=address, log_to_driver=False, runtime_env=env)
@@ -352,7 +368,7 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "batch.json").exists():
         write_text(out / "batch.json", json.dumps(spec.manifest(), indent=2) + "\n")
-    from policies.speed_policies import make_policy, parse_policy_spec
+    from policies.registry import make_policy, parse_policy_spec
 
     for p in spec.policies:  # build each policy once here: a QMDP solves into the cache, workers only read it
         name, settings, _ = parse_policy_spec(p)

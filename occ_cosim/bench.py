@@ -19,7 +19,7 @@ def _stats_ms(samples_s) -> dict:
             "n": int(a.size)}
 
 
-def bench_qmdp() -> dict:
+def bench_qmdp(site) -> dict:
     from policies.belief import DiscreteBeliefFilter
     from policies.pomdp import CrosswalkPomdp
     from policies.qmdp import solve_qmdp
@@ -54,15 +54,14 @@ def bench_qmdp() -> dict:
     }
 
 
-def _study_footprints(roadmap, persons):
+def _study_footprints(roadmap, parked, persons):
     from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
-    from occ_cosim.scenario import STUDY_PARKED
 
-    s = [STUDY_PARKED.center[0]] + [p[0] for p in persons]
-    l = [STUDY_PARKED.center[1]] + [p[1] for p in persons]
+    s = [parked.center[0]] + [p[0] for p in persons]
+    l = [parked.center[1]] + [p[1] for p in persons]
     n = len(persons)
     return Footprints.from_path(roadmap, ["parked"] + [f"p{k}" for k in range(n)], [KIND_VEHICLE] + [KIND_PERSON] * n,
-                                s, l, [STUDY_PARKED.length_m] + [1.0] * n, [STUDY_PARKED.width_m] + [1.0] * n)
+                                s, l, [parked.length_m] + [1.0] * n, [parked.width_m] + [1.0] * n)
 
 
 def _random_footprints(roadmap, rng, n):
@@ -75,16 +74,15 @@ def _random_footprints(roadmap, rng, n):
                                 np.where(person, 0.5, rng.uniform(1.7, 2.3, n)), rng.uniform(-0.3, 0.3, n))
 
 
-def bench_grid() -> dict:
+def bench_grid(site) -> dict:
     """Per-grid time (tiles, counts and detection) along the study's drive and for crowded scenes."""
     from occ_cosim.occupancy import OcclusionGrid
-    from occ_cosim.roadmap import fremont_map
-    from occ_cosim.scenario import EXPOSED_PED_SL, HIDDEN_PED_SL
+    from occ_cosim.scenario import study_scene
     from occ_cosim.sumo_world import start_pose
 
-    roadmap = fremont_map()
-    frame = roadmap.frame
-    grid = OcclusionGrid(roadmap=roadmap)
+    roadmap = site.map
+    frame, scene = roadmap.frame, study_scene(roadmap)
+    grid = OcclusionGrid(site.grid_spec(), roadmap)
     poses = [start_pose(frame, s, 0.0 if s < 8 else 2.6) for s in np.linspace(0.0, 20.0, 41)]
 
     def timed(footprints_list, repeats):
@@ -96,7 +94,7 @@ def bench_grid() -> dict:
                 samples.append(time.perf_counter() - t0)
         return _stats_ms(samples)
 
-    study = _study_footprints(roadmap, [HIDDEN_PED_SL, EXPOSED_PED_SL])
+    study = _study_footprints(roadmap, scene.parked, [scene.hidden_sl, scene.exposed_sl])
     rng = np.random.default_rng(0)
     report = {"grid_ms": {"study_scene": timed([study] * len(poses), 25)}}
     for n in (10, 50):
@@ -106,18 +104,18 @@ def bench_grid() -> dict:
     return report
 
 
-def bench_mpc() -> dict:
+def bench_mpc(site) -> dict:
     """The lateral MPC at the X1's 100 Hz on a realistic drive: from rest round the study's parked vehicle at the
     full desired speed and on along the road (15 s, 1500 steps). Timed per control step: matrix update plus solve."""
     from occ_cosim.cosim import LoopConfig
     from occ_cosim.runner import drive
     from occ_cosim.vehicle import Vehicle
 
-    res, summary = drive(1.0, False, LoopConfig(mpc_period_s=0.01))
+    res, summary = drive(1.0, False, LoopConfig(mpc_period_s=0.01), site=site)
     solve = res.mpc_solve_ms / 1e3
-    res_stop, summary_stop = drive(1.0, True, LoopConfig(mpc_period_s=0.01))
+    res_stop, summary_stop = drive(1.0, True, LoopConfig(mpc_period_s=0.01), site=site)
     solve_stop = res_stop.mpc_solve_ms / 1e3
-    veh = Vehicle()
+    veh = Vehicle(frame=site.map.frame)
     veh.reset(ux_mps=8.0)
     samples = []
     for k in range(3000):
@@ -134,19 +132,19 @@ def bench_mpc() -> dict:
     }
 
 
-def bench_episode() -> dict:
+def bench_episode(site) -> dict:
     """A 15 s hidden-pedestrian QMDP run in SUMO, where its time goes, and bare libsumo stepping of the scene."""
     from occ_cosim.cosim import LoopConfig
     from occ_cosim.runner import simulate
     from occ_cosim.scenario import make_scenario
     from occ_cosim.sumo_world import SumoWorld, start_pose
 
-    scenario = make_scenario("hidden")
-    simulate(scenario, "qmdp", LoopConfig(duration_s=2.0))  # warm: imports, the solved QMDP file
+    scenario = make_scenario("hidden", roadmap=site.map)
+    simulate(scenario, "qmdp", LoopConfig(duration_s=2.0), site=site)  # warm: imports, the solved QMDP file
     walls, loops, stages = [], [], []
     for _ in range(9):
         t0 = time.perf_counter()
-        res, _ = simulate(scenario, "qmdp", LoopConfig())
+        res, _ = simulate(scenario, "qmdp", LoopConfig(), site=site)
         walls.append(time.perf_counter() - t0)
         loops.append(res.wall_s)
         stages.append(res.timing_s)
@@ -154,11 +152,11 @@ def bench_episode() -> dict:
     oracle_walls = []  # an episode that drives all the time (round the parked vehicle, then the stop)
     for _ in range(7):
         t0 = time.perf_counter()
-        simulate(scenario, "oracle", LoopConfig())
+        simulate(scenario, "oracle", LoopConfig(), site=site)
         oracle_walls.append(time.perf_counter() - t0)
-    pose = start_pose()
+    pose = start_pose(site.map.frame)
     steps = []
-    with SumoWorld(scenario, pose) as world:
+    with SumoWorld(scenario, pose, roadmap=site.map) as world:
         for _ in range(1500):
             t0 = time.perf_counter()
             world.step(pose)
@@ -180,14 +178,14 @@ def bench_episode() -> dict:
     }
 
 
-def bench_batch(n_episodes: int = 40) -> dict:
+def bench_batch(site, n_episodes: int = 40) -> dict:
     """Throughput of the batch's local process pool with 1 and 2 workers: over the whole batch (pool start
     included), and steady (after each worker's first episode, so process start and imports are left out)."""
     from occ_cosim.batch import BatchSpec, pool_results
-    from policies.speed_policies import load_or_solve
+    from policies.study_qmdp import load_or_solve
 
     load_or_solve()
-    spec = BatchSpec("random", n_episodes, ("qmdp",), seed=100, duration_s=15.0)
+    spec = BatchSpec("random", n_episodes, ("qmdp",), seed=100, duration_s=15.0, site=site.ref)
     whole, steady = {}, {}
     for workers in (1, 2):
         t0 = time.perf_counter()
@@ -204,7 +202,7 @@ def bench_batch(n_episodes: int = 40) -> dict:
     }
 
 
-def bench_pomdp() -> dict:
+def bench_pomdp(site) -> dict:
     """The learned crossing POMDP (policies.crossing_pomdp): building it and each offline solver, medians of 3."""
     from policies.crossing_pomdp import CrossingPomdp
     from policies.learned import load_observation, solve
@@ -232,7 +230,11 @@ SECTIONS = {"qmdp": bench_qmdp, "pomdp": bench_pomdp, "grid": bench_grid, "mpc":
             "episode": bench_episode, "batch": bench_batch}
 
 
-def run(out: Path, only: list[str] | None = None, progress: bool = False) -> dict:
+def run(out: Path, only: list[str] | None = None, progress: bool = False, site=None) -> dict:
+    """The sections named in ``only`` (default all) on ``site`` (default: the default site), as a JSON report."""
+    from occ_cosim.site import default_site
+
+    site = site or default_site()
     names = only or list(SECTIONS)
     report = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                           "processor": platform.processor() or platform.machine()}}
@@ -247,7 +249,7 @@ def run(out: Path, only: list[str] | None = None, progress: bool = False) -> dic
             os.sched_setaffinity(0, {max(all_cpus)})
         t0 = time.perf_counter()
         try:
-            report[name] = SECTIONS[name]()
+            report[name] = SECTIONS[name](site)
         finally:
             if pinned:
                 os.sched_setaffinity(0, all_cpus)

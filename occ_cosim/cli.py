@@ -69,43 +69,67 @@ def _duration(args: argparse.Namespace, scenario: str | None) -> float:
     return default_duration_s(scenario) if scenario is not None else 15.0
 
 
+def _site(args: argparse.Namespace):
+    """The site named by --site (and --route): a one-line error naming what the model cannot take."""
+    from occ_cosim.site import check_site_arg
+
+    try:
+        return check_site_arg(args.site, args.route)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _site_cmd(args: argparse.Namespace) -> Work:
+    site = _site(argparse.Namespace(site=args.name, route=args.route))
+    if not args.describe:
+        raise UsageError("site: nothing to do; pass --describe")
+
+    def work() -> int:
+        print(json.dumps(site.describe(), indent=2))
+        return 0
+
+    return work
+
+
 def _scenario_cmd(args: argparse.Namespace) -> Work:
     from occ_cosim.scenario import make_scenario
 
+    site = _site(args)
     flow, occluded = _family_params(args, args.name)
-    scenario = make_scenario(args.name, seed=args.seed, flow_params=flow, occluded_params=occluded)
+    scenario = make_scenario(args.name, seed=args.seed, flow_params=flow, occluded_params=occluded, roadmap=site.map)
     if not args.describe:
         raise UsageError("scenario: nothing to do; pass --describe")
 
     def work() -> int:
         from occ_cosim.sumo_world import SumoWorld, start_pose
 
-        pose = start_pose(None, scenario.ego_start_s_m, 0.0, scenario.ego_start_speed_mps)
-        with SumoWorld(scenario, pose) as world:
+        pose = start_pose(site.map.frame, scenario.ego_start_s_m, 0.0, scenario.ego_start_speed_mps)
+        with SumoWorld(scenario, pose, roadmap=site.map) as world:
             print(json.dumps(world.describe(), indent=2))
         return 0
 
     return work
 
 
-def _check_on_road(s_m: float, l_m: float) -> None:
+def _check_on_road(roadmap, s_m: float, l_m: float) -> None:
     """The grid's sensor (above the ego's centre of gravity) must be on the modelled road: the map's car lanes."""
-    from occ_cosim.roadmap import fremont_map
-
-    road = fremont_map().road
+    road = roadmap.road
     for flag, v, lo, hi in (("--s", s_m, road.s_min, road.s_max), ("--l", l_m, road.l_min, road.l_max)):
         if not lo <= v <= hi:  # NaN fails too
             raise UsageError(f"{flag} must be in [{lo:g}, {hi:g}] m, on the modelled road (got {v:g})")
 
 
 def _grid_cmd(args: argparse.Namespace) -> Work:
+    from dataclasses import replace
+
     from occ_cosim.occupancy import GridSpec, OcclusionGrid
     from occ_cosim.scenario import RandomFlowParams, make_scenario
     from occ_cosim.sumo_world import start_pose
 
-    _check_on_road(args.s, args.l)
-    grid = OcclusionGrid(GridSpec(align=args.align))
-    scenario = make_scenario(args.scenario, seed=args.seed, flow_params=RandomFlowParams())
+    site = _site(args)
+    _check_on_road(site.map, args.s, args.l)
+    grid = OcclusionGrid(replace(site.grid_spec(), align=args.align), site.map)
+    scenario = make_scenario(args.scenario, seed=args.seed, flow_params=RandomFlowParams(), roadmap=site.map)
     pose = start_pose(grid.frame, args.s, args.l)
 
     def work() -> int:
@@ -113,7 +137,7 @@ def _grid_cmd(args: argparse.Namespace) -> Work:
 
         from occ_cosim.sumo_world import SumoWorld
 
-        with SumoWorld(scenario, pose) as world:
+        with SumoWorld(scenario, pose, roadmap=site.map) as world:
             footprints = world.step(pose).footprints
         result = grid.compute(pose.e_m, pose.n_m, pose.psi_rad, footprints)
         if args.npy:
@@ -173,12 +197,13 @@ def _drive_cmd(args: argparse.Namespace) -> Work:
     if not 0.0 <= args.scale <= 1.0:
         raise UsageError(f"--scale must be in [0, 1] (got {args.scale:g})")
     config = _loop_config(args)
+    site = _site(args)
 
     def work() -> int:
         from occ_cosim.runner import drive_to_dir
 
         summary = drive_to_dir(args.out, args.scale, args.stop_at_crosswalk, config, args.overwrite,
-                               args.overview_at)
+                               args.overview_at, site=site)
         print(json.dumps(summary, indent=2))
         return 0
 
@@ -187,7 +212,7 @@ def _drive_cmd(args: argparse.Namespace) -> Work:
 
 def _run_cmd(args: argparse.Namespace) -> Work:
     from occ_cosim.scenario import make_scenario
-    from policies.speed_policies import parse_policy_spec
+    from policies.registry import parse_policy_spec
 
     config = _loop_config(args)
     try:
@@ -196,20 +221,22 @@ def _run_cmd(args: argparse.Namespace) -> Work:
     except ValueError as exc:
         raise UsageError(f"--policy: {exc}") from None
     from occ_cosim.cosim import decision_period
-    from policies.speed_policies import make_policy
+    from policies.registry import make_policy
 
     try:
         decision_period(make_policy(name, **settings), config)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    site = _site(args)
     flow, occluded = _family_params(args, args.scenario)
-    scenario = make_scenario(args.scenario, seed=args.seed, flow_params=flow, occluded_params=occluded)
+    scenario = make_scenario(args.scenario, seed=args.seed, flow_params=flow, occluded_params=occluded,
+                             roadmap=site.map)
 
     def work() -> int:
         from occ_cosim.runner import run_to_dir
 
         summary = run_to_dir(args.out, scenario, args.policy, config, args.overwrite, args.overview_at,
-                             animate=args.animate, progress=not args.quiet)
+                             animate=args.animate, progress=not args.quiet, site=site)
         print(json.dumps(summary, indent=2))
         return 0
 
@@ -223,7 +250,8 @@ def _batch_cmd(args: argparse.Namespace) -> Work:
 
     flow, occluded = _family_params(args, args.scenario)
     policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
-    spec = BatchSpec(args.scenario, args.episodes, policies, args.seed, args.duration, flow, occluded)
+    spec = BatchSpec(args.scenario, args.episodes, policies, args.seed, args.duration, flow, occluded,
+                     site=_site(args).ref, route=args.route)
 
     def work() -> int:
         from occ_cosim.batch import run_batch
@@ -242,7 +270,8 @@ def _learn_cmd(args: argparse.Namespace) -> Work:
     from occ_cosim.learn import LearnSpec
 
     _, occluded = _family_params(args, "occluded")
-    spec = LearnSpec(args.episodes, args.seed, args.policy, args.duration, occluded)
+    spec = LearnSpec(args.episodes, args.seed, args.policy, args.duration, occluded, site=_site(args).ref,
+                     route=args.route)
 
     def work() -> int:
         from occ_cosim.learn import learn
@@ -319,8 +348,10 @@ def _bench_cmd(args: argparse.Namespace) -> Work:
     if unknown:
         raise UsageError(f"--only must name sections among {', '.join(bench.SECTIONS)} (got {', '.join(unknown)})")
 
+    site = _site(args)
+
     def work() -> int:
-        report = bench.run(args.out, only, progress=not args.quiet)
+        report = bench.run(args.out, only, progress=not args.quiet, site=site)
         print(json.dumps(report, indent=2))
         return 0
 
@@ -335,6 +366,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"occ-cosim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
+    def site_args(p):
+        p.add_argument("--site", default="fremont",
+                       help="a shipped site (fremont), a network PATH.net.xml or a PATH.site.json (default fremont)")
+        p.add_argument("--route", help="FROM_EDGE,TO_EDGE: the ego's route through a network file (default: the "
+                                       "network's first through-route)")
+
+    p = sub.add_parser("site", help="print what a site's network was understood to be (JSON)")
+    p.add_argument("name", help="a shipped site (fremont), a network PATH.net.xml or a PATH.site.json")
+    p.add_argument("--route", help="FROM_EDGE,TO_EDGE: the ego's route through a network file")
+    p.add_argument("--describe", action="store_true", help="print the site as JSON")
+    p.set_defaults(func=_site_cmd)
+
     p = sub.add_parser("scenario", help="load a scenario into SUMO and print it as SUMO holds it (path frame)")
     p.add_argument("name", help="empty, hidden, exposed, random, occluded or oncoming")
     p.add_argument("--describe", action="store_true", help="print the scenario read back from SUMO as JSON")
@@ -345,6 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{OCCLUDED_DEFAULTS.flow_ped_rate_per_s:g} for occluded)")
     p.add_argument("--oncoming-rate", type=float,
                    help="random and occluded families: oncoming cars per second (Poisson; default 0: none)")
+    site_args(p)
     p.set_defaults(func=_scenario_cmd)
 
     p = sub.add_parser("grid", help="the occlusion grid seen from an ego placed at (s, l) in a scenario")
@@ -355,12 +399,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--align", choices=("road", "car"), default="road", help="grid alignment")
     p.add_argument("--npy", help="write the 210 x 48 int8 tile array (0 free, 1 occupied, 2 unobservable)")
     p.add_argument("--png", help="write the grid picture")
+    site_args(p)
     p.set_defaults(func=_grid_cmd)
 
     from dataclasses import fields
 
     from policies.pomdp import CrosswalkPomdpParams
-    from policies.speed_policies import QMDP_TOL
+    from policies.cache import QMDP_TOL
 
     p = sub.add_parser("solve", help="solve the crosswalk POMDP with QMDP and write qmdp.npz")
     for f in fields(CrosswalkPomdpParams):
@@ -383,13 +428,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-at-crosswalk", action="store_true", help="a known pedestrian: stop before s = 19.5")
     p.add_argument("--scale", type=float, default=1.0, help="speed scale in [0, 1] (default 1)")
     loop_args(p, "default 15")
+    site_args(p)
     p.set_defaults(func=_drive_cmd)
 
     p = sub.add_parser("run", help="one closed-loop episode in SUMO: log.csv, summary.json, overview.png, FCD")
     p.add_argument("--scenario", required=True, help="empty, hidden, exposed, random, occluded or oncoming")
     p.add_argument("--policy", required=True,
-                   help="oracle, baseline, qmdp or reach, with optional settings: baseline:count_max=1800, "
-                        "reach:v_creep_mps=1.5")
+                   help="oracle, baseline, qmdp, reach, pomdp, an entry point's name, or package.module:Class, "
+                        "with optional settings: baseline:count_max=1800, reach:v_creep_mps=1.5")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--count", choices=("whole", "road", "ego_lane"), help="the unobservable count the policy sees")
     p.add_argument("--decision-period", type=float, dest="decision_period",
@@ -400,12 +446,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write animation.gif (and animation.mp4 where ffmpeg is installed)")
     p.add_argument("--quiet", action="store_true", help="no progress bar (the animation's)")
     loop_args(p, "default: the scenario family's, 15; occluded 30")
+    site_args(p)
     p.set_defaults(func=_run_cmd)
 
     p = sub.add_parser("batch", help="episodes x policies over seeded scenarios: episodes.csv, summary.csv/.md")
     p.add_argument("--scenario", default="random", help="scenario family (default random)")
     p.add_argument("--episodes", type=int, required=True)
-    p.add_argument("--policies", default="oracle,baseline,qmdp", help="comma-separated policy names")
+    p.add_argument("--policies", default="oracle,baseline,qmdp", help="comma-separated policy specs (as --policy of run)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses scenario seed SEED + i")
     p.add_argument("--duration", type=float,
                    help="simulated seconds per episode (default: the scenario family's, 15; occluded 30)")
@@ -417,6 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="batch directory")
     p.add_argument("--resume", action="store_true", help="continue a batch in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    site_args(p)
     p.set_defaults(func=_batch_cmd)
 
     p = sub.add_parser("learn", help="learn the crossing POMDP's observation model in SUMO (occluded family)")
@@ -434,6 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="the model file (.npz); its samples go to OUT.samples/")
     p.add_argument("--resume", action="store_true", help="continue the samples in OUT.samples/")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    site_args(p)
     p.set_defaults(func=_learn_cmd)
 
     p = sub.add_parser("replay", help="play a run's FCD back in sumo-gui (or headless in sumo)")
@@ -460,6 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", help="comma-separated sections (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="report file (JSON)")
+    site_args(p)
     p.set_defaults(func=_bench_cmd)
     return parser
 

@@ -36,12 +36,13 @@ from occ_cosim.geometry import PathBox, path_boxes
 from occ_cosim.mpc import LateralMpc, MpcParams, MpcResult
 from occ_cosim.occupancy import UNOBSERVABLE, GridResult, GridSpec, OcclusionGrid, Observation
 from occ_cosim.params import EgoBody, check_ranges
-from occ_cosim.roadmap import RoadMap, fremont_map
+from occ_cosim.roadmap import RoadMap
+from occ_cosim.site import default_map
 from occ_cosim.scenario import Scenario
 from occ_cosim.speed import SpeedController, SpeedParams
 from occ_cosim.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
 from occ_cosim.vehicle import Vehicle, VehicleParams, VehicleState
-from policies.speed_policies import PersonSeen, PolicyInput, SpeedPolicy
+from policies.base import PersonSeen, PolicyInput, SpeedPolicy
 
 DEFAULT_DECISION_PERIOD_S = 0.5  # the POMDP's decision period: the study's, for every policy without its own
 # The last line of defence: a person is in the ego's path when it is (or walks, within IN_PATH_HORIZON_S, into) the
@@ -193,14 +194,14 @@ class Episode:
                  body: EgoBody | None = None, roadmap: RoadMap | None = None,
                  stop_at_crosswalk: bool = False, gap: GapParams | None = None) -> None:
         self.cfg = config or LoopConfig()
-        self.map = roadmap or fremont_map()
+        self.map = roadmap or default_map()
         self.body = body or EgoBody()
         self.scenario = scenario
         self.policy = policy
         self.world = world
         self.vehicle = Vehicle(vehicle, self.map.frame)
         self.mpc = LateralMpc(mpc, self.vehicle.p, self.body, self.map.frame, road=self.map.road)
-        self.speed = SpeedController(speed)
+        self.speed = SpeedController(speed or SpeedParams(v_max_mps=self.map.speed_limit_mps))  # the road's limit
         self.gap = gap or GapParams(a_go_mps2=self.speed.p.a_accel_mps2, v_max_mps=self.speed.p.v_max_mps)
         self.grid = OcclusionGrid(grid, self.map) if world is not None else None
         self.stop_at_crosswalk = stop_at_crosswalk

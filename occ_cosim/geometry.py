@@ -15,19 +15,15 @@ import numpy as np
 
 from occ_cosim import compiled
 
-# docs/frames.md: origin and direction of the study's path.
-P0_EN_M = (-101.7906, -157.4858)
-PATH_DIR_EN = (-0.950362, -0.311146)
-
-
 @dataclass(frozen=True)
 class PathFrame:
-    """Straight path frame: world (E, N) <-> path (s, l)."""
+    """Straight path frame: world (E, N) <-> path (s, l). A site's (``occ_cosim.site``): the study's origin and
+    direction are the fremont site's data."""
 
-    origin_e_m: float = P0_EN_M[0]
-    origin_n_m: float = P0_EN_M[1]
-    dir_e: float = PATH_DIR_EN[0]
-    dir_n: float = PATH_DIR_EN[1]
+    origin_e_m: float
+    origin_n_m: float
+    dir_e: float
+    dir_n: float
 
     def __post_init__(self) -> None:
         norm = math.hypot(self.dir_e, self.dir_n)

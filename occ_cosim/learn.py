@@ -40,9 +40,10 @@ from occ_cosim.atomic import write_text
 from occ_cosim.cosim import COUNT_FIELDS
 from occ_cosim.params import EgoBody
 from occ_cosim.scenario import OccludedParams, default_duration_s
+from occ_cosim.site import DEFAULT_SITE, check_site_arg, load_site
 from policies.crossing_pomdp import (N_C, N_SEEN, NEAR_M, CrossingPomdpParams, ObservationModel, count_bin,
                                      distance_bin, next_crosswalk, seen_at_crosswalk)
-from policies.speed_policies import REFERENCE_COUNTS
+from policies.baseline import REFERENCE_COUNTS
 
 COUNTS = tuple(COUNT_FIELDS)  # whole, road, ego_lane
 # Each count's range: twice its value from the study's start pose in the study's scene, the baseline's rule.
@@ -67,9 +68,16 @@ class LearnSpec:
     duration_s: float | None = None           # None: the family's 30 s
     occluded: OccludedParams = field(default_factory=OccludedParams)
     x_goal_m: float = _MODEL.x_goal_m
+    site: str = DEFAULT_SITE                  # where the episodes run (occ_cosim.site): a model is a site's
+    route: str | None = None
 
     def __post_init__(self) -> None:
-        from policies.speed_policies import parse_policy_spec
+        from policies.registry import parse_policy_spec
+
+        try:
+            object.__setattr__(self, "site", check_site_arg(self.site, self.route).ref)
+        except ValueError as exc:
+            raise LearnError(str(exc).replace("--site: ", "site: ", 1)) from None
 
         if not (isinstance(self.episodes, int) and 1 <= self.episodes <= 10_000_000):
             raise LearnError(f"episodes must be an integer in [1, 10000000] (got {self.episodes!r})")
@@ -79,9 +87,9 @@ class LearnSpec:
             name, _, _ = parse_policy_spec(self.policy)
         except ValueError as exc:
             raise LearnError(f"policy: {exc}") from None
-        from policies.speed_policies import POLICIES
+        from policies.registry import policy_class
 
-        if POLICIES[name].knows_ground_truth:
+        if policy_class(name).knows_ground_truth:
             raise LearnError(f"policy: the behaviour policy must see only what the car sees (got {name!r}, which "
                              f"knows every pedestrian: the samples' observations would be ground truth)")
         if self.duration_s is None:
@@ -97,12 +105,17 @@ class LearnSpec:
         samples = {"counts": list(COUNTS), "count_max": COUNT_MAX, "n_count_bins": N_COUNT_BINS, "x_min_m": X_MIN_M,
                    "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
                    "decision_period_s": DECISION_PERIOD_S}
-        return {"format": 1, "kind": "learn", "scenario": "occluded", **asdict(self), "samples": samples}
+        d = asdict(self)
+        for key, default in (("site", DEFAULT_SITE), ("route", None)):  # as before sites: Fremont's samples
+            if d[key] == default:
+                del d[key]
+        return {"format": 1, "kind": "learn", "scenario": "occluded", **d, "samples": samples}
 
     @classmethod
     def from_manifest(cls, d: dict) -> "LearnSpec":
         return cls(episodes=d["episodes"], seed=d["seed"], policy=d["policy"], duration_s=d["duration_s"],
-                   occluded=OccludedParams(**d["occluded"]), x_goal_m=d["x_goal_m"])
+                   occluded=OccludedParams(**d["occluded"]), x_goal_m=d["x_goal_m"],
+                   site=d.get("site", DEFAULT_SITE), route=d.get("route"))
 
 
 def _row(manifest: dict, episode: int, policy: str, status: str = "", error: str = "") -> dict:
@@ -176,14 +189,16 @@ def learn_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, floa
     t0 = time.perf_counter()
     try:
         spec = LearnSpec.from_manifest(manifest)
-        scenario = make_scenario("occluded", seed=spec.seed + episode, occluded_params=spec.occluded)
+        site = load_site(spec.site, spec.route)
+        scenario = make_scenario("occluded", seed=spec.seed + episode, occluded_params=spec.occluded,
+                                 roadmap=site.map)
         recorders = []
 
         def wrap(p):
             recorders.append(_Recording(p, NEAR_M))
             return recorders[-1]
 
-        res, _ = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s), wrap=wrap)
+        res, _ = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s), wrap=wrap, site=site)
         hist, trans = episode_samples(res, recorders[0].samples, spec.x_edges_m)
         nz = np.flatnonzero(hist)
         row["samples"] = json.dumps({"hist": [[int(i), int(hist.flat[i])] for i in nz],

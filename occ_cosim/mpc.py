@@ -39,7 +39,7 @@ from occ_cosim import compiled
 from occ_cosim.geometry import PathBox, PathFrame, wrap_angle
 from occ_cosim.mpc_model import NQ, Q_DPSI, Q_E, Q_UY, Q_YAW_RATE, discretise, expm_batch
 from occ_cosim.params import EgoBody, check_ranges
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.vehicle import G_MPS2, VehicleParams, VehicleState
 
 __all__ = ["LateralMpc", "MpcParams", "MpcResult", "QpLayout", "expm_batch"]
@@ -323,10 +323,10 @@ class LateralMpc:
     def __init__(self, params: MpcParams | None = None, vehicle: VehicleParams | None = None,
                  body: EgoBody | None = None, frame: PathFrame | None = None, *, road: PathBox | None = None) -> None:
         self.p = p = params or MpcParams()
-        self._path_heading = (frame or PathFrame()).heading_rad
+        self._path_heading = (frame or default_map().frame).heading_rad
         self.vehicle = v = vehicle or VehicleParams()
         self.body = body or EgoBody()
-        road = road or fremont_map().road
+        road = road or default_map().road
         self.road_e_min = road.l_min + 0.5 * self.body.width_m + p.edge_buffer_m
         self.road_e_max = road.l_max - 0.5 * self.body.width_m - p.edge_buffer_m
         self.n_steps = p.n_steps

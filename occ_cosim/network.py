@@ -1,4 +1,6 @@
-"""The Fremont Road network: where its files live and how netconvert builds it from the plain-XML sources."""
+"""Building the shipped networks: netconvert on each site's plain-XML sources (``sumo_net/NAME.nod.xml``,
+``NAME.edg.xml``, ``NAME.con.xml`` -> ``NAME.net.xml``), the check that a committed network equals a rebuild, and
+where SUMO's binaries are. Which network a run uses is the site's business (``occ_cosim.site``)."""
 
 from __future__ import annotations
 
@@ -11,10 +13,8 @@ from pathlib import Path
 import sumo_net
 
 SUMO_NET_DIR = Path(sumo_net.__file__).resolve().parent  # package data: found in a checkout and in a wheel
-NET_FILE = SUMO_NET_DIR / "fremont.net.xml"
-SUMOCFG_FILE = SUMO_NET_DIR / "fremont.sumocfg"
-VTYPES_FILE = SUMO_NET_DIR / "vtypes.add.xml"
-SOURCES = ("fremont.nod.xml", "fremont.edg.xml", "fremont.con.xml")
+VTYPES_FILE = SUMO_NET_DIR / "vtypes.add.xml"  # the actors' vehicle and person types, the same on every site
+SOURCE_SUFFIXES = (".nod.xml", ".edg.xml", ".con.xml")
 
 # netconvert options (docs/scenarios.md): keep the study's absolute coordinates, an explicit 3 m prioritised crossing
 # from the connections file, no U-turns, and opposite-lane links so SUMO cars can pass the parked vehicle.
@@ -44,14 +44,28 @@ def sumo_binary(name: str) -> str:
     return sumolib.checkBinary(name)
 
 
-def build(out_file: Path) -> None:
-    """Run netconvert on the plain-XML sources and write the network to ``out_file``."""
-    cmd = [sumo_binary("netconvert"),
-           "--node-files", SOURCES[0], "--edge-files", SOURCES[1], "--connection-files", SOURCES[2],
-           *NETCONVERT_OPTIONS, "--output-file", str(Path(out_file).resolve())]
-    proc = subprocess.run(cmd, cwd=SUMO_NET_DIR, capture_output=True, text=True)
+def built_networks() -> list[str]:
+    """The shipped networks that have plain-XML sources (each ``NAME.nod.xml`` with its edges and connections)."""
+    return sorted(p.name[: -len(".nod.xml")] for p in SUMO_NET_DIR.glob("*.nod.xml"))
+
+
+def net_file(name: str) -> Path:
+    return SUMO_NET_DIR / f"{name}.net.xml"
+
+
+def build(name: str, out_file: Path | None = None, sources_dir: Path = SUMO_NET_DIR) -> Path:
+    """Run netconvert on network ``name``'s plain-XML sources in ``sources_dir`` and write the network to
+    ``out_file`` (default: beside them, ``NAME.net.xml``)."""
+    out_file = Path(out_file) if out_file is not None else Path(sources_dir) / f"{name}.net.xml"
+    nod, edg, con = (f"{name}{suffix}" for suffix in SOURCE_SUFFIXES)
+    cmd = [sumo_binary("netconvert"), "--node-files", nod, "--edge-files", edg]
+    if (Path(sources_dir) / con).exists():
+        cmd += ["--connection-files", con]
+    cmd += [*NETCONVERT_OPTIONS, "--output-file", str(out_file.resolve())]
+    proc = subprocess.run(cmd, cwd=sources_dir, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"netconvert failed ({proc.returncode}): {proc.stderr.strip()}")
+    return out_file
 
 
 def comparable_text(net_file: Path) -> str:
@@ -59,12 +73,12 @@ def comparable_text(net_file: Path) -> str:
     return _HEADER_RE.sub("", Path(net_file).read_text(), count=1)
 
 
-def committed_matches_rebuild() -> bool:
-    """True when the committed network equals a fresh netconvert build of the sources."""
+def committed_matches_rebuild(name: str, committed: Path | None = None) -> bool:
+    """True when the committed network ``name`` (or the file ``committed``) equals a fresh netconvert build of its
+    sources."""
     with tempfile.TemporaryDirectory() as tmp:
-        rebuilt = Path(tmp) / "rebuilt.net.xml"
-        build(rebuilt)
-        return comparable_text(rebuilt) == comparable_text(NET_FILE)
+        rebuilt = build(name, Path(tmp) / "rebuilt.net.xml")
+        return comparable_text(rebuilt) == comparable_text(committed or net_file(name))
 
 
 def env_with_sumo_home() -> dict:

@@ -32,7 +32,8 @@ import numpy as np
 from occ_cosim import compiled
 from occ_cosim.footprints import KIND_PERSON, Footprints
 from occ_cosim.params import check_ranges
-from occ_cosim.roadmap import RoadMap, fremont_map
+from occ_cosim.roadmap import RoadMap
+from occ_cosim.site import default_map
 
 FREE, OCCUPIED, UNOBSERVABLE = compiled.FREE, compiled.OCCUPIED, compiled.UNOBSERVABLE
 # Corner order of geometry.box_corners (counter-clockwise): front-left, rear-left, rear-right, front-right.
@@ -97,7 +98,7 @@ class OcclusionGrid:
 
     def __init__(self, spec: GridSpec | None = None, roadmap: RoadMap | None = None) -> None:
         self.spec = spec = spec or GridSpec()
-        self.map = roadmap or fremont_map()
+        self.map = roadmap or default_map()
         self.frame = self.map.frame
         self._x = (np.arange(spec.n_ahead) + 0.5) / spec.tiles_per_m                       # ahead of the sensor
         self._y = (np.arange(spec.n_lateral) - 0.5 * (spec.n_lateral - 1)) / spec.tiles_per_m  # left of it

@@ -63,12 +63,24 @@ def _color(obj: dict, ego_id: str) -> tuple[int, int, int, int]:
     return EGO_COLOR if obj["id"] == ego_id else VEHICLE_COLOR
 
 
+def run_site(run_dir: Path):
+    """The site a run directory was run on (its summary's ``site``; runs from before sites were Fremont's)."""
+    import json
+
+    from occ_cosim.site import recorded_site
+
+    try:
+        summary = json.loads((Path(run_dir) / "summary.json").read_text())
+    except (OSError, ValueError):
+        summary = {}
+    return recorded_site(summary)
+
+
 def replay(run_dir: Path, headless: bool = False, delay_ms: float = 100.0, progress: bool = False) -> ReplayRecord:
     """Play the run's FCD in ``sumo`` (headless) or ``sumo-gui``; returns the positions SUMO held at each step."""
     import traci
     from tqdm import tqdm
 
-    from occ_cosim.roadmap import fremont_map
     from occ_cosim.sumo_world import EGO_ID
 
     run_dir = Path(run_dir)
@@ -77,8 +89,9 @@ def replay(run_dir: Path, headless: bool = False, delay_ms: float = 100.0, progr
         raise ReplayError(f"RUN_DIR: {run_dir}/fcd.xml holds no timestep")
     times = list(data)
     step_s = round(times[1] - times[0], 6) if len(times) > 1 else 0.1
+    site = run_site(run_dir)
     binary = network.sumo_binary("sumo" if headless else "sumo-gui")
-    cmd = [binary, "-n", str(network.NET_FILE), "--step-length", f"{step_s:g}", "--begin", f"{times[0]:g}",
+    cmd = [binary, "-n", str(site.net_file), "--step-length", f"{step_s:g}", "--begin", f"{times[0]:g}",
            "--end", f"{times[-1] + step_s:g}", "--no-step-log", "true", "--no-warnings", "true",
            "--duration-log.disable", "true"]
     if not headless:
@@ -92,7 +105,7 @@ def replay(run_dir: Path, headless: bool = False, delay_ms: float = 100.0, progr
         traci.start(cmd, label=f"replay-{id(record)}")
     try:
         if not headless:  # the view: the crosswalk and 40 m round it
-            poly = fremont_map().crosswalk.polygon_en
+            poly = site.map.crosswalk.polygon_en
             lo, hi = poly.min(axis=0) - 40.0, poly.max(axis=0) + 40.0
             traci.gui.setBoundary(traci.gui.DEFAULT_VIEW, float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
         shown: set[str] = set()

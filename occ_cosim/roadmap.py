@@ -47,6 +47,7 @@ class Lane:
     box: PathBox
     shape_en: tuple[tuple[float, float], ...]
     width_m: float
+    speed_mps: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,6 +76,11 @@ class RoadMap:
     crosswalks: tuple[Crosswalk, ...]
     goal_s_m: float
     net_file: Path
+
+    @functools.cached_property
+    def speed_limit_mps(self) -> float:
+        """The ego lanes' speed limit (the desired speed): the lowest along the route."""
+        return min(ln.speed_mps for ln in self.car_lanes("ego"))
 
     # -- what the rest of the program asks --------------------------------------------------------------------------
     def car_lanes(self, side: str) -> tuple[Lane, ...]:
@@ -141,19 +147,27 @@ def _union(boxes) -> PathBox:
                    max(b.l_max for b in boxes))
 
 
-def load_map(net_file: Path | None = None, frame: PathFrame | None = None,
-             goal_s_m: float = DEFAULT_GOAL_S_M) -> RoadMap:
-    """Read a straight two-way road with sidewalks and crossings from a SUMO network."""
+ROAD_HALF_WIDTH_M = 30.0  # a lane farther than this from the path's line belongs to another street
+
+
+def load_map(net_file: Path, frame: PathFrame, goal_s_m: float = DEFAULT_GOAL_S_M,
+             route: tuple[str, ...] = ()) -> RoadMap:
+    """Read a straight road with sidewalks and crossings along ``frame`` from a SUMO network (``occ_cosim.site``
+    chooses the network and the frame). The road is every edge that runs along the frame's line (parallel to it,
+    within ``ROAD_HALF_WIDTH_M``), the crosswalks those that cross one of its edges; other streets of the network
+    are left out."""
     import sumolib
 
-    from occ_cosim.network import NET_FILE
-
-    net_file = Path(net_file or NET_FILE)
-    frame = frame or PathFrame()
+    net_file = Path(net_file)
     net = sumolib.net.readNet(str(net_file), withInternal=True, withPedestrianConnections=True)
+    along = {e.getID() for e in net.getEdges() if _runs_along(frame, e)} | set(route)
     lanes, crosswalks = [], []
     for edge in net.getEdges(withInternal=True):
         function = edge.getFunction()
+        if function == "" and edge.getID() not in along:
+            continue
+        if function == "crossing" and not {e.getID() for e in edge.getCrossingEdges()} & along:
+            continue
         for lane in edge.getLanes():
             shape = np.asarray(lane.getShape(), dtype=float)
             s, l = frame.to_path(shape[:, 0], shape[:, 1])
@@ -177,16 +191,29 @@ def load_map(net_file: Path | None = None, frame: PathFrame | None = None,
                 kind, side = "sidewalk", ("right" if l_mid < 0 else "left")
             else:
                 continue
-            lanes.append(Lane(lane.getID(), edge.getID(), kind, side, box, tuple(map(tuple, shape)), lane.getWidth()))
+            lanes.append(Lane(lane.getID(), edge.getID(), kind, side, box, tuple(map(tuple, shape)), lane.getWidth(),
+                              lane.getSpeed()))
     roadmap = RoadMap(frame, tuple(lanes), tuple(sorted(crosswalks, key=lambda c: c.near_s_m)), float(goal_s_m),
                       net_file)
     _check(roadmap)
     return roadmap
 
 
+def _runs_along(frame: PathFrame, edge) -> bool:
+    shape = np.asarray(edge.getShape(), dtype=float)
+    s, l = frame.to_path(shape[:, 0], shape[:, 1])
+    ds, dl = float(s[-1] - s[0]), float(l[-1] - l[0])
+    return abs(dl) <= 1e-3 * max(abs(ds), 1e-9) and float(np.max(np.abs(l))) <= ROAD_HALF_WIDTH_M
+
+
 def _check(m: RoadMap) -> None:
     if not m.car_lanes("ego"):
         raise MapError(f"{m.net_file.name}: no car lane runs along the path frame's direction")
+    if not m.sidewalks:
+        raise MapError(f"{m.net_file.name}: the route has no sidewalk (give its edges sidewalkWidth, or lanes that "
+                       f"allow pedestrians only)")
+    if not m.crosswalks:
+        raise MapError(f"{m.net_file.name}: the route has no crosswalk (a <crossing> across its edges)")
     centre = 0.5 * (m.ego_lane.l_min + m.ego_lane.l_max)
     if abs(centre) > 0.05:
         raise MapError(f"{m.net_file.name}: the ego lane's centre is at l = {centre:g} m; the path frame must run "
@@ -197,8 +224,3 @@ def _check(m: RoadMap) -> None:
         if not math.isfinite(c.box.length_m):
             raise MapError(f"crosswalk {c.id}: degenerate shape")
 
-
-@functools.lru_cache(maxsize=1)
-def fremont_map() -> RoadMap:
-    """The project's network (sumo_net/fremont.net.xml) in the study's path frame; read once per process."""
-    return load_map()

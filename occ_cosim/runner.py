@@ -14,7 +14,8 @@ from pathlib import Path
 from occ_cosim.cosim import Episode, EpisodeResult, FixedScalePolicy, LoopConfig
 from occ_cosim.metrics import episode_metrics
 from occ_cosim.scenario import SCENARIO_NAMES, Scenario, default_duration_s, make_scenario
-from policies.speed_policies import make_policy, parse_policy_spec
+from occ_cosim.site import Site, default_site
+from policies.registry import make_policy, parse_policy_spec
 
 
 class RunDirError(ValueError):
@@ -22,12 +23,15 @@ class RunDirError(ValueError):
 
 
 def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = None,
-             fcd_dir: Path | None = None, wrap=None) -> tuple[EpisodeResult, dict]:
-    """One closed-loop episode in SUMO; returns the result and its metrics. ``policy_name`` is a policy spec
+             fcd_dir: Path | None = None, wrap=None, site: Site | None = None) -> tuple[EpisodeResult, dict]:
+    """One closed-loop episode in SUMO on ``site`` (default: the default site; the scenario must have been made on
+    its map); returns the result and its metrics, which record the site. ``policy_name`` is a policy spec
     (``name[:key=value...]``); without ``config``, the loop's defaults for the scenario family's duration (15 s;
     occluded 30 s). ``wrap(policy)``, if given, returns the policy the loop runs (``occ-cosim learn`` records
     what its behaviour policy sees)."""
     from occ_cosim.sumo_world import SumoWorld, SumoWorldConfig, start_pose
+
+    site = site or default_site()
 
     name, settings, loop = parse_policy_spec(policy_name)
     config = replace(config or LoopConfig(duration_s=default_duration_s(scenario.name)
@@ -39,21 +43,25 @@ def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = N
                            fcd_file=fcd_dir / "fcd.xml" if fcd_dir else None,
                            person_fcd_file=fcd_dir / "person_fcd.xml" if fcd_dir else None,
                            collision_file=fcd_dir / "collisions.xml" if fcd_dir else None)
-    pose = start_pose(None, scenario.ego_start_s_m, 0.0, scenario.ego_start_speed_mps)
-    with SumoWorld(scenario, pose, wcfg) as world:
-        res = Episode(scenario, policy, world, config).run()
+    roadmap = site.map
+    pose = start_pose(roadmap.frame, scenario.ego_start_s_m, 0.0, scenario.ego_start_speed_mps)
+    with SumoWorld(scenario, pose, wcfg, roadmap=roadmap) as world:
+        res = Episode(scenario, policy, world, config, grid=site.grid_spec(), roadmap=roadmap).run()
     res.policy = policy_name
-    return res, episode_metrics(res)
+    return res, {**episode_metrics(res), **site.record()}
 
 
 def drive(scale: float, stop_at_crosswalk: bool, config: LoopConfig | None = None,
-          scenario: Scenario | None = None) -> tuple[EpisodeResult, dict]:
-    """The vehicle and controllers alone on the study's path and parked vehicle (no SUMO, no perception)."""
+          scenario: Scenario | None = None, site: Site | None = None) -> tuple[EpisodeResult, dict]:
+    """The vehicle and controllers alone on a site's path, round the study's parked vehicle (no SUMO, no
+    perception)."""
     config = config or LoopConfig()
-    scenario = scenario or make_scenario("empty")
-    res = Episode(scenario, FixedScalePolicy(scale), None, config, stop_at_crosswalk=stop_at_crosswalk).run()
+    site = site or default_site()
+    scenario = scenario or make_scenario("empty", roadmap=site.map)
+    res = Episode(scenario, FixedScalePolicy(scale), None, config, roadmap=site.map,
+                  stop_at_crosswalk=stop_at_crosswalk).run()
     res.policy = f"fixed {scale:g}"
-    return res, episode_metrics(res)
+    return res, {**episode_metrics(res), **site.record()}
 
 
 def log_frame(res: EpisodeResult):
@@ -107,10 +115,11 @@ def _check_instant(overview_at_s: float | None, config: LoopConfig) -> None:
 
 
 def run_to_dir(out: Path, scenario: Scenario, policy_name: str, config: LoopConfig, overwrite: bool = False,
-               overview_at_s: float | None = None, animate: bool = False, progress: bool = False) -> dict:
+               overview_at_s: float | None = None, animate: bool = False, progress: bool = False,
+               site: Site | None = None) -> dict:
     _check_instant(overview_at_s, config)
     with RunDir(out, overwrite) as stage:
-        res, summary = simulate(scenario, policy_name, config, fcd_dir=stage)
+        res, summary = simulate(scenario, policy_name, config, fcd_dir=stage, site=site)
         summary["duration_s"] = config.duration_s
         write_run(stage, res, summary, f"{scenario.name} scene, {policy_name} policy (seed {scenario.seed})",
                   overview_at_s)
@@ -122,10 +131,10 @@ def run_to_dir(out: Path, scenario: Scenario, policy_name: str, config: LoopConf
 
 
 def drive_to_dir(out: Path, scale: float, stop_at_crosswalk: bool, config: LoopConfig,
-                 overwrite: bool = False, overview_at_s: float | None = None) -> dict:
+                 overwrite: bool = False, overview_at_s: float | None = None, site: Site | None = None) -> dict:
     _check_instant(overview_at_s, config)
     with RunDir(out, overwrite) as stage:
-        res, summary = drive(scale, stop_at_crosswalk, config)
+        res, summary = drive(scale, stop_at_crosswalk, config, site=site)
         summary["duration_s"] = config.duration_s
         summary["scale"] = scale
         summary["stop_at_crosswalk"] = stop_at_crosswalk

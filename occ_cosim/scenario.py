@@ -21,13 +21,18 @@ import numpy as np
 
 from occ_cosim.geometry import PathBox
 from occ_cosim.params import EgoBody
-from occ_cosim.roadmap import RoadMap, fremont_map
+from occ_cosim.roadmap import RoadMap
+from occ_cosim.site import default_map
 
-# The study's scene (docs/frames.md): its parked vehicle and its two scripted pedestrians.
+# The study's scene (docs/frames.md): its parked vehicle and its two scripted pedestrians, in the study's frame, where
+# the crosswalk's near edge is at s = 19.5 m, the ego lane's right edge at l = -1.8 m and the road's left edge at
+# l = 5.4 m. On any site the scene is placed at the same distances from its first crosswalk and its road's edges
+# (``study_scene``): on Fremont Road, where they are those numbers, exactly as here.
 STUDY_PARKED = PathBox(13.65, 18.35, -1.27, 0.90)
 HIDDEN_PED_SL = (21.0, -1.06)
 EXPOSED_PED_SL = (21.0, 4.09)
 STUDY_PED_SIZE_M = 1.0
+STUDY_NEAR_EDGE_S_M, STUDY_RIGHT_EDGE_L_M, STUDY_LEFT_EDGE_L_M = 19.5, -1.8, 5.4
 
 SCENARIO_NAMES = ("empty", "hidden", "exposed", "random", "occluded", "oncoming")
 # Each family's default episode length: the study's 15 s; the occluded family's 30 s, long enough for a careful
@@ -384,6 +389,29 @@ class Scenario:
         return self.standing + self.walkers
 
 
+@dataclass(frozen=True)
+class StudyScene:
+    """The study's scene placed on a map: its parked vehicle, its two pedestrians' places, the oncoming scene's
+    ego start station."""
+
+    parked: PathBox
+    hidden_sl: tuple[float, float]
+    exposed_sl: tuple[float, float]
+    oncoming_ego_s_m: float
+
+
+def study_scene(roadmap: RoadMap) -> StudyScene:
+    """The study's scene at the same distances from ``roadmap``'s first crosswalk and road edges as on Fremont Road
+    (there the shifts are zero and the scene is the study's numbers exactly)."""
+    ds = roadmap.crosswalk.near_s_m - STUDY_NEAR_EDGE_S_M
+    dl_right = roadmap.ego_lane.l_min - STUDY_RIGHT_EDGE_L_M
+    dl_left = roadmap.road.l_max - STUDY_LEFT_EDGE_L_M
+    p = STUDY_PARKED
+    return StudyScene(PathBox(p.s_min + ds, p.s_max + ds, p.l_min + dl_right, p.l_max + dl_right),
+                      (HIDDEN_PED_SL[0] + ds, HIDDEN_PED_SL[1] + dl_right),
+                      (EXPOSED_PED_SL[0] + ds, EXPOSED_PED_SL[1] + dl_left), ONCOMING_SCENE_EGO[0] + ds)
+
+
 def make_scenario(name: str, seed: int = 0, flow_params: RandomFlowParams | None = None,
                   roadmap: RoadMap | None = None, occluded_params: OccludedParams | None = None) -> Scenario:
     """The named scenario on ``roadmap`` (default: the project's network). ``seed`` drives the random and occluded
@@ -391,16 +419,20 @@ def make_scenario(name: str, seed: int = 0, flow_params: RandomFlowParams | None
     occluded family's."""
     if name not in SCENARIO_NAMES:
         raise ScenarioError(f"scenario must be one of {', '.join(SCENARIO_NAMES)} (got {name!r})")
-    roadmap = roadmap or fremont_map()
+    roadmap = roadmap or default_map()
+    study = study_scene(roadmap)
     if name == "empty":
-        sc = Scenario("empty", seed)
+        sc = Scenario("empty", seed, parked=study.parked)
     elif name == "hidden":
-        sc = Scenario("hidden", seed, standing=(StandingPedestrian("hidden", *HIDDEN_PED_SL),))
+        sc = Scenario("hidden", seed, parked=study.parked,
+                      standing=(StandingPedestrian("hidden", *study.hidden_sl),))
     elif name == "exposed":
-        sc = Scenario("exposed", seed, standing=(StandingPedestrian("exposed", *EXPOSED_PED_SL),))
+        sc = Scenario("exposed", seed, parked=study.parked,
+                      standing=(StandingPedestrian("exposed", *study.exposed_sl),))
     elif name == "oncoming":
-        sc = Scenario("oncoming", seed, traffic=(TrafficCar("car.0", 0.0, ONCOMING_SCENE_CAR_MPS),),
-                      ego_start_s_m=ONCOMING_SCENE_EGO[0], ego_start_speed_mps=ONCOMING_SCENE_EGO[1])
+        sc = Scenario("oncoming", seed, parked=study.parked,
+                      traffic=(TrafficCar("car.0", 0.0, ONCOMING_SCENE_CAR_MPS),),
+                      ego_start_s_m=study.oncoming_ego_s_m, ego_start_speed_mps=ONCOMING_SCENE_EGO[1])
     elif name == "random":
         sc = sample_random(seed, flow_params or RandomFlowParams(), roadmap)
     else:
@@ -423,7 +455,7 @@ def _draw_parked(rng: np.random.Generator, params, roadmap: RoadMap) -> PathBox:
 def sample_random(seed: int, params: RandomFlowParams, roadmap: RoadMap | None = None) -> Scenario:
     """One draw of the random family; the same seed and parameters give the same scenario."""
     _check_seed(seed)
-    roadmap = roadmap or fremont_map()
+    roadmap = roadmap or default_map()
     cw = roadmap.crosswalk.box
     rng = np.random.default_rng(seed)
     parked = _draw_parked(rng, params, roadmap)
@@ -506,7 +538,7 @@ def sample_occluded(seed: int, params: OccludedParams, roadmap: RoadMap | None =
     family's walkers (right, left) and oncoming cars.
     """
     _check_seed(seed)
-    roadmap = roadmap or fremont_map()
+    roadmap = roadmap or default_map()
     params.check_on(roadmap)
     p = params
     cw = roadmap.crosswalk.box

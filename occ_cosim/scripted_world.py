@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
-from occ_cosim.roadmap import RoadMap, fremont_map
+from occ_cosim.roadmap import RoadMap
+from occ_cosim.site import default_map
 from occ_cosim.sumo_world import EgoPose, Snapshot
 
 
@@ -50,7 +51,7 @@ class ScriptedWorld:
     def __init__(self, actors: tuple[ScriptedActor, ...] | list, roadmap: RoadMap | None = None,
                  step_s: float = 0.1) -> None:
         self.actors = tuple(actors)
-        self.map = roadmap or fremont_map()
+        self.map = roadmap or default_map()
         self.step_s = step_s
         self.time_s = 0.0
         self.steps = 0

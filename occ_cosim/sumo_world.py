@@ -23,7 +23,8 @@ from occ_cosim import network
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, crosswalk_index, remember_corners
 from occ_cosim.geometry import PathFrame, box_corners, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
 from occ_cosim.params import EgoBody
-from occ_cosim.roadmap import RoadMap, fremont_map
+from occ_cosim.roadmap import RoadMap
+from occ_cosim.site import default_map
 from occ_cosim.scenario import Scenario, StandingPedestrian
 
 EGO_ID = "ego"
@@ -88,9 +89,10 @@ class SumoWorldConfig:
             raise ValueError(f"SumoWorldConfig.step_s must be in [0.001, 1] s (got {self.step_s!r})")
 
 
-def sumo_command(scenario: Scenario, config: SumoWorldConfig, binary: str = "sumo") -> list[str]:
-    """The SUMO command line for a scenario (also used to replay a run in sumo-gui through traci)."""
-    cmd = [network.sumo_binary(binary), "-n", str(network.NET_FILE), "-a", str(network.VTYPES_FILE),
+def sumo_command(scenario: Scenario, config: SumoWorldConfig, net_file: Path, binary: str = "sumo") -> list[str]:
+    """The SUMO command line for a scenario on a site's network (also used to replay a run in sumo-gui through
+    traci)."""
+    cmd = [network.sumo_binary(binary), "-n", str(net_file), "-a", str(network.VTYPES_FILE),
            "--step-length", f"{config.step_s:g}", "--seed", str(scenario.seed),
            # docs/scenarios.md: car-person hits on the crossing are only reported with junction checks; warn instead of
            # teleporting (the external ego must stay where the model puts it); never teleport stuck cars.
@@ -119,7 +121,7 @@ class SumoWorld:
 
     def __init__(self, scenario: Scenario, ego: EgoPose, config: SumoWorldConfig | None = None,
                  roadmap: RoadMap | None = None, binary: str = "sumo") -> None:
-        self.map = roadmap or fremont_map()
+        self.map = roadmap or default_map()
         self.scenario = scenario.check_on(self.map)
         self.config = config or SumoWorldConfig()
         self.frame = self.map.frame
@@ -156,7 +158,7 @@ class SumoWorld:
         self._traci = traci
         _active_world = self
         try:
-            traci.start(sumo_command(self.scenario, self.config, self._binary))
+            traci.start(sumo_command(self.scenario, self.config, self.map.net_file, self._binary))
             self._load_scenario()
         except BaseException:
             self.close()
@@ -483,6 +485,6 @@ def _box_dict(frame: PathFrame, corners_en: np.ndarray) -> dict:
 def start_pose(frame: PathFrame | None = None, s_m: float = 0.0, l_m: float = 0.0,
                speed_mps: float = 0.0) -> EgoPose:
     """The ego's centre of gravity at (s, l), heading along the road (the study starts it at rest at s = l = 0)."""
-    frame = frame or PathFrame()
+    frame = frame or default_map().frame
     e, n = frame.to_world(s_m, l_m)
     return EgoPose(e, n, frame.heading_rad, speed_mps)

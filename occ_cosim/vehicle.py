@@ -166,7 +166,11 @@ class Vehicle:
 
     def __init__(self, params: VehicleParams | None = None, frame: PathFrame | None = None) -> None:
         self.p = params or VehicleParams()
-        self.frame = frame or PathFrame()
+        if frame is None:
+            from occ_cosim.site import default_map
+
+            frame = default_map().frame
+        self.frame = frame
         self.state = VehicleState()
         self.delta_rad = 0.0   # applied (after limits and slew)
         self.ax_mps2 = 0.0

@@ -1,5 +1,4 @@
-"""Speed policies for the occluded crosswalk: the study's POMDP model, its QMDP solution, the belief filter and the
-oracle / baseline / QMDP speed policies behind one interface; ``reach``; the learned, position-aware ``pomdp``."""
-
-# The registry first: the policy modules build on its classes, and it registers them, so any import order works.
-from policies import speed_policies  # noqa: F401,E402
+"""Speed policies for the occluded crosswalk (docs/policies.md): the interface (``policies.base``), the registry
+that names them (``policies.registry``, resolved lazily: importing this package imports no policy), the cache of
+solved models, and one module per policy (``oracle``, ``baseline``, ``study_qmdp``, ``reach``, ``learned``), model
+(``pomdp``, ``crossing_pomdp``), solver (``qmdp``, ``fib``) and belief filter (``belief``)."""

@@ -26,7 +26,8 @@ from policies.crossing_pomdp import (N_C, STOP, CrossingPomdp, CrossingPomdpPara
                                      next_crosswalk, seen_at_crosswalk)
 from policies.fib import solve_fib_observed
 from policies.qmdp import solve_qmdp
-from policies.speed_policies import QMDP_TOL, PolicyInput, SpeedCommand, SpeedPolicy, _grid_weights, cached_alpha
+from policies.cache import QMDP_TOL, cached_alpha
+from policies.base import PolicyInput, SpeedCommand, SpeedPolicy, grid_weights as _grid_weights
 
 DEFAULT_OBSERVATION_MODEL = Path(__file__).parent / "data" / "crossing_observation.npz"
 SOLVERS = ("qmdp", "fib")

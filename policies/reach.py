@@ -33,7 +33,7 @@ import numpy as np
 
 from occ_cosim.geometry import PathBox
 from occ_cosim.speed import time_to_cover  # the car's own kinematics
-from policies.speed_policies import PolicyInput, SpeedCommand, SpeedPolicy
+from policies.base import PolicyInput, SpeedCommand, SpeedPolicy
 
 UNOBSERVABLE = 2  # occupancy tile state (occ_cosim.occupancy.UNOBSERVABLE)
 AWAY_GAP_M = 1.0   # a person walking away from the crosswalk still counts while this close to it

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Rebuild sumo_net/fremont.net.xml from its plain-XML sources, or with --check exit 1 when the committed network
-differs from a rebuild."""
+"""Rebuild every shipped network (sumo_net/NAME.net.xml) from its plain-XML sources, or with --check exit 1 when a
+committed network differs from a rebuild. --site NAME limits either to one network."""
 
 import argparse
 import sys
@@ -10,17 +10,22 @@ from occ_cosim import network
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--check", action="store_true", help="compare the committed network with a rebuild")
+    parser.add_argument("--check", action="store_true", help="compare the committed networks with a rebuild")
+    parser.add_argument("--site", choices=network.built_networks(), help="only this network")
     args = parser.parse_args()
-    if args.check:
-        if network.committed_matches_rebuild():
-            print(f"{network.NET_FILE.name}: matches a rebuild of its sources")
-            return 0
-        print(f"{network.NET_FILE.name}: differs from a rebuild; run scripts/build_net.py", file=sys.stderr)
-        return 1
-    network.build(network.NET_FILE)
-    print(f"wrote {network.NET_FILE}")
-    return 0
+    names = [args.site] if args.site else network.built_networks()
+    status = 0
+    for name in names:
+        path = network.net_file(name)
+        if not args.check:
+            network.build(name)
+            print(f"wrote {path}")
+        elif network.committed_matches_rebuild(name):
+            print(f"{path.name}: matches a rebuild of its sources")
+        else:
+            print(f"{path.name}: differs from a rebuild; run scripts/build_net.py", file=sys.stderr)
+            status = 1
+    return status
 
 
 if __name__ == "__main__":

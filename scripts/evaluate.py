@@ -208,13 +208,16 @@ def main(argv=None) -> int:
     ap.add_argument("--ray-address", default=None)
     ap.add_argument("--resume", action="store_true", help="continue the family batches of an earlier run")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    ap.add_argument("--site", default="fremont", help="the site (default fremont)")
+    ap.add_argument("--route", help="FROM_EDGE,TO_EDGE through a network file")
     args = ap.parse_args(argv)
     extra = tuple(p for p in args.policies.split(",") if p and p not in POLICIES)
     families = tuple(f for f in args.families.split(",") if f)
     try:
         traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate),
                        occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate))
-        specs = {f: BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration, **traffic)
+        specs = {f: BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration, **traffic,
+                              site=args.site, route=args.route)
                  for f in families}
     except ValueError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)

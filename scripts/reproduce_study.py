@@ -19,11 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from occ_cosim.cosim import LoopConfig
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import check_site_arg
 from occ_cosim.runner import RunDir, simulate, write_run
-from occ_cosim.scenario import STUDY_PARKED, make_scenario
+from occ_cosim.scenario import make_scenario, study_scene
 
-CROSSWALK = fremont_map().crosswalk.box
 
 RUNS = [  # (label, policy spec, what the study reports)
     ("oracle", "oracle", {"hidden": "goes round the parked vehicle and stops before the crosswalk, yielding",
@@ -60,8 +59,9 @@ EXPECTED = {("oracle", "hidden"): "yield", ("oracle", "exposed"): "yield", ("ora
             ("pomdp", "hidden"): "yield", ("pomdp", "exposed"): "yield", ("pomdp", "empty"): "goal"}
 
 
-def outcome(m: dict, log: dict) -> tuple[str, str]:
-    """(class, description) of one run from its metrics and log."""
+def outcome(m: dict, log: dict, roadmap) -> tuple[str, str]:
+    """(class, description) of one run from its metrics and log, on its site's map."""
+    CROSSWALK, parked, goal_s_m = roadmap.crosswalk.box, study_scene(roadmap).parked, roadmap.goal_s_m
     ux = log["Ux_mps"]
     moving = np.flatnonzero(ux > 0.1)
     start = f"starts at {log['t_s'][moving[0]]:.1f} s" if moving.size else "never moves"
@@ -76,14 +76,14 @@ def outcome(m: dict, log: dict) -> tuple[str, str]:
                          f"stops {CROSSWALK.s_min - m['final_front_s_m']:.1f} m before the crosswalk: yields")
     if m["reached_goal"]:
         going = np.flatnonzero(ux > 0.5 * ux.max())  # once under way (past half its top speed)
-        after = ux[going[0]:int(np.flatnonzero(log["s_m"] >= 60.0)[0])] if going.size else ux
-        return "goal", (f"{start}; reaches the goal (s = 60 m) at {m['time_to_goal_s']:.1f} s without stopping "
+        after = ux[going[0]:int(np.flatnonzero(log["s_m"] >= goal_s_m)[0])] if going.size else ux
+        return "goal", (f"{start}; reaches the goal (s = {goal_s_m:g} m) at {m['time_to_goal_s']:.1f} s without stopping "
                         f"(slowest {after.min():.1f} m/s once under way)") if after.min() > 0.1 else \
             ("stops", f"{start}; stops on the way, reaches the goal at {m['time_to_goal_s']:.1f} s")
     if not moving.size:
         return "conservative", "never moves in the run: scale 0 throughout"
     if m["final_front_s_m"] < CROSSWALK.s_min:
-        where = "behind" if m["final_front_s_m"] < STUDY_PARKED.s_min else "beside"
+        where = "behind" if m["final_front_s_m"] < parked.s_min else "beside"
         return "conservative", (f"{start}; {where} the parked vehicle when the run ends (front bumper at "
                                 f"s = {m['final_front_s_m']:.1f} m, {m['final_speed_mps']:.1f} m/s): does not reach "
                                 f"the crosswalk")
@@ -96,7 +96,15 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=15.0, help="the study's runs last 15 s")
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--site", default="fremont", help="the site (default fremont, the study's road)")
+    ap.add_argument("--route", help="FROM_EDGE,TO_EDGE through a network file")
     args = ap.parse_args(argv)
+    try:
+        site = check_site_arg(args.site, args.route)
+    except ValueError as exc:
+        ap.error(str(exc))
+    roadmap = site.map
+    CROSSWALK, parked = roadmap.crosswalk.box, study_scene(roadmap).parked
     import matplotlib
 
     matplotlib.use("Agg")
@@ -109,13 +117,13 @@ def main(argv=None) -> int:
         todo = [(sc, run) for sc in SCENES for run in RUNS if sc in run[2]]
         bar = tqdm(todo, unit="run", desc="study runs", disable=args.quiet)
         for scenario_name, (label, spec, study) in bar:
-            scenario = make_scenario(scenario_name)
+            scenario = make_scenario(scenario_name, roadmap=roadmap)
             slug = f"{scenario_name}_{spec.replace(':', '_').replace('=', '')}"
             run = stage / slug
             run.mkdir()
-            res, m = simulate(scenario, spec, LoopConfig(duration_s=args.duration), fcd_dir=run)
+            res, m = simulate(scenario, spec, LoopConfig(duration_s=args.duration), fcd_dir=run, site=site)
             write_run(run, res, m, f"{scenario_name} pedestrian, {label}")
-            cls, desc = outcome(m, res.log)
+            cls, desc = outcome(m, res.log, roadmap)
             expected = EXPECTED[(label.split(" ")[0], scenario_name)]
             rows.append((scenario_name, label, study[scenario_name], desc, cls == expected, slug))
             curves[(scenario_name, label)] = (res.log["s_m"], res.log["Ux_mps"])
@@ -129,10 +137,10 @@ def main(argv=None) -> int:
                 s, v = curves[(scenario_name, label)]
                 ax.plot(s, v, label=label)
             ax.axvspan(CROSSWALK.s_min, CROSSWALK.s_max, color="0.85", label="crosswalk")
-            ax.axvspan(STUDY_PARKED.s_min, STUDY_PARKED.s_max, color="gold", alpha=0.4, label="parked vehicle")
+            ax.axvspan(parked.s_min, parked.s_max, color="gold", alpha=0.4, label="parked vehicle")
             ax.set_title(f"{scenario_name} pedestrian" if scenario_name != "empty" else "no pedestrian", fontsize=10)
             ax.set_ylabel("speed (m/s)")
-            ax.set_xlim(-1, 60)
+            ax.set_xlim(-1, roadmap.goal_s_m)
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
         axes[-1].set_xlabel("s along the path (m)")

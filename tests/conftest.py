@@ -2,17 +2,18 @@ import numpy as np
 import pytest
 
 from occ_cosim.geometry import PathFrame
-from occ_cosim.roadmap import RoadMap, fremont_map
+from occ_cosim.roadmap import RoadMap
+from occ_cosim.site import default_map
 
 
 @pytest.fixture(scope="session")
 def frame() -> PathFrame:
-    return PathFrame()
+    return default_map().frame
 
 
 @pytest.fixture(scope="session")
 def roadmap() -> RoadMap:
-    return fremont_map()
+    return default_map()
 
 
 def path_centers(frame, footprints, ident):

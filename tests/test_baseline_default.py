@@ -4,14 +4,14 @@ study's baseline in both scenes; the study's literal range stays available. Real
 import numpy as np
 
 from occ_cosim.occupancy import GridSpec, OcclusionGrid
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.runner import simulate
 from occ_cosim.scenario import STUDY_PARKED, make_scenario
 from occ_cosim.sumo_world import SumoWorld, start_pose
-from policies.speed_policies import (CALIBRATED_COUNT_MAX, REFERENCE_COUNT, STUDY_COUNT_MAX, BaselinePolicy,
-                                     parse_policy_spec)
+from policies.baseline import CALIBRATED_COUNT_MAX, REFERENCE_COUNT, STUDY_COUNT_MAX, BaselinePolicy
+from policies.registry import parse_policy_spec
 
-CROSSWALK = fremont_map().crosswalk.box
+CROSSWALK = default_map().crosswalk.box
 
 
 def test_the_default_range_is_twice_the_count_at_the_reference_pose():

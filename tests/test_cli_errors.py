@@ -14,10 +14,12 @@ import pytest
 
 from occ_cosim import cli as cli_module
 from occ_cosim.batch import read_rows
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from policies.pomdp import CrosswalkPomdp, CrosswalkPomdpParams
 from policies.qmdp import CorruptExportError, load_alpha, solve_qmdp
-from policies.speed_policies import POLICIES, PolicyInput, QmdpPolicy, SpeedPolicy, default_qmdp_path
+from policies.registry import REGISTERED
+from policies.base import PolicyInput, SpeedPolicy
+from policies.study_qmdp import QmdpPolicy, default_qmdp_path
 
 
 def cli(*args, env=None):
@@ -91,7 +93,7 @@ def test_a_run_with_a_truncated_cache_prints_one_warning_line_and_repairs_it(tmp
 
 
 # -- 2. the grid's pose must be on the road ------------------------------------------------------------------------
-ROAD = fremont_map().road
+ROAD = default_map().road
 
 
 @pytest.mark.parametrize("s, l, field", [
@@ -162,7 +164,7 @@ def test_a_failure_inside_a_run_is_status_1_with_one_line(tmp_path, monkeypatch,
     from occ_cosim.runner import simulate
     from occ_cosim.scenario import make_scenario
 
-    monkeypatch.setitem(POLICIES, "infinite", InfiniteScalePolicy)  # the registry is how a new policy is added
+    monkeypatch.setitem(REGISTERED, "infinite", InfiniteScalePolicy)  # the registry is how a new policy is added
     with pytest.raises(ValueError):  # what used to be reported as bad input
         simulate(make_scenario("hidden"), "infinite", LoopConfig(duration_s=1.0))
     out = tmp_path / "run"

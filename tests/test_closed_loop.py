@@ -15,10 +15,10 @@ import pytest
 
 from occ_cosim.batch import BatchError, BatchSpec, read_rows, run_batch, run_episode, wilson
 from occ_cosim.runner import RunDir, simulate
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.scenario import STUDY_PARKED, make_scenario
 
-CROSSWALK = fremont_map().crosswalk.box
+CROSSWALK = default_map().crosswalk.box
 
 ROOT = Path(__file__).resolve().parent.parent
 SUMMARY_METRICS = ["collision", "yield_violation", "min_person_distance_m", "reached_goal", "time_to_goal_s", "deadlock",
@@ -251,9 +251,9 @@ def test_reproduce_study_writes_the_six_runs_and_the_comparison(tmp_path):
     for label in ("pomdp (ours: the study's next step, learned and position-aware; QMDP)",
                   "pomdp (the same, solved with the fast informed bound)"):
         assert same[("hidden", label)] and same[("empty", label)]
-    from occ_cosim.roadmap import fremont_map
+    from occ_cosim.site import default_map
 
-    near_edge_m = fremont_map().crosswalk.near_s_m
+    near_edge_m = default_map().crosswalk.near_s_m
     # The exposed pedestrian: neither solver enters the crosswalk (QMDP is still rolling at its stop line, 1.0 m
     # short of it, when the 15 s end, so the table does not call it a stop).
     for r in results:
@@ -300,8 +300,8 @@ def test_a_worker_that_dies_fails_its_episode_only(tmp_path, executor):
 
 
 def test_a_new_policy_is_one_small_class(monkeypatch):
-    from policies import speed_policies
-    from policies.speed_policies import SpeedPolicy
+    from policies import registry
+    from policies.base import SpeedPolicy
 
     class HalfSpeed(SpeedPolicy):
         name = "half"
@@ -309,7 +309,7 @@ def test_a_new_policy_is_one_small_class(monkeypatch):
         def scale(self, obs):
             return 0.5
 
-    monkeypatch.setitem(speed_policies.POLICIES, "half", HalfSpeed)
+    monkeypatch.setitem(registry.REGISTERED, "half", HalfSpeed)
     res, m = simulate(make_scenario("empty"), "half")
     assert m["policy"] == "half" and np.all(res.log["scale"] == 0.5)
     assert res.log["Ux_mps"].max() < 5.05 and m["final_s_m"] > 40.0

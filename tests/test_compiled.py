@@ -6,7 +6,7 @@ import pytest
 from occ_cosim import compiled
 from occ_cosim.footprints import crosswalk_index
 from occ_cosim.geometry import box_corners
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.vehicle import Vehicle, VehicleState
 
 
@@ -52,7 +52,7 @@ def _crosswalk_reference(roadmap, corners):
 
 
 def test_box_corners_and_crosswalk_test_match_their_numpy_references():
-    roadmap = fremont_map()
+    roadmap = default_map()
     rng = np.random.default_rng(5)
     cw = roadmap.crosswalk.box
     n = 4000

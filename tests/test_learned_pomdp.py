@@ -217,7 +217,7 @@ def test_the_pomdp_policy_runs_in_sumo_and_believes_in_the_pedestrian_it_sees(so
 
 
 def test_bad_pomdp_settings_are_one_line_errors():
-    from policies.speed_policies import parse_policy_spec
+    from policies.registry import parse_policy_spec
 
     with pytest.raises(ValueError, match="solver must be one of qmdp, fib"):
         parse_policy_spec("pomdp:solver=pbvi")

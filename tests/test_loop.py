@@ -10,7 +10,8 @@ from occ_cosim.metrics import episode_metrics
 from occ_cosim.occupancy import Observation
 from occ_cosim.scenario import HIDDEN_PED_SL, STUDY_PARKED, Scenario
 from occ_cosim.scripted_world import ScriptedActor, ScriptedWorld
-from policies.speed_policies import OraclePolicy, SpeedPolicy
+from policies.oracle import OraclePolicy
+from policies.base import SpeedPolicy
 
 PARKED = ScriptedActor("parked", False, *STUDY_PARKED.center, STUDY_PARKED.length_m, STUDY_PARKED.width_m)
 

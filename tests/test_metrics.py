@@ -11,9 +11,9 @@ from occ_cosim.footprints import crosswalk_index
 from occ_cosim.geometry import PathBox, box_corners
 from occ_cosim.metrics import A_STOP_MPS2, T_REACT_S, crosswalk_intervals, episode_metrics
 from occ_cosim.params import EgoBody
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 
-MAP = fremont_map()
+MAP = default_map()
 BODY = EgoBody()
 DT = 0.01
 CW = MAP.crosswalk.box  # s in [19.5, 22.5], l in [-1.8, 5.4]

@@ -13,10 +13,10 @@ from conftest import path_centers
 from occ_cosim.scenario import (RandomFlowParams, Scenario, ScenarioError, StandingPedestrian,
                                 TrafficCar, WalkingPedestrian, make_scenario)
 from occ_cosim.geometry import PathBox
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.sumo_world import EgoPose, SumoWorld, SumoWorldError, start_pose
 
-CROSSWALK = fremont_map().crosswalk.box
+CROSSWALK = default_map().crosswalk.box
 
 ROOT = Path(__file__).resolve().parent.parent
 TOL_M = 0.05
@@ -32,9 +32,9 @@ def test_check_fails_when_the_committed_network_differs(tmp_path, monkeypatch):
     from occ_cosim import network
 
     altered = tmp_path / "fremont.net.xml"
-    altered.write_text(network.NET_FILE.read_text().replace('width="3.00"', 'width="4.00"', 1))
-    monkeypatch.setattr(network, "NET_FILE", altered)
-    assert not network.committed_matches_rebuild()
+    altered.write_text(network.net_file("fremont").read_text().replace('width="3.00"', 'width="4.00"', 1))
+    assert network.committed_matches_rebuild("fremont")
+    assert not network.committed_matches_rebuild("fremont", altered)
 
 
 def _describe(name, seed=0):
@@ -194,7 +194,7 @@ def test_random_scenarios_have_pedestrians_from_both_sidewalks_and_a_random_occl
 
 @pytest.mark.parametrize("build, message", [
     (lambda: RandomFlowParams(ped_rate_per_s=-1.0), "ped_rate_per_s must be in [0, 2]"),
-    (lambda: Scenario("x", parked=PathBox(16.0, 20.5, -1.27, 0.9)).check_on(fremont_map()), "parked vehicle: s_max must be <= 19.5"),
+    (lambda: Scenario("x", parked=PathBox(16.0, 20.5, -1.27, 0.9)).check_on(default_map()), "parked vehicle: s_max must be <= 19.5"),
     (lambda: make_scenario("nowhere"), "scenario must be one of empty, hidden, exposed, random"),
     (lambda: make_scenario("random", -3), "seed must be an integer in [0,"),
 ])

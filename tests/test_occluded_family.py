@@ -14,13 +14,13 @@ import pytest
 
 from occ_cosim.batch import BatchSpec
 from occ_cosim.params import EgoBody
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.scenario import (OccludedParams, Scenario, ScenarioError, WalkingPedestrian, default_duration_s,
                                 make_scenario, nominal_ego_s_m, nominal_time_to_travel_s)
 from occ_cosim.sumo_world import SumoWorld, start_pose
 
 ROOT = Path(__file__).resolve().parent.parent
-MAP = fremont_map()
+MAP = default_map()
 CW = MAP.crosswalk.box
 SEEDS = range(30)
 STEP_S = 0.1

@@ -9,7 +9,7 @@ import pytest
 
 from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
 from occ_cosim.occupancy import FREE, OCCUPIED, UNOBSERVABLE, GridSpec, OcclusionGrid
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.scenario import HIDDEN_PED_SL, EXPOSED_PED_SL, STUDY_PARKED
 from occ_cosim.sumo_world import start_pose
 
@@ -87,7 +87,7 @@ def _study_footprints(frame, persons=("hidden", "exposed")):
     places = {"hidden": HIDDEN_PED_SL, "exposed": EXPOSED_PED_SL}
     s = [STUDY_PARKED.center[0]] + [places[p][0] for p in persons]
     l = [STUDY_PARKED.center[1]] + [places[p][1] for p in persons]
-    return Footprints.from_path(fremont_map(), ("parked",) + tuple(persons), [KIND_VEHICLE] + [KIND_PERSON] * len(persons),
+    return Footprints.from_path(default_map(), ("parked",) + tuple(persons), [KIND_VEHICLE] + [KIND_PERSON] * len(persons),
                                 s, l, [STUDY_PARKED.length_m] + [1.0] * len(persons),
                                 [STUDY_PARKED.width_m] + [1.0] * len(persons))
 

@@ -8,13 +8,13 @@ from occ_cosim.cosim import LoopConfig
 from occ_cosim.gap import GapParams, gap_stop
 from occ_cosim.geometry import PathBox
 from occ_cosim.mpc import LateralMpc
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.runner import simulate
 from occ_cosim.scenario import STUDY_PARKED, make_scenario
 from occ_cosim.speed import capped_front_track, front_track
-from policies.speed_policies import SpeedCommand
+from policies.base import SpeedCommand
 
-MAP = fremont_map()
+MAP = default_map()
 P = GapParams()
 L = 4.6
 

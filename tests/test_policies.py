@@ -11,8 +11,11 @@ import scipy.sparse as sp
 from policies.belief import DiscreteBeliefFilter
 from policies.pomdp import CrosswalkPomdp, CrosswalkPomdpParams
 from policies.qmdp import NotConvergedError, load_alpha, save_npz, solve_qmdp
-from policies.speed_policies import (BaselinePolicy, OraclePolicy, PolicyInput, QmdpPolicy, load_or_solve,
-                                     make_policy)
+from policies.baseline import BaselinePolicy
+from policies.oracle import OraclePolicy
+from policies.base import PolicyInput
+from policies.study_qmdp import QmdpPolicy, load_or_solve
+from policies.registry import make_policy
 
 
 @pytest.fixture(scope="module")

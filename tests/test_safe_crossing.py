@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 
 from occ_cosim.cosim import Episode, LoopConfig
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.runner import simulate
 from occ_cosim.scenario import Scenario, WalkingPedestrian, make_scenario
 from occ_cosim.scripted_world import ScriptedActor, ScriptedWorld
 from policies.reach import ReachPolicy, time_to_cover
-from policies.speed_policies import POLICIES, SpeedCommand, SpeedPolicy, parse_policy_spec
+from policies.registry import REGISTERED, parse_policy_spec
+from policies.base import SpeedCommand, SpeedPolicy
 
-CROSSWALK = fremont_map().crosswalk
+CROSSWALK = default_map().crosswalk
 
 
 class _Slow(SpeedPolicy):
@@ -32,13 +33,13 @@ def test_a_pedestrian_walking_into_the_path_of_a_car_already_on_the_crosswalk_is
     car's front bumper is past the near edge (so the crosswalk stop no longer applies) and walks into its path. The
     car stops short of it; before the last line of defence it drove on and passed 0.16 m from the pedestrian (with
     a departure 0.5 s earlier, it hit it). (A departure 0.2 s earlier, and the car stops before the crosswalk.)"""
-    POLICIES[_Slow.name] = _Slow
+    REGISTERED[_Slow.name] = _Slow
     try:
         walker = WalkingPedestrian("w", depart_s=6.8, from_side="right", start_s_m=17.0, end_s_m=30.0,
                                    speed_mps=1.3)
         res, m = simulate(Scenario("walk_in", parked=None, walkers=(walker,)), _Slow.name, LoopConfig(duration_s=25.0))
     finally:
-        del POLICIES[_Slow.name]
+        del REGISTERED[_Slow.name]
     log, t = res.log, res.log["t_s"]
     t_front_on = t[np.flatnonzero(log["front_s_m"] >= CROSSWALK.near_s_m)[0]]
     t_step_on = next(tr["t_s"] for tr in res.person_tracks if (tr["crosswalk_idx"] >= 0).any())

@@ -12,10 +12,10 @@ import pytest
 from occ_cosim.cosim import LoopConfig
 from occ_cosim.mpc import LateralMpc, MpcParams, expm_batch
 from occ_cosim.runner import drive
-from occ_cosim.roadmap import fremont_map
+from occ_cosim.site import default_map
 from occ_cosim.scenario import STUDY_PARKED
 
-CROSSWALK = fremont_map().crosswalk.box
+CROSSWALK = default_map().crosswalk.box
 from occ_cosim.speed import SpeedController
 from occ_cosim.vehicle import (Vehicle, VehicleError, VehicleParams, derated_max, fiala_inverse, fiala_lateral,
                                fiala_stiffness)

@@ -1,0 +1,117 @@
+"""Sites: the site registry, a network given by path, what cannot be taken, and a copy of Fremont Road moved and
+turned elsewhere in the world running exactly as the original. Real netconvert, libsumo and OSQP."""
+
+import json
+import math
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from occ_cosim import network
+from occ_cosim.site import MapError, SiteError, load_site, site_names
+
+SHIFT_EN_M = (500.0, -500.0)
+TURN_RAD = math.radians(40.0)
+
+
+def cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "occ_cosim.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd)
+
+
+def write_fremont_copy(out_dir, transform=lambda x, y: (x, y), drop_crossing=False, name="copy"):
+    """Fremont Road's plain-XML sources with every node moved by ``transform``, built by netconvert."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    nodes = ET.parse(network.SUMO_NET_DIR / "fremont.nod.xml")
+    for node in nodes.getroot().iter("node"):
+        x, y = transform(float(node.get("x")), float(node.get("y")))
+        node.set("x", f"{x:.4f}")
+        node.set("y", f"{y:.4f}")
+    nodes.write(out_dir / f"{name}.nod.xml")
+    (out_dir / f"{name}.edg.xml").write_text((network.SUMO_NET_DIR / "fremont.edg.xml").read_text())
+    if not drop_crossing:
+        (out_dir / f"{name}.con.xml").write_text((network.SUMO_NET_DIR / "fremont.con.xml").read_text())
+    return network.build(name, sources_dir=out_dir)
+
+
+def moved(x, y):
+    c, s = math.cos(TURN_RAD), math.sin(TURN_RAD)
+    return c * x - s * y + SHIFT_EN_M[0], s * x + c * y + SHIFT_EN_M[1]
+
+
+@pytest.fixture(scope="module")
+def fremont_elsewhere(tmp_path_factory):
+    return write_fremont_copy(tmp_path_factory.mktemp("elsewhere"), moved)
+
+
+def test_the_shipped_sites_are_listed_and_fremont_is_the_studys_road():
+    assert "fremont" in site_names()
+    site = load_site("fremont")
+    assert site.route == ("wb_approach", "wb_exit") and site.map.goal_s_m == 60.0
+    assert site.map.speed_limit_mps == 10.0 and site.map.crosswalk.box.s_min == 19.5
+    assert (site.frame.origin_e_m, site.frame.origin_n_m) == (-101.7906, -157.4858)  # the study's P0, from its data
+    proc = cli("site", "fremont", "--describe")
+    assert proc.returncode == 0, proc.stderr
+    described = json.loads(proc.stdout)
+    assert described["route"] == ["wb_approach", "wb_exit"] and described["crosswalks"][0]["s_min_m"] == 19.5
+    assert {ln["kind"] for ln in described["lanes"]} == {"car", "sidewalk"}
+
+
+def same_box(a, b, tol_m=0.025):
+    """Equal to netconvert's precision: it writes coordinates to 0.01 m in whatever frame the road lies."""
+    return all(abs(getattr(a, k) - getattr(b, k)) <= tol_m for k in ("s_min", "s_max", "l_min", "l_max"))
+
+
+def test_a_moved_and_turned_copy_of_fremont_is_understood_as_the_same_road(fremont_elsewhere):
+    here, there = load_site("fremont").map, load_site(str(fremont_elsewhere), "wb_approach,wb_exit").map
+    assert same_box(there.road, here.road) and same_box(there.crosswalk.box, here.crosswalk.box)
+    assert there.goal_s_m == here.goal_s_m and there.speed_limit_mps == here.speed_limit_mps
+    lanes_here, lanes_there = ({ln.id: ln for ln in m.lanes} for m in (here, there))  # the same SUMO ids
+    assert lanes_there.keys() == lanes_here.keys()
+    for lane_id, lane in lanes_there.items():
+        assert (lane.kind, lane.side) == (lanes_here[lane_id].kind, lanes_here[lane_id].side)
+        assert same_box(lane.box, lanes_here[lane_id].box), lane_id
+    heading_turn = there.frame.heading_rad - here.frame.heading_rad
+    assert math.isclose(math.remainder(heading_turn, 2 * math.pi), TURN_RAD, abs_tol=1e-4)
+
+
+def test_reach_drives_the_moved_copy_as_it_drives_fremont(fremont_elsewhere, tmp_path):
+    """The same scenes, the same outcome, wherever the road lies: nothing of Fremont's place is left in the code."""
+    for scenario in ("empty", "hidden"):
+        results = {}
+        for label, site_args in (("fremont", ()), ("elsewhere", ("--site", fremont_elsewhere,
+                                                                 "--route", "wb_approach,wb_exit"))):
+            out = tmp_path / f"{scenario}_{label}"
+            proc = cli("run", "--scenario", scenario, "--policy", "reach", *site_args, "--out", out)
+            assert proc.returncode == 0, proc.stderr
+            results[label] = json.loads((out / "summary.json").read_text())
+        a, b = results["fremont"], results["elsewhere"]
+        assert b["site"] == str(fremont_elsewhere) and b["route"] == "wb_approach,wb_exit" and a["site"] == "fremont"
+        for key in ("collision", "collision_vehicle", "failed_to_yield", "reached_goal", "deadlock"):
+            assert a[key] == b[key], (scenario, key)
+        assert abs(a["final_front_s_m"] - b["final_front_s_m"]) < 0.05 and abs(a["final_l_m"] - b["final_l_m"]) < 0.05
+        if scenario == "empty":
+            assert a["reached_goal"] and abs(a["time_to_goal_s"] - b["time_to_goal_s"]) < 0.05
+        else:
+            assert not a["reached_goal"] and a["final_front_s_m"] < 19.5  # stopped for the hidden pedestrian
+    # the replay of the copy's run uses the copy's network, recorded in the run
+    proc = cli("replay", tmp_path / "hidden_elsewhere", "--headless", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_a_network_the_model_cannot_take_is_one_line_naming_it(tmp_path):
+    no_crossing = write_fremont_copy(tmp_path / "nx", drop_crossing=True, name="nocross")
+    cases = [(("--site", "atlantis"), "site must be one of fremont"),
+             (("--site", tmp_path / "missing.net.xml"), "no network file"),
+             (("--site", no_crossing), "the route has no crosswalk"),
+             (("--site", network.net_file("fremont"), "--route", "wb_approach,nowhere"), "route: no edge 'nowhere'"),
+             (("--site", network.net_file("fremont"), "--route", "wb_approach"), "route must be FROM_EDGE,TO_EDGE")]
+    for args, says in cases:
+        proc = cli("run", "--scenario", "empty", "--policy", "oracle", *args, "--out", tmp_path / "r")
+        assert proc.returncode == 2 and says in proc.stderr, (args, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+    with pytest.raises((MapError, SiteError), match="curved routes are not supported"):
+        bent = write_fremont_copy(tmp_path / "bent", lambda x, y: (x, y + (3.0 if x < -150 else 0.0)), name="bent")
+        load_site(str(bent), "wb_approach,wb_exit")
