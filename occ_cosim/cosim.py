@@ -42,7 +42,7 @@ from occ_cosim.scenario import Scenario
 from occ_cosim.speed import SpeedController, SpeedParams
 from occ_cosim.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
 from occ_cosim.vehicle import Vehicle, VehicleParams, VehicleState
-from policies.base import PersonSeen, PolicyInput, SpeedPolicy
+from policies.base import CarLimits, PersonSeen, PolicyInput, SpeedCommand, SpeedPolicy
 
 DEFAULT_DECISION_PERIOD_S = 0.5  # the POMDP's decision period: the study's, for every policy without its own
 # The last line of defence: a person is in the ego's path when it is (or walks, within IN_PATH_HORIZON_S, into) the
@@ -203,44 +203,107 @@ class Episode:
         self.mpc = LateralMpc(mpc, self.vehicle.p, self.body, self.map.frame, road=self.map.road)
         self.speed = SpeedController(speed or SpeedParams(v_max_mps=self.map.speed_limit_mps))  # the road's limit
         self.gap = gap or GapParams(a_go_mps2=self.speed.p.a_accel_mps2, v_max_mps=self.speed.p.v_max_mps)
+        # What the policy is told of the car: the loop's own body and limits (policies keep no copies).
+        self.car = CarLimits(self.body, self.speed.p.v_max_mps, self.speed.p.a_accel_mps2, self.speed.p.a_brake_mps2)
         self.grid = OcclusionGrid(grid, self.map) if world is not None else None
         self.stop_at_crosswalk = stop_at_crosswalk
         self.decision_period_s = decision_period(policy, self.cfg)
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
         self._plan_e_memo: dict = {}
 
-    # -- the loop -----------------------------------------------------------------------------------------------------
+    # -- the loop, steppable ---------------------------------------------------------------------------------------------
+    # reset() starts the episode and takes the first perception step; step() runs one decision period: the decision
+    # (the policy's, or a command given from outside, as the Gymnasium environment gives it), then the control steps
+    # up to the next decision, whose perception it takes; run() is reset() and step() to the end. The order within
+    # each control step is the same whoever steps it: sense -> know -> decide -> control -> record -> vehicle.
     def run(self) -> EpisodeResult:
-        cfg, veh = self.cfg, self.vehicle
-        wall0 = time.perf_counter()
-        sc = self.scenario
-        veh.reset(sc.ego_start_s_m if sc else 0.0, 0.0, sc.ego_start_speed_mps if sc else 0.0)
+        self.reset()
+        while not self.done:
+            self.step()
+        return self.result()
+
+    def reset(self) -> PolicyInput:
+        """Start the episode (the car at the scenario's start, the policy reset) and perceive; returns what the policy
+        sees at the first decision."""
+        cfg, sc = self.cfg, self.scenario
+        self._wall0 = time.perf_counter()
+        self.timing = dict.fromkeys(self.timing, 0.0)
+        self.vehicle.reset(sc.ego_start_s_m if sc else 0.0, 0.0, sc.ego_start_speed_mps if sc else 0.0)
         self.policy.reset()
-        rec = EpisodeRecorder(cfg.n_steps, cfg.every(cfg.plan_record_period_s))
-        sensed = Sensed(None, self._scenario_obstacles(), {})
-        known: frozenset[str] = frozenset()
-        decision, steering, gap_s = Decision(), Steering(), None
-        every_sumo, every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
-        for k in range(cfg.n_steps):
-            t, x = k * cfg.control_dt_s, veh.state
-            sumo_step = self.world is not None and k % every_sumo == 0
-            if sumo_step:
-                sensed = self.sense(x, rec, k, t, sensed)
-                known = self.know(known, sensed)
-            if k % every_decision == 0:
-                decision = self.decide(t, x, sensed, steering)
-            if sumo_step:  # after the decision: the wait for a gap follows the policy's speed cap
-                gap_s = self.wait_for_gap(x, sensed, decision)
-            stops = self.stops(x, known, sensed, decision, steering, gap_s)
-            command = self.control(k, t, x, decision, stops, sensed.obstacles, steering)
-            rec.record(k, t, x, self.body, sensed, known, decision, command, steering)
-            c0 = time.perf_counter()
-            veh.step(command.delta_rad, command.ax_mps2, cfg.control_dt_s)
-            self.timing["vehicle"] += time.perf_counter() - c0
-            rec.applied(k, veh.delta_rad, veh.ax_mps2)
-        wall = time.perf_counter() - wall0
+        self._rec = EpisodeRecorder(cfg.n_steps, cfg.every(cfg.plan_record_period_s))
+        self._sensed = Sensed(None, self._scenario_obstacles(), {})
+        self._known: frozenset[str] = frozenset()
+        self._decision, self._steering, self._gap_s = Decision(), Steering(), None
+        self._every_sumo, self._every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
+        self.k = 0
+        self._input = self._perceive()
+        return self._input
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.cfg.n_steps
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.cfg.control_dt_s
+
+    @property
+    def sensed(self) -> Sensed:
+        """The last perception step's result (the Gymnasium environment reads its truth for the reward only)."""
+        return self._sensed
+
+    def current_input(self) -> PolicyInput:
+        """What a policy would see now: the next decision's input, or, once the episode is over, the last state's."""
+        if self._input is not None:
+            return self._input
+        return self.policy_input(self.t_s, self.vehicle.state, self._sensed, self._steering)
+
+    def step(self, command: SpeedCommand | None = None) -> PolicyInput | None:
+        """One decision period: the decision (``command``, or the policy's on what it sees), then the control steps to
+        the next decision; returns what the policy sees there (None once the episode is over)."""
+        if self.done:
+            raise RuntimeError("Episode.step: the episode is over (reset() starts another)")
+        self._decision = self.decide(self._input, command)
+        while True:
+            self._act()
+            self.k += 1
+            if self.done:
+                self._input = None
+                return None
+            pin = self._perceive()
+            if pin is not None:
+                self._input = pin
+                return pin
+
+    def result(self) -> EpisodeResult:
+        """The episode so far (the whole of it once ``done``): its log, tracks and bookkeeping."""
+        wall = time.perf_counter() - self._wall0
         timing = {**self.timing, "rest": wall - sum(self.timing.values())}  # the loop itself: bookkeeping
-        return rec.result(self, wall, timing)
+        return self._rec.result(self, wall, timing)
+
+    def _perceive(self) -> PolicyInput | None:
+        """Control step k's perception (on SUMO steps: sense and know), and what the policy sees if it decides now."""
+        k, x = self.k, self.vehicle.state
+        t = k * self.cfg.control_dt_s
+        if self.world is not None and k % self._every_sumo == 0:
+            self._sensed = self.sense(x, self._rec, k, t, self._sensed)
+            self._known = self.know(self._known, self._sensed)
+        return self.policy_input(t, x, self._sensed, self._steering) if k % self._every_decision == 0 else None
+
+    def _act(self) -> None:
+        """Control step k after its decision: the wait for a gap, the stops, the controllers, the log row, the
+        vehicle's integration over the step."""
+        k, x, cfg, rec, sensed = self.k, self.vehicle.state, self.cfg, self._rec, self._sensed
+        t = k * cfg.control_dt_s
+        if self.world is not None and k % self._every_sumo == 0:  # after the decision: it follows the speed cap
+            self._gap_s = self.wait_for_gap(x, sensed, self._decision)
+        stops = self.stops(x, self._known, sensed, self._decision, self._steering, self._gap_s)
+        command = self.control(k, t, x, self._decision, stops, sensed.obstacles, self._steering)
+        rec.record(k, t, x, self.body, sensed, self._known, self._decision, command, self._steering)
+        c0 = time.perf_counter()
+        self.vehicle.step(command.delta_rad, command.ax_mps2, cfg.control_dt_s)
+        self.timing["vehicle"] += time.perf_counter() - c0
+        rec.applied(k, self.vehicle.delta_rad, self.vehicle.ax_mps2)
 
     # -- the steps ----------------------------------------------------------------------------------------------------
     def sense(self, x: VehicleState, rec: "EpisodeRecorder", k: int, t: float, before: Sensed) -> Sensed:
@@ -269,22 +332,29 @@ class Episode:
             return frozenset(on)
         return frozenset((known | set(sensed.obs.detected_ids)) & on)
 
-    def decide(self, t: float, x: VehicleState, sensed: Sensed, steering: Steering) -> Decision:
+    def policy_input(self, t: float, x: VehicleState, sensed: Sensed, steering: Steering) -> PolicyInput:
+        """What the policy sees at a decision: the perception, the persons it may act on, the map, the car."""
         obs, last = sensed.obs, steering.last
         plan = (tuple(last.s_nodes_m), tuple(last.e_plan_m)) if last is not None and not last.fallback else ((), ())
         common = dict(t_s=t, persons=tuple(sensed.seen.values()), roadmap=self.map, ego=x,
-                      plan_s_m=plan[0], plan_e_m=plan[1])
+                      plan_s_m=plan[0], plan_e_m=plan[1], car=self.car)
         if obs is not None:
             pin = PolicyInput(x.ux_mps, x.s_m, getattr(obs, COUNT_FIELDS[self.cfg.count]), obs.ped_detected,
                               grid=sensed.grid, grid_model=self.grid,
                               counts={k: getattr(obs, f) for k, f in COUNT_FIELDS.items()}, **common)
         else:
             pin = PolicyInput(x.ux_mps, x.s_m, 0, False, **common)
-        c0 = time.perf_counter()
-        cmd = self.policy.command(pin)
-        self.timing["policy"] += time.perf_counter() - c0
+        return pin
+
+    def decide(self, pin: PolicyInput, command: SpeedCommand | None = None) -> Decision:
+        """The policy's command on what it sees (or ``command``, given from outside), as the loop holds it."""
+        if command is None:
+            c0 = time.perf_counter()
+            command = self.policy.command(pin)
+            self.timing["policy"] += time.perf_counter() - c0
+        cmd = command
         return Decision(cmd.scale, cmd.stop_s_m, cmd.v_cap_mps, cmd.cap_s_m, cmd.cap_decel_mps2, cmd.cap_end_s_m,
-                        self.policy.crossing_probability())
+                        cmd.p_crossing)
 
     def wait_for_gap(self, x: VehicleState, sensed: Sensed, decision: Decision) -> float | None:
         """The stop line behind the parked vehicle while an oncoming car would meet the ego going round it
@@ -481,7 +551,14 @@ class EpisodeRecorder:
         self.cols["delta_rad"][k], self.cols["ax_mps2"][k] = delta_rad, ax_mps2
 
     def result(self, ep: Episode, wall_s: float, timing: dict) -> EpisodeResult:
-        return EpisodeResult(self.cols, self.plans, self.collisions,
+        """The episode's record up to control step ``ep.k`` (all of it once it is done): the log's rows before it and
+        what was sensed at them."""
+        cols, tracks, vehicles, grids = self.cols, self.tracks, self.vehicle_tracks, self.grid_frames
+        if not ep.done:
+            k = ep.k
+            cols = {c: v[:k] for c, v in cols.items()}
+            tracks, vehicles, grids = ([r for r in rows if r["k"] < k] for rows in (tracks, vehicles, grids))
+        return EpisodeResult(cols, self.plans, self.collisions,
                              ep.scenario.parked if ep.scenario is not None else None, ep.scenario, ep.policy.name,
-                             wall_s, ep.map, self.tracks, timing, np.asarray(self.solve_ms), self.vehicle_tracks,
-                             self.grid_frames, ep.grid.spec if ep.grid is not None else None)
+                             wall_s, ep.map, tracks, timing, np.asarray(self.solve_ms), vehicles,
+                             grids, ep.grid.spec if ep.grid is not None else None)

@@ -38,7 +38,6 @@ import numpy as np
 
 from occ_cosim.atomic import write_text
 from occ_cosim.cosim import COUNT_FIELDS
-from occ_cosim.params import EgoBody
 from occ_cosim.scenario import OccludedParams, default_duration_s
 from occ_cosim.site import DEFAULT_SITE, check_site_arg, load_site
 from policies.crossing_pomdp import (N_C, N_SEEN, NEAR_M, CrossingPomdpParams, ObservationModel, count_bin,
@@ -128,23 +127,18 @@ class _Recording:
     station relative to the next crosswalk, the three counts and ``seen_at_crosswalk`` of the persons it sees."""
 
     def __init__(self, inner, near_m: float) -> None:
-        body = EgoBody()
         self.inner, self.near_m, self.samples = inner, near_m, []
         self.name, self.knows_ground_truth = inner.name, inner.knows_ground_truth
         self.decision_period_s = inner.decision_period_s
-        self._front_m, self._length_m = body.cg_to_front_m, body.length_m
 
     def reset(self) -> None:
         self.inner.reset()
 
-    def crossing_probability(self) -> float:
-        return self.inner.crossing_probability()
-
     def command(self, obs):
         k = obs.t_s / DECISION_PERIOD_S
-        if obs.roadmap is not None and obs.counts is not None and abs(k - round(k)) < 1e-6:
-            front = obs.s_m + self._front_m
-            cw = next_crosswalk(obs.roadmap, front, self._length_m)
+        if obs.roadmap is not None and obs.counts is not None and obs.car is not None and abs(k - round(k)) < 1e-6:
+            front = obs.s_m + obs.car.body.cg_to_front_m
+            cw = next_crosswalk(obs.roadmap, front, obs.car.body.length_m)
             if cw is not None:
                 self.samples.append((obs.t_s, front - cw.near_s_m, dict(obs.counts),
                                      seen_at_crosswalk(obs.persons, cw.box, obs.roadmap.road, self.near_m)))

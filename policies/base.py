@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occ_cosim.params import EgoBody
+
 
 @dataclass(frozen=True)
 class PersonSeen:
@@ -32,12 +34,24 @@ class PersonSeen:
 
 
 @dataclass(frozen=True)
+class CarLimits:
+    """The car a policy drives, as the loop runs it: its body, the desired speed (the site's speed limit) and the
+    speed controller's acceleration cap and firmest braking. A policy reads these, never copies of them."""
+
+    body: EgoBody
+    v_max_mps: float
+    a_go_mps2: float
+    a_brake_mps2: float
+
+
+@dataclass(frozen=True)
 class PolicyInput:
     """What a policy sees at one decision: the ego's speed and station, and the perception's observation: the
     unobservable count the loop is set to show (``LoopConfig.count``) and the detection flag; for policies that want
     more, all three counts (``counts``), the whole grid (``grid``: an ``occupancy.GridResult``, with ``grid_model``
     the ``OcclusionGrid`` that made it), the persons seen, the map, the ego's state (``vehicle.VehicleState``) and
-    the lateral plan's stations and offsets (``plan_s_m``, ``plan_e_m``; empty before the first plan)."""
+    the lateral plan's stations and offsets (``plan_s_m``, ``plan_e_m``; empty before the first plan), and the car's
+    body and limits (``car``; None outside a loop)."""
 
     speed_mps: float
     s_m: float
@@ -52,6 +66,7 @@ class PolicyInput:
     plan_s_m: tuple[float, ...] = ()
     plan_e_m: tuple[float, ...] = ()
     counts: dict | None = None  # every unobservable count by name (whole, road, ego_lane), whichever one is shown
+    car: CarLimits | None = None
 
 
 @dataclass(frozen=True)
@@ -60,7 +75,9 @@ class SpeedCommand:
     (path station the front bumper must stop before) and a speed cap (m/s) for the front bumper, from now on or
     from station ``cap_s_m`` on, approached on a braking curve at ``cap_decel_mps2`` (default: the controller's
     comfortable deceleration, as for a stop), up to station ``cap_end_s_m`` (default: for ever). The end tells the
-    loop's predictions of the ego's track (the wait for a gap in the oncoming traffic) where the car speeds up again."""
+    loop's predictions of the ego's track (the wait for a gap in the oncoming traffic) where the car speeds up again.
+    ``p_crossing`` is a belief-keeping policy's summary of its belief, that somebody is crossing or about to, for the
+    log (NaN: it holds none)."""
 
     scale: float = 1.0
     stop_s_m: float | None = None
@@ -68,6 +85,7 @@ class SpeedCommand:
     cap_s_m: float | None = None
     cap_decel_mps2: float | None = None
     cap_end_s_m: float | None = None
+    p_crossing: float = math.nan
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.scale) and 0.0 <= self.scale <= 1.0):
@@ -83,6 +101,8 @@ class SpeedCommand:
         if self.cap_end_s_m is not None and (self.v_cap_mps is None or not math.isfinite(self.cap_end_s_m)
                                              or (self.cap_s_m is not None and self.cap_end_s_m < self.cap_s_m)):
             raise ValueError("SpeedCommand.cap_end_s_m must be finite, not before cap_s_m, and comes with v_cap_mps")
+        if not (math.isnan(self.p_crossing) or -1e-9 <= self.p_crossing <= 1.0 + 1e-9):  # a sum's rounding
+            raise ValueError(f"SpeedCommand.p_crossing must be in [0, 1] or NaN (got {self.p_crossing!r})")
 
 
 class SpeedPolicy:
@@ -114,10 +134,6 @@ class SpeedPolicy:
     def command(self, obs: PolicyInput) -> SpeedCommand:
         """The speed command for this decision; by default the scale alone."""
         return SpeedCommand(float(self.scale(obs)))
-
-    def crossing_probability(self) -> float:
-        """The policy's belief that a pedestrian is crossing (NaN: it holds none); logged as ``p_crossing``."""
-        return math.nan
 
 
 def grid_weights(x: float, step: float, n: int) -> np.ndarray:

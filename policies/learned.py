@@ -106,11 +106,13 @@ class PomdpPolicy(SpeedPolicy):
 
     def __init__(self, solver: str = "qmdp", model: str | None = None, **params) -> None:
         self._check_solver(solver)
+        # The model is solved here, before any loop (a batch's parent solves it into the cache for its workers), for
+        # the project's car; the loop's car is checked against it at each decision.
         body = EgoBody()
         base = CrossingPomdpParams(body_length_m=body.length_m)
         self.model, self.alpha = load_or_solve(solver, load_observation(model), replace(base, **params))
         self.filter = DiscreteBeliefFilter(self.model.T, self.model.O)
-        self.cg_to_front_m, self.length_m = body.cg_to_front_m, body.length_m
+        self._default_body = body
         self.reset()
 
     def reset(self) -> None:
@@ -126,12 +128,16 @@ class PomdpPolicy(SpeedPolicy):
         return self.command(obs).scale
 
     def command(self, obs: PolicyInput) -> SpeedCommand:
-        front = obs.s_m + self.cg_to_front_m
-        cw = None if obs.roadmap is None else next_crosswalk(obs.roadmap, front, self.length_m)
+        body = obs.car.body if obs.car is not None else self._default_body
+        if abs(body.length_m - self.model.params.body_length_m) > 1e-9:
+            raise ValueError(f"pomdp: its model is for a car {self.model.params.body_length_m:g} m long; this car is "
+                             f"{body.length_m:g} m")
+        front = obs.s_m + body.cg_to_front_m
+        cw = None if obs.roadmap is None else next_crosswalk(obs.roadmap, front, body.length_m)
         x = None if cw is None else front - cw.near_s_m
-        if x is None or x >= self.model.params.x_goal_m:
+        if x is None or x >= self.model.params.x_goal_m:  # no crosswalk ahead: the last belief is what it holds
             self.last_action = None
-            return SpeedCommand(1.0)
+            return SpeedCommand(1.0, p_crossing=self.crossing_probability)
         if cw is not self._crosswalk:  # a new crosswalk: the belief starts again from b0
             self._crosswalk, self.belief, self.last_action = cw, self.filter.initial(), None
         m = self.model
@@ -152,9 +158,11 @@ class PomdpPolicy(SpeedPolicy):
         self.last_action = int(np.argmax(self.alpha @ self.belief))
         action = float(m.actions[self.last_action])
         if action == STOP:
-            return SpeedCommand(1.0, stop_s_m=cw.near_s_m)
-        return SpeedCommand(action)
+            return SpeedCommand(1.0, stop_s_m=cw.near_s_m, p_crossing=self.crossing_probability)
+        return SpeedCommand(action, p_crossing=self.crossing_probability)
 
+    @property
     def crossing_probability(self) -> float:
-        return float(1.0 - self.belief[0::N_C].sum())  # somebody on the crosswalk or about to step on
+        """The belief that somebody is on the crosswalk or about to step on."""
+        return float(1.0 - self.belief[0::N_C].sum())
 

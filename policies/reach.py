@@ -49,22 +49,14 @@ class ReachParams:
     a_plan_mps2: float = 4.0        # the braking curve down to the creep speed: firm, well below the 7 limit
     t_buffer_s: float = 0.5         # on the crosswalk, and out of its way, this long before a pedestrian could be
     v_creep_mps: float = 2.0        # never slower than this for an unseen pedestrian
-    a_brake_mps2: float = 7.0       # the actuator's braking limit: closer than it allows, the car is committed
-    a_go_mps2: float = 2.0          # the speed controller's acceleration cap: how fast the car can clear
-    v_max_mps: float = 10.0         # the desired speed (the speed limit)
     ped_radius_m: float = 0.25      # half a pedestrian's footprint
     corridor_margin_m: float = 0.3  # the car's way across the crosswalk: its width plus this each side (the loop's)
-    cg_to_front_m: float = 2.115    # the ego's body (occ_cosim.params.EgoBody)
-    length_m: float = 4.6
-    width_m: float = 1.85
 
     def __post_init__(self) -> None:
         ranges = {"v_ped_max_mps": (0.1, 10.0), "ped_speed_margin": (0.0, 10.0),
                   "t_memory_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "a_plan_mps2": (0.5, 10.0),
-                  "t_buffer_s": (0.0, 10.0), "v_creep_mps": (0.0, 10.0), "a_brake_mps2": (0.5, 15.0),
-                  "a_go_mps2": (0.1, 10.0),
-                  "v_max_mps": (0.5, 60.0), "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0),
-                  "cg_to_front_m": (0.1, 8.0), "length_m": (1.0, 10.0), "width_m": (0.5, 5.0)}
+                  "t_buffer_s": (0.0, 10.0), "v_creep_mps": (0.0, 10.0),
+                  "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0)}
         for f in fields(self):
             lo, hi = ranges[f.name]
             v = getattr(self, f.name)
@@ -98,25 +90,26 @@ class ReachPolicy(SpeedPolicy):
         return self.command(obs).scale
 
     def command(self, obs: PolicyInput) -> SpeedCommand:
-        p, roadmap = self.p, obs.roadmap
-        if roadmap is None or obs.grid is None:
+        p, roadmap, car = self.p, obs.roadmap, obs.car
+        if roadmap is None or obs.grid is None or car is None:  # not in a loop: nothing to reason about
             return SpeedCommand(1.0)
+        body = car.body
         sightings = self._sightings(obs)
-        front = obs.s_m + p.cg_to_front_m
-        rear = front - p.length_m
+        front = obs.s_m + body.cg_to_front_m
+        rear = front - body.length_m
         for cw in roadmap.crosswalks:
             if cw.far_s_m < rear:
                 continue  # cleared
             d_near = cw.near_s_m - front
             v = max(obs.speed_mps, 0.0)
-            if d_near < v * p.t_react_s + v * v / (2.0 * p.a_brake_mps2):
+            if d_near < v * p.t_react_s + v * v / (2.0 * car.a_brake_mps2):
                 # On it, or so close that it could not stop before it even braking at the limit: committed, it
                 # clears it (the loop still brakes for anyone it sees in its path).
                 return SpeedCommand(1.0)
             # Two deadlines: the front bumper on the crosswalk before anyone could step onto it (the yield), and
             # the rear past its far edge before anyone could be in the car's way there (its corridor).
-            need_on_s = time_to_cover(obs.speed_mps, d_near, p.a_go_mps2, p.v_max_mps) + p.t_buffer_s
-            need_s = time_to_cover(obs.speed_mps, cw.far_s_m - rear, p.a_go_mps2, p.v_max_mps) + p.t_buffer_s
+            need_on_s = time_to_cover(obs.speed_mps, d_near, car.a_go_mps2, car.v_max_mps) + p.t_buffer_s
+            need_s = time_to_cover(obs.speed_mps, cw.far_s_m - rear, car.a_go_mps2, car.v_max_mps) + p.t_buffer_s
             way = self._corridor(obs, cw)
             seen_first = (self._seen_reach_s(sightings, cw.box) < need_on_s
                           or self._seen_reach_s(sightings, way) < need_s)
@@ -138,9 +131,10 @@ class ReachPolicy(SpeedPolicy):
         crosswalk, and its lane's centre, where it returns to."""
         p = self.p
         offsets = [0.0] + ([obs.ego.lat_m] if obs.ego is not None else [])
-        lo_s, hi_s = cw.near_s_m - p.cg_to_front_m, cw.far_s_m + p.length_m - p.cg_to_front_m
+        body = obs.car.body
+        lo_s, hi_s = cw.near_s_m - body.cg_to_front_m, cw.far_s_m + body.length_m - body.cg_to_front_m
         offsets += [e for s, e in zip(obs.plan_s_m, obs.plan_e_m) if lo_s <= s <= hi_s]
-        half = 0.5 * p.width_m + p.corridor_margin_m
+        half = 0.5 * body.width_m + p.corridor_margin_m
         box = cw.box
         return PathBox(box.s_min, box.s_max, max(box.l_min, min(offsets) - half), min(box.l_max, max(offsets) + half))
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from policies.base import PolicyInput, SpeedPolicy, grid_weights
+from policies.base import PolicyInput, SpeedCommand, SpeedPolicy, grid_weights
 from policies.belief import DiscreteBeliefFilter
 from policies.cache import QMDP_TOL, cache_dir, cached_alpha
 from policies.pomdp import CrosswalkPomdp, CrosswalkPomdpParams
@@ -79,28 +79,42 @@ class QmdpPolicy(SpeedPolicy):
         self.belief = self.filter.initial()
         self.last_action: int | None = None
 
-    def observe(self, obs: PolicyInput) -> None:
+    def updated_belief(self, obs: PolicyInput) -> np.ndarray:
+        """The belief after the last action and this observation (the study's filter; ``kinematics="measured"``
+        then conditions it on the measured speed and station)."""
+        belief = self.belief
         if self.last_action is not None:
             o = self.model.observation_index(obs.n_unobservable, obs.ped_detected)
-            self.belief = self.filter.update(self.belief, self.last_action, o)
+            belief = self.filter.update(belief, self.last_action, o)
         if self.kinematics == "measured":
-            self.belief = self._condition_on_kinematics(obs.speed_mps, obs.s_m)
+            belief = self._condition_on_kinematics(belief, obs.speed_mps, obs.s_m)
+        return belief
+
+    def action(self, belief: np.ndarray) -> int:
+        """QMDP's action for a belief: the best alpha vector's."""
+        return int(np.argmax(self.alpha @ belief))
+
+    def command(self, obs: PolicyInput) -> SpeedCommand:
+        """Update the belief, act on it; the command carries the belief in a crossing for the log."""
+        self.belief = self.updated_belief(obs)
+        self.last_action = self.action(self.belief)
+        return SpeedCommand(float(self.model.actions[self.last_action]), p_crossing=self.crossing_probability)
 
     def scale(self, obs: PolicyInput) -> float:
-        self.observe(obs)
-        self.last_action = int(np.argmax(self.alpha @ self.belief))
-        return float(self.model.actions[self.last_action])
+        return self.command(obs).scale
 
+    @property
     def crossing_probability(self) -> float:
+        """The belief that a pedestrian is crossing (C = 1)."""
         return float(self.belief[1::2].sum())
 
     @property
     def decision_period_s(self) -> float:
         return self.model.params.decision_period_s
 
-    def _condition_on_kinematics(self, speed_mps: float, s_m: float) -> np.ndarray:
+    def _condition_on_kinematics(self, belief: np.ndarray, speed_mps: float, s_m: float) -> np.ndarray:
         m = self.model
-        p_c = np.array([self.belief[0::2].sum(), self.belief[1::2].sum()])
+        p_c = np.array([belief[0::2].sum(), belief[1::2].sum()])
         w_v = grid_weights(speed_mps, 1.0, m.n_v)
         w_d = grid_weights(s_m, m.params.d_step_m, m.n_d)
         return (w_v[:, None, None] * w_d[None, :, None] * p_c[None, None, :]).ravel()

@@ -218,12 +218,13 @@ def test_the_qmdp_policy_runs_the_filter_and_returns_scales_on_the_action_grid(t
     policy = QmdpPolicy(path=tmp_path / "q.npz")
     obs = PolicyInput(speed_mps=0.0, s_m=0.0, n_unobservable=500, ped_detected=False)
     first = [policy.scale(obs) for _ in range(5)]
-    p_before = policy.crossing_probability()
-    seen = [policy.scale(PolicyInput(0.0, 0.0, 500, True)) for _ in range(5)]
-    assert policy.crossing_probability() > p_before  # detections raise the belief in a crossing
+    p_before = policy.crossing_probability
+    commands = [policy.command(PolicyInput(0.0, 0.0, 500, True)) for _ in range(5)]
+    seen = [c.scale for c in commands]
+    assert commands[-1].p_crossing == policy.crossing_probability > p_before  # detections raise the belief
     assert all(x in np.round(np.linspace(0, 1, 11), 10) for x in first + seen)
     policy.reset()
-    assert policy.crossing_probability() == pytest.approx(0.5)
+    assert policy.crossing_probability == pytest.approx(0.5)
 
 
 def test_the_baseline_scale_falls_in_10_steps_as_the_count_rises():
