@@ -39,7 +39,7 @@ def ego_corners(log: dict, body: EgoBody) -> np.ndarray:
     return body.corners(log["E_m"], log["N_m"], log["psi_rad"])
 
 
-def _ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.ndarray:
+def ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.ndarray:
     """Footprint-to-footprint distance from the ego to the nearest footprint of each track (0 when they overlap),
     the ego taken at the track's log row. All tracks' footprints in one vectorised call."""
     if not tracks:
@@ -57,7 +57,7 @@ def _ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.
 def person_distances(res: EpisodeResult, body: EgoBody) -> np.ndarray:
     """Footprint-to-footprint distance from the ego to the nearest person at each SUMO step that had persons
     (0 when they overlap), the ego taken at the log row of that step."""
-    return _ego_distances(res, body, res.person_tracks)
+    return ego_distances(res, body, res.person_tracks)
 
 
 # -- persons and crosswalks --------------------------------------------------------------------------------------------
@@ -262,7 +262,7 @@ def _vehicle_clearance(res: EpisodeResult, body: EgoBody, parked_clearance: floa
     """The smallest footprint-to-footprint distance from the ego to any other vehicle: at every SUMO step of the
     vehicle tracks (both footprints at the same instant); without tracks, the parked vehicle over every row."""
     if res.vehicle_tracks:
-        return float(_ego_distances(res, body, res.vehicle_tracks).min())
+        return float(ego_distances(res, body, res.vehicle_tracks).min())
     return parked_clearance
 
 
