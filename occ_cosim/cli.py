@@ -265,10 +265,22 @@ def _run_dir(path: str, needs: tuple[str, ...]):
     return run_dir
 
 
+def _times_s(text: str | None, flag: str) -> tuple[float, ...]:
+    """A comma-separated list of times in seconds (``5,7.5``)."""
+    if text is None:
+        return ()
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{flag} must be times in seconds separated by commas, e.g. 5,7.5 (got {text!r})") from None
+
+
 def _replay_cmd(args: argparse.Namespace) -> Work:
     run_dir = _run_dir(args.run_dir, ("fcd.xml", "log.csv"))
-    if not (0.0 <= args.delay <= 10000.0):
-        raise UsageError(f"--delay must be in [0, 10000] ms (got {args.delay!r})")
+    screenshot_at_s = _times_s(args.screenshot_at, "--screenshot-at")
+    if args.headless and (args.speed is not None or args.quit_on_end or screenshot_at_s or args.track_ego):
+        raise UsageError("--speed, --screenshot-at, --track-ego and --quit-on-end are for sumo-gui, not --headless "
+                         "(which plays as fast as it goes)")
     if not args.headless and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
                                                                         or os.environ.get("WAYLAND_DISPLAY")):
         raise UsageError("replay: no display for sumo-gui (DISPLAY is not set); use --headless to replay in sumo")
@@ -276,11 +288,14 @@ def _replay_cmd(args: argparse.Namespace) -> Work:
     def work() -> int:
         from occ_cosim.replay import replay
 
-        record = replay(run_dir, headless=args.headless, delay_ms=args.delay, progress=not args.quiet)
+        record = replay(run_dir, headless=args.headless, speed_factor=1.0 if args.speed is None else args.speed,
+                        screenshot_at_s=screenshot_at_s, track_ego=args.track_ego, quit_on_end=args.quit_on_end,
+                        progress=not args.quiet)
         times = list(record.positions)
         print(json.dumps({"run_dir": str(run_dir), "steps": record.n_steps, "step_s": record.step_s,
                           "t_first_s": times[0], "t_last_s": times[-1],
-                          "objects": sorted({pid for objs in record.positions.values() for pid in objs})}, indent=2))
+                          "objects": sorted({pid for objs in record.positions.values() for pid in objs}),
+                          "screenshots": [str(p) for p in record.screenshots]}, indent=2))
         return 0
 
     return work
@@ -439,7 +454,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="play a run's FCD back in sumo-gui (or headless in sumo)")
     p.add_argument("run_dir", help="a run directory written by 'occ-cosim run'")
     p.add_argument("--headless", action="store_true", help="replay in sumo without a display (for checks)")
-    p.add_argument("--delay", type=float, default=100.0, help="sumo-gui's delay per step (ms, default 100)")
+    p.add_argument("--speed", type=float, metavar="X",
+                   help="sumo-gui's pace: X times real time (default 1: a 15 s run takes 15 s; 0.1 to 1000)")
+    p.add_argument("--screenshot-at", metavar="T[,T...]",
+                   help="write sumo-gui's picture of these instants (s, the run's clock) as RUN_DIR/screenshot_Ts.png")
+    p.add_argument("--track-ego", action="store_true", help="the view follows the ego")
+    p.add_argument("--quit-on-end", action="store_true", help="close sumo-gui at the end (default: left open)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_replay_cmd)
 
