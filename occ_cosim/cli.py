@@ -295,7 +295,8 @@ def _replay_cmd(args: argparse.Namespace) -> Work:
         print(json.dumps({"run_dir": str(run_dir), "steps": record.n_steps, "step_s": record.step_s,
                           "t_first_s": times[0], "t_last_s": times[-1],
                           "objects": sorted({pid for objs in record.positions.values() for pid in objs}),
-                          "screenshots": [str(p) for p in record.screenshots]}, indent=2))
+                          "screenshots": [str(p) for p in record.screenshots],
+                          "view_boundary_m": record.view_boundary}, indent=2))  # a screenshot's extent
         return 0
 
     return work

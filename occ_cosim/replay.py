@@ -93,7 +93,7 @@ def screenshot_name(t_s: float) -> str:
     return f"screenshot_{t_s:.2f}s.png"
 
 
-def _screenshot_steps(at_s: Sequence[float], played: list[float], offset_s: float, step_s: float) -> dict[float, float]:
+def _screenshot_steps(at_s: Sequence[float], played: list[float], offset_s: float) -> dict[float, float]:
     """SUMO time of the step shown -> the run's time ``t_s`` of each requested instant (snapped to the step)."""
     lo, hi = max(0.0, played[0] - offset_s), played[-1] - offset_s
     steps: dict[float, float] = {}
@@ -101,7 +101,7 @@ def _screenshot_steps(at_s: Sequence[float], played: list[float], offset_s: floa
         if not (isinstance(t_s, (int, float)) and math.isfinite(t_s) and lo - 1e-9 <= t_s <= hi + 1e-9):
             raise ReplayError(f"screenshot_at (--screenshot-at) must be times in [{lo:g}, {hi:g}] s, the run's "
                               f"duration on its log's clock (got {t_s!r})")
-        t_sumo = round(round((t_s + offset_s) / step_s) * step_s, 6)
+        t_sumo = min(played, key=lambda t: abs(t - offset_s - t_s))  # a played step, never a time between
         steps[t_sumo] = round(t_sumo - offset_s, 6)
     return steps
 
@@ -151,7 +151,7 @@ def replay(run_dir: Path, headless: bool = False, speed_factor: float = 1.0, scr
     # the second record, and SUMO's clock then reads the FCD's own (the first record, SUMO inserting the actors 0.2 s
     # before the log starts, is not shown).
     played = times[1:]
-    shots = _screenshot_steps(screenshot_at_s, played, SETUP_STEPS * step_s, step_s)
+    shots = _screenshot_steps(screenshot_at_s, played, SETUP_STEPS * step_s)
     sizes = footprint_sizes(run_dir)
     last_seen = {o["id"]: t for t, objs in data.items() for o in objs}
     cmd = [network.sumo_binary("sumo" if headless else "sumo-gui"), "-n", str(network.NET_FILE),

@@ -1,5 +1,7 @@
-"""``occ-cosim replay``: a run's FCD played back in real SUMO (headless), checked against the run's own log."""
+"""``occ-cosim replay``: a run's FCD played back in real SUMO, headless (checked against the run's own log) and in
+sumo-gui under a virtual display (its screenshots checked by colour and position)."""
 
+import json
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -129,19 +131,22 @@ def _vtype_colour(type_id):
     return np.array([int(v) for v in root.find(f"vType[@id='{type_id}']").get("color").split(",")])
 
 
-def test_replay_in_sumo_gui_screenshots_the_scene_at_the_instant_asked(run_dir, roadmap, xvfb_display, monkeypatch):
+def test_replay_in_sumo_gui_screenshots_the_scene_at_the_instant_asked(run_dir, roadmap, xvfb_display, monkeypatch,
+                                                                       capsys):
     monkeypatch.setenv("DISPLAY", xvfb_display)
     for old in run_dir.glob("screenshot_*.png"):
         old.unlink()
-    record = replay(run_dir, speed_factor=1000.0, screenshot_at_s=(1.0, 3.0, 5.0), quit_on_end=True)
+    assert main(["replay", str(run_dir), "--speed", "1000", "--screenshot-at", "1,3,5", "--quit-on-end",
+                 "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
     names = ["screenshot_1.00s.png", "screenshot_3.00s.png", "screenshot_5.00s.png"]
-    assert [p.name for p in record.screenshots] == names
+    assert out["screenshots"] == [str(run_dir / n) for n in names]
     assert sorted(p.name for p in run_dir.iterdir() if "screenshot" in p.name) == names  # no temporary left
     fcd = read_fcd(run_dir)
     cw_x, cw_y = roadmap.crosswalk.polygon_en.mean(axis=0)
     front_to_blue_m = []
     for t_s, png in zip((1.0, 3.0, 5.0), names):
-        pixels, x, y = _pixels_world(run_dir / png, record.view_boundary)
+        pixels, x, y = _pixels_world(run_dir / png, out["view_boundary_m"])
         ego = np.abs(pixels - _vtype_colour("ego")).max(axis=2) <= 10
         parked = np.abs(pixels - _vtype_colour("parked")).max(axis=2) <= 10
         if t_s == 5.0:  # the ego stopped at the crosswalk beside the parked vehicle: both drawn at size, near it
