@@ -26,12 +26,14 @@ import json
 import math
 import os
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from occ_cosim.atomic import write_text
 from occ_cosim.cosim import LoopConfig
 from occ_cosim.scenario import SCENARIO_NAMES, OccludedParams, RandomFlowParams, default_duration_s, make_scenario
+from occ_cosim.workers import SINGLE_THREAD_ENV, Interrupted, process_pool, signals_held, stop_on_signals
 
 KEY_COLUMNS = ["episode", "policy", "scenario", "seed", "status", "error"]
 METRIC_COLUMNS = ["collision", "collision_sumo_reported", "collision_vehicle", "yield_violation", "failed_to_yield",
@@ -192,34 +194,23 @@ class Appender:
         os.fsync(self.fh.fileno())
 
     def add(self, row: dict) -> None:
-        self.w.writerow(row)
-        self._sync()
+        with signals_held():  # a stop signal waits: no half-written row
+            self.w.writerow(row)
+            self._sync()
 
     def close(self) -> None:
         self.fh.close()
 
 
 # -- executors ------------------------------------------------------------------------------------------------------
-_SINGLE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
 def pool_results(manifest: dict, tasks, workers: int, fn=None, failed_row=None):
     """Yields (row, wall_s) as episodes finish, from a pool of ``workers`` processes. ``fn(manifest, episode,
     policy)`` runs one (default ``run_episode``; ``occ-cosim learn`` passes its own), ``failed_row(manifest,
     episode, policy, status=, error=)`` is the row of one whose process died (default ``_row``)."""
     fn, failed_row = fn or run_episode, failed_row or _row
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    # forkserver: a clean server process (not a fork of this one, whatever it has loaded or started) imports the
-    # heavy modules once and forks each worker from itself, so workers start in milliseconds, not in the second
-    # the imports take. One BLAS thread per worker: the workers are the parallelism.
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["occ_cosim.batch", "occ_cosim.runner", "occ_cosim.sumo_world",
-                                "policies.speed_policies", "libsumo"])
-    for var in _SINGLE_THREAD_ENV:
-        os.environ.setdefault(var, "1")
     queue = list(tasks)
     queue.reverse()  # pop() from the end takes them in order
     suspects: list = []
@@ -228,14 +219,14 @@ def pool_results(manifest: dict, tasks, workers: int, fn=None, failed_row=None):
             # The pool broke: a worker died. Each episode that was in flight runs again alone in a fresh process;
             # the one that kills its process again is recorded as failed, the others as they come.
             task = suspects.pop(0)
-            with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+            with process_pool(1) as pool:
                 try:
                     yield pool.submit(fn, manifest, *task).result()
                 except BrokenProcessPool:
                     yield failed_row(manifest, *task, status="failed",
                                error="the worker process died running this episode (a crash or a kill)"), 0.0
             continue
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with process_pool(workers) as pool:
             pending: dict = {}
             while queue and len(pending) < 2 * workers:  # a short queue: a killed batch has few in flight
                 task = queue.pop()
@@ -268,7 +259,7 @@ def ray_connect(workers: int, address: str | None) -> bool:
         raise BatchError("executor ray needs the ray package: pip install 'occ-cosim[ray]'") from exc
     if ray.is_initialized():
         return False
-    env = {"env_vars": {var: "1" for var in _SINGLE_THREAD_ENV}}
+    env = {"env_vars": {var: "1" for var in SINGLE_THREAD_ENV}}
     try:
         if address:
             ray.init(address=address, log_to_driver=False, runtime_env=env)
@@ -287,6 +278,21 @@ def ray_connect(workers: int, address: str | None) -> bool:
     return True
 
 
+@contextmanager
+def running(executor: str, workers: int, ray_address: str | None):
+    """A batch's (or ``occ-cosim learn``'s) run: SIGINT and SIGTERM raise ``occ_cosim.workers.Interrupted`` inside,
+    and a local Ray started for it (``executor="ray"`` without an address) is shut down when it ends."""
+    with stop_on_signals():
+        started_ray = ray_connect(workers, ray_address) if executor == "ray" else False
+        try:
+            yield
+        finally:
+            if started_ray:
+                import ray
+
+                ray.shutdown()
+
+
 def ray_results(manifest: dict, tasks, fn=None, failed_row=None):
     """Yields (row, wall_s) as the episodes' Ray tasks finish (one task per episode; ``fn`` and ``failed_row`` as
     for ``pool_results``)."""
@@ -296,13 +302,40 @@ def ray_results(manifest: dict, tasks, fn=None, failed_row=None):
     remote = ray.remote(num_cpus=1, max_retries=0)(fn or run_episode)
     task_of = {remote.remote(manifest, *t): t for t in tasks}
     pending = list(task_of)
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        try:
-            yield ray.get(done[0])
-        except (ray.exceptions.RayError, OSError) as exc:  # the task's worker died: recorded, the batch goes on
-            error = f"the Ray task failed ({type(exc).__name__}): {exc}".replace("\n", " ")[:500]
-            yield failed_row(manifest, *task_of[done[0]], status="failed", error=error), 0.0
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            try:
+                yield ray.get(done[0])
+            except (ray.exceptions.RayError, OSError) as exc:  # the task's worker died: recorded, the batch goes on
+                error = f"the Ray task failed ({type(exc).__name__}): {exc}".replace("\n", " ")[:500]
+                yield failed_row(manifest, *task_of[done[0]], status="failed", error=error), 0.0
+    except BaseException:
+        # Stopped (a signal, the consumer gone): the tasks not yet done are cancelled, the running ones killed. (A
+        # driver that dies without this, by SIGKILL, has its tasks cleaned up by Ray itself.)
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+
+
+def append_results(source, write, total: int, done: int, path: Path, progress: bool, desc: str) -> None:
+    """``write(row, wall_s)`` for each result of ``source`` (``pool_results`` or ``ray_results``) as it comes, with a
+    progress bar from ``done`` of ``total``. A stop signal ends the source's episodes in flight and raises
+    ``Interrupted`` saying how many of the ``total`` rows ``path`` holds."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=done, unit="episode", disable=not progress, desc=desc)
+    try:
+        for row, wall_s in source:
+            write(row, wall_s)
+            done += 1
+            bar.update(1)
+    except Interrupted as stop:
+        stop.written = f"{done} of {total} rows in {path}"
+        raise
+    finally:
+        source.close()  # at once: the pool's workers or Ray's tasks end now, not when the generator is collected
+        bar.close()
 
 
 # -- the batch ------------------------------------------------------------------------------------------------------
@@ -337,14 +370,8 @@ def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: 
     if not (isinstance(workers, int) and 1 <= workers <= 4096):
         raise BatchError(f"workers must be an integer in [1, 4096] (got {workers!r})")
     prepare_out(spec, out, resume)
-    started_ray = ray_connect(workers, ray_address) if executor == "ray" else False
-    try:
+    with running(executor, workers, ray_address):
         return _run(spec, out, workers, executor, progress)
-    finally:
-        if started_ray:
-            import ray
-
-            ray.shutdown()
 
 
 def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool) -> dict:
@@ -364,17 +391,14 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
     rows_out = Appender(episodes_path, COLUMNS)
     times_out = Appender(out / "timings.csv", ["episode", "policy", "wall_s"])
     t0 = time.perf_counter()
-    try:
-        from tqdm import tqdm
 
-        bar = tqdm(total=len(spec.tasks()), initial=len(done), unit="episode", disable=not progress,
-                   desc=f"batch {spec.scenario}")
+    def write(row: dict, wall_s: float) -> None:
+        rows_out.add(row)
+        times_out.add({"episode": row["episode"], "policy": row["policy"], "wall_s": f"{wall_s:.4f}"})
+
+    try:
         source = pool_results(manifest, todo, workers) if executor == "local" else ray_results(manifest, todo)
-        for row, wall_s in source:
-            rows_out.add(row)
-            times_out.add({"episode": row["episode"], "policy": row["policy"], "wall_s": f"{wall_s:.4f}"})
-            bar.update(1)
-        bar.close()
+        append_results(source, write, len(spec.tasks()), len(done), episodes_path, progress, f"batch {spec.scenario}")
     finally:
         rows_out.close()
         times_out.close()

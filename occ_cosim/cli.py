@@ -2,7 +2,8 @@
 
 Exit statuses: 0 done; 2 bad input (one line on standard error naming the field and its allowed range; nothing is
 written); 1 a failure while running (one line on standard error with the error's type and message; a run directory
-or batch file is complete or absent, as always).
+or batch file is complete or absent, as always); 130 or 143 a batch or learn stopped by SIGINT (Ctrl-C) or SIGTERM
+(one line saying how many rows are written: ``--resume`` continues it; docs/metrics.md, "Stopping a batch").
 
 Each command is two steps. First it checks its input and builds everything the arguments describe (scenario, loop
 settings, policy spec, grid, pose); every ValueError raised there is bad input. Then it returns the work itself, a
@@ -22,6 +23,7 @@ from collections.abc import Callable
 
 from occ_cosim import __version__
 from occ_cosim.scenario import OccludedParams, RandomFlowParams
+from occ_cosim.workers import Interrupted
 
 RANDOM_DEFAULTS = RandomFlowParams()
 OCCLUDED_DEFAULTS = OccludedParams()
@@ -486,6 +488,9 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # a failure while running: one line, status 1
         print(f"{prefix}: failed: {type(exc).__name__}: {_one_line(exc) or 'no message'}", file=sys.stderr)
         return 1
+    except Interrupted as stop:  # SIGINT or SIGTERM stopped a batch or learn: what is written, and 130 or 143
+        print(f"{prefix}: {stop}", file=sys.stderr)
+        return stop.exit_status
 
 
 if __name__ == "__main__":

@@ -262,7 +262,7 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
           ray_address: str | None = None, resume: bool = False, progress: bool = True,
           count: str | None = None) -> dict:
     """Run (or resume) the episodes, then write the model to ``out`` (complete or absent)."""
-    from occ_cosim.batch import Appender, csv_text, pool_results, ray_results, ray_connect, read_rows
+    from occ_cosim.batch import Appender, append_results, csv_text, pool_results, ray_results, read_rows, running
 
     out = Path(out)
     if count is not None and count not in COUNTS:
@@ -286,8 +286,7 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
             raise LearnError(f"out: {work} holds another run's samples (it differs in {', '.join(diff)})")
     elif work.exists() and any(work.iterdir()):
         raise LearnError(f"out: {work} holds files but no learn.json: not a run to resume or to replace")
-    started_ray = ray_connect(workers, ray_address) if executor == "ray" else False
-    try:
+    with running(executor, workers, ray_address):
         work.mkdir(parents=True, exist_ok=True)
         write_text(manifest_path, json.dumps(mine, indent=2) + "\n")
         rows = read_rows(samples_path)
@@ -299,22 +298,12 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
         appender = Appender(samples_path, COLUMNS)
         t0 = time.perf_counter()
         try:
-            from tqdm import tqdm
-
-            bar = tqdm(total=spec.episodes, initial=len(done), unit="episode", disable=not progress, desc="learn")
             source = (pool_results(mine, todo, workers, learn_episode, _row) if executor == "local"
                       else ray_results(mine, todo, learn_episode, _row))
-            for row, _ in source:
-                appender.add(row)
-                bar.update(1)
-            bar.close()
+            append_results(source, lambda row, _: appender.add(row), spec.episodes, len(done), samples_path,
+                           progress, "learn")
         finally:
             appender.close()
-    finally:
-        if started_ray:
-            import ray
-
-            ray.shutdown()
     rows = read_rows(samples_path)
     if len({r["episode"] for r in rows}) != len(rows):
         raise LearnError(f"{samples_path} holds a repeated episode; it was written by more than one run")

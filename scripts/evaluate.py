@@ -27,6 +27,7 @@ from occ_cosim.atomic import write_text
 from occ_cosim.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize
 from occ_cosim.report import draw_rates, rate
 from occ_cosim.scenario import OccludedParams, RandomFlowParams
+from occ_cosim.workers import Interrupted
 
 FAMILIES = ("occluded", "random")
 POLICIES = ("oracle", "baseline", "qmdp", "reach")
@@ -229,8 +230,12 @@ def main(argv=None) -> int:
     rows_of = {}
     for family, spec in specs.items():
         print(f"{family}: {spec.episodes} episodes x {len(spec.policies)} policies", file=sys.stderr)
-        run_batch(spec, args.out / family, args.workers, args.executor, args.ray_address, args.resume,
-                  progress=not args.quiet)
+        try:
+            run_batch(spec, args.out / family, args.workers, args.executor, args.ray_address, args.resume,
+                      progress=not args.quiet)
+        except Interrupted as stop:  # SIGINT or SIGTERM: one line, 130 or 143 (docs/metrics.md)
+            print(f"evaluate.py: {family}: {stop}", file=sys.stderr)
+            return stop.exit_status
         rows_of[family] = read_rows(args.out / family / "episodes.csv")
     write_results(args.out, specs, rows_of)  # a missed goal is a result, not an error: the table says it
     print((args.out / "results.md").read_text())
