@@ -33,7 +33,8 @@ from pathlib import Path
 from occ_cosim.atomic import write_text
 from occ_cosim.cosim import LoopConfig
 from occ_cosim.scenario import SCENARIO_NAMES, OccludedParams, RandomFlowParams, default_duration_s, make_scenario
-from occ_cosim.workers import SINGLE_THREAD_ENV, Interrupted, process_pool, signals_held, stop_on_signals
+from occ_cosim.workers import (SINGLE_THREAD_ENV, Interrupted, process_pool, signals_held, stop_on_signals,
+                              take_stop_signals)
 
 KEY_COLUMNS = ["episode", "policy", "scenario", "seed", "status", "error"]
 METRIC_COLUMNS = ["collision", "collision_sumo_reported", "collision_vehicle", "yield_violation", "failed_to_yield",
@@ -194,9 +195,8 @@ class Appender:
         os.fsync(self.fh.fileno())
 
     def add(self, row: dict) -> None:
-        with signals_held():  # a stop signal waits: no half-written row
-            self.w.writerow(row)
-            self._sync()
+        self.w.writerow(row)
+        self._sync()
 
     def close(self) -> None:
         self.fh.close()
@@ -284,6 +284,8 @@ def running(executor: str, workers: int, ray_address: str | None):
     and a local Ray started for it (``executor="ray"`` without an address) is shut down when it ends."""
     with stop_on_signals():
         started_ray = ray_connect(workers, ray_address) if executor == "ray" else False
+        if executor == "ray":
+            take_stop_signals()
         try:
             yield
         finally:
@@ -314,7 +316,7 @@ def ray_results(manifest: dict, tasks, fn=None, failed_row=None):
         # Stopped (a signal, the consumer gone): the tasks not yet done are cancelled, the running ones killed. (A
         # driver that dies without this, by SIGKILL, has its tasks cleaned up by Ray itself.)
         for ref in pending:
-            ray.cancel(ref, force=True)
+            ray.cancel(ref)
         raise
 
 
@@ -327,8 +329,9 @@ def append_results(source, write, total: int, done: int, path: Path, progress: b
     bar = tqdm(total=total, initial=done, unit="episode", disable=not progress, desc=desc)
     try:
         for row, wall_s in source:
-            write(row, wall_s)
-            done += 1
+            with signals_held():  # a stop signal waits till the row is on disk, whole, and counted
+                write(row, wall_s)
+                done += 1
             bar.update(1)
     except Interrupted as stop:
         stop.written = f"{done} of {total} rows in {path}"

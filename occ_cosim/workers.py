@@ -63,14 +63,19 @@ def _on_signal(signum, frame) -> None:
     raise Interrupted(signum)
 
 
+def take_stop_signals() -> dict:
+    """SIGINT and SIGTERM to ``_on_signal`` (again, after ``ray.init``: it sets a SIGTERM handler of its own in the
+    driver, which prints a stack and exits); the handlers they had. Only the main thread can take signals."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
+
+
 @contextmanager
 def stop_on_signals():
     """Inside, SIGINT and SIGTERM raise ``Interrupted`` (the first of them; later ones are ignored while it stops).
-    Only the main thread can take signals: elsewhere this does nothing."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
+    In a thread other than the main one this does nothing."""
+    old = take_stop_signals()
     try:
         yield
     finally:
