@@ -9,7 +9,9 @@ Files in the output directory:
 - ``batch.json``: what the batch is (scenario, episodes, policies, seed, loop and flow settings); a directory holding
   another batch's rows is refused.
 - ``episodes.csv``: one row per (episode, policy). Appended, flushed and synced as each episode finishes, so a killed
-  batch loses at most the episodes in flight; ``resume`` skips the rows present (a torn last line is dropped).
+  batch loses at most the episodes in flight; ``resume`` skips the rows present (a torn last line is dropped). A
+  batch stopped by SIGINT or SIGTERM ends its workers, says how many rows it wrote and exits with 130 or 143;
+  its workers end with it however it ends (``occ_cosim.workers``, docs/metrics.md "Stopping a batch").
   When the batch completes, the file is rewritten sorted by (episode, policy), so its bytes do not depend on the
   number of workers or the executor. Failed episodes are rows with ``status = failed`` and the error.
 - ``timings.csv``: wall time per episode (kept apart: it differs from run to run).
