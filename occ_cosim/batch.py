@@ -315,8 +315,9 @@ def ray_results(manifest: dict, tasks, fn=None, failed_row=None):
                 error = f"the Ray task failed ({type(exc).__name__}): {exc}".replace("\n", " ")[:500]
                 yield failed_row(manifest, *task_of[done[0]], status="failed", error=error), 0.0
     except BaseException:
-        # Stopped (a signal, the consumer gone): the tasks not yet done are cancelled, the running ones killed. (A
-        # driver that dies without this, by SIGKILL, has its tasks cleaned up by Ray itself.)
+        # Stopped (a signal, the consumer gone): the tasks not yet done are cancelled, the running ones interrupted
+        # (not forced: a forced cancel racing a task's completion crashed Ray 2.61's driver). A driver that dies
+        # without this, by SIGKILL, has its tasks cleaned up by Ray itself (docs/metrics.md, "Stopping a batch").
         for ref in pending:
             ray.cancel(ref)
         raise

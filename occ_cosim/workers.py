@@ -39,7 +39,7 @@ class Interrupted(BaseException):
     def __init__(self, signum: int) -> None:
         super().__init__(signum)
         self.signum = signum
-        self.written = "no rows written yet"
+        self.written = "before any episode ran"
 
     @property
     def exit_status(self) -> int:
@@ -150,6 +150,6 @@ def _alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:
-        return True
+    except PermissionError:  # there, as another user's
+        pass
     return True
