@@ -22,8 +22,8 @@ import sys
 from collections.abc import Callable
 
 from occ_cosim import __version__
-from occ_cosim.scenario import OccludedParams, RandomFlowParams
-from occ_cosim.workers import Interrupted
+from occ_cosim.world.scenario import OccludedParams, RandomFlowParams
+from occ_cosim.evaluation.workers import Interrupted
 
 RANDOM_DEFAULTS = RandomFlowParams()
 OCCLUDED_DEFAULTS = OccludedParams()
@@ -35,12 +35,12 @@ class UsageError(ValueError):
 
 def _input_errors() -> tuple[type[BaseException], ...]:
     """Errors the work itself raises for bad input, always before it writes anything (status 2, not 1)."""
-    from occ_cosim.animate import AnimateError
-    from occ_cosim.batch import BatchError
-    from occ_cosim.learn import LearnError
-    from occ_cosim.replay import ReplayError
-    from occ_cosim.report import ReportError
-    from occ_cosim.runner import RunDirError
+    from occ_cosim.viz.animate import AnimateError
+    from occ_cosim.evaluation.batch import BatchError
+    from occ_cosim.evaluation.learn import LearnError
+    from occ_cosim.viz.replay import ReplayError
+    from occ_cosim.evaluation.report import ReportError
+    from occ_cosim.evaluation.runner import RunDirError
 
     return UsageError, RunDirError, BatchError, LearnError, AnimateError, ReplayError, ReportError
 
@@ -64,7 +64,7 @@ def _family_params(args: argparse.Namespace, scenario: str) -> tuple[RandomFlowP
 
 def _duration(args: argparse.Namespace, scenario: str | None) -> float:
     """--duration, or the scenario family's default length (15 s; occluded: 30 s; drive: 15 s)."""
-    from occ_cosim.scenario import default_duration_s
+    from occ_cosim.world.scenario import default_duration_s
 
     if args.duration is not None:
         return args.duration
@@ -73,7 +73,7 @@ def _duration(args: argparse.Namespace, scenario: str | None) -> float:
 
 def _site(args: argparse.Namespace):
     """The site named by --site (and --route): a one-line error naming what the model cannot take."""
-    from occ_cosim.site import check_site_arg
+    from occ_cosim.world.site import check_site_arg
 
     try:
         return check_site_arg(args.site, args.route)
@@ -94,7 +94,7 @@ def _site_cmd(args: argparse.Namespace) -> Work:
 
 
 def _scenario_cmd(args: argparse.Namespace) -> Work:
-    from occ_cosim.scenario import make_scenario
+    from occ_cosim.world.scenario import make_scenario
 
     site = _site(args)
     flow, occluded = _family_params(args, args.name)
@@ -103,7 +103,7 @@ def _scenario_cmd(args: argparse.Namespace) -> Work:
         raise UsageError("scenario: nothing to do; pass --describe")
 
     def work() -> int:
-        from occ_cosim.sumo_world import SumoWorld, start_pose
+        from occ_cosim.world.sumo_world import SumoWorld, start_pose
 
         pose = start_pose(site.map.frame, scenario.ego_start_s_m, 0.0, scenario.ego_start_speed_mps)
         with SumoWorld(scenario, pose, roadmap=site.map) as world:
@@ -122,33 +122,31 @@ def _check_on_road(roadmap, s_m: float, l_m: float) -> None:
 
 
 def _grid_cmd(args: argparse.Namespace) -> Work:
-    from dataclasses import replace
-
-    from occ_cosim.occupancy import GridSpec, OcclusionGrid
-    from occ_cosim.scenario import RandomFlowParams, make_scenario
-    from occ_cosim.sumo_world import start_pose
+    from occ_cosim.perception.occupancy import OcclusionGrid, site_grid
+    from occ_cosim.world.scenario import RandomFlowParams, make_scenario
+    from occ_cosim.world.sumo_world import start_pose
 
     site = _site(args)
     _check_on_road(site.map, args.s, args.l)
-    grid = OcclusionGrid(replace(site.grid_spec(), align=args.align), site.map)
+    grid = OcclusionGrid(site_grid(site, align=args.align), site.map)
     scenario = make_scenario(args.scenario, seed=args.seed, flow_params=RandomFlowParams(), roadmap=site.map)
     pose = start_pose(grid.frame, args.s, args.l)
 
     def work() -> int:
         import numpy as np
 
-        from occ_cosim.sumo_world import SumoWorld
+        from occ_cosim.world.sumo_world import SumoWorld
 
         with SumoWorld(scenario, pose, roadmap=site.map) as world:
             footprints = world.step(pose).footprints
         result = grid.compute(pose.e_m, pose.n_m, pose.psi_rad, footprints)
         if args.npy:
-            from occ_cosim.atomic import atomic_path
+            from occ_cosim.core.atomic import atomic_path
 
             with atomic_path(args.npy) as tmp, open(tmp, "wb") as fh:
                 np.save(fh, result.tiles)
         if args.png:
-            from occ_cosim.plots import save_grid_png
+            from occ_cosim.viz.plots import save_grid_png
 
             save_grid_png(args.png, result, grid, footprints, pose.psi_rad)
         print(json.dumps(result.observation.as_dict()))
@@ -184,7 +182,7 @@ def _solve_cmd(args: argparse.Namespace) -> Work:
 
 
 def _loop_config(args: argparse.Namespace, **overrides):
-    from occ_cosim.cosim import LoopConfig
+    from occ_cosim.sim.episode import LoopConfig
 
     kw = {"duration_s": _duration(args, getattr(args, "scenario", None))}
     for name in ("mpc_period", "decision_period", "count"):
@@ -202,7 +200,7 @@ def _drive_cmd(args: argparse.Namespace) -> Work:
     site = _site(args)
 
     def work() -> int:
-        from occ_cosim.runner import drive_to_dir
+        from occ_cosim.evaluation.runner import drive_to_dir
 
         summary = drive_to_dir(args.out, args.scale, args.stop_at_crosswalk, config, args.overwrite,
                                args.overview_at, site=site)
@@ -213,7 +211,7 @@ def _drive_cmd(args: argparse.Namespace) -> Work:
 
 
 def _run_cmd(args: argparse.Namespace) -> Work:
-    from occ_cosim.scenario import make_scenario
+    from occ_cosim.world.scenario import make_scenario
     from policies.registry import parse_policy_spec
 
     config = _loop_config(args)
@@ -222,7 +220,7 @@ def _run_cmd(args: argparse.Namespace) -> Work:
         _loop_config(args, **loop)  # the policy's loop settings (count=...) are checked here, not in the run
     except ValueError as exc:
         raise UsageError(f"--policy: {exc}") from None
-    from occ_cosim.cosim import decision_period
+    from occ_cosim.sim.episode import decision_period
     from policies.registry import make_policy
 
     try:
@@ -235,7 +233,7 @@ def _run_cmd(args: argparse.Namespace) -> Work:
                              roadmap=site.map)
 
     def work() -> int:
-        from occ_cosim.runner import run_to_dir
+        from occ_cosim.evaluation.runner import run_to_dir
 
         summary = run_to_dir(args.out, scenario, args.policy, config, args.overwrite, args.overview_at,
                              animate=args.animate, progress=not args.quiet, site=site)
@@ -248,7 +246,7 @@ def _run_cmd(args: argparse.Namespace) -> Work:
 def _batch_cmd(args: argparse.Namespace) -> Work:
     from pathlib import Path
 
-    from occ_cosim.batch import BatchSpec
+    from occ_cosim.evaluation.batch import BatchSpec
 
     flow, occluded = _family_params(args, args.scenario)
     policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
@@ -256,7 +254,7 @@ def _batch_cmd(args: argparse.Namespace) -> Work:
                      site=_site(args).ref, route=args.route)
 
     def work() -> int:
-        from occ_cosim.batch import run_batch
+        from occ_cosim.evaluation.batch import run_batch
 
         result = run_batch(spec, Path(args.out), args.workers, args.executor, args.ray_address, args.resume,
                            progress=not args.quiet)
@@ -269,14 +267,14 @@ def _batch_cmd(args: argparse.Namespace) -> Work:
 def _learn_cmd(args: argparse.Namespace) -> Work:
     from pathlib import Path
 
-    from occ_cosim.learn import LearnSpec
+    from occ_cosim.evaluation.learn import LearnSpec
 
     _, occluded = _family_params(args, "occluded")
     spec = LearnSpec(args.episodes, args.seed, args.policy, args.duration, occluded, site=_site(args).ref,
                      route=args.route)
 
     def work() -> int:
-        from occ_cosim.learn import learn
+        from occ_cosim.evaluation.learn import learn
 
         result = learn(spec, Path(args.out), args.workers, args.executor, args.ray_address, args.resume,
                        progress=not args.quiet, count=args.count)
@@ -317,7 +315,7 @@ def _replay_cmd(args: argparse.Namespace) -> Work:
         raise UsageError("replay: no display for sumo-gui (DISPLAY is not set); use --headless to replay in sumo")
 
     def work() -> int:
-        from occ_cosim.replay import replay
+        from occ_cosim.viz.replay import replay
 
         record = replay(run_dir, headless=args.headless, speed_factor=1.0 if args.speed is None else args.speed,
                         screenshot_at_s=screenshot_at_s, track_ego=args.track_ego, quit_on_end=args.quit_on_end,
@@ -337,7 +335,7 @@ def _animate_cmd(args: argparse.Namespace) -> Work:
     run_dir = _run_dir(args.run_dir, ("log.csv", "summary.json", "frames.npz"))
 
     def work() -> int:
-        from occ_cosim.animate import animate_run
+        from occ_cosim.viz.animate import animate_run
 
         paths = animate_run(run_dir, every=args.every, fps=args.fps, mp4=not args.no_mp4, progress=not args.quiet)
         print(json.dumps({"written": [str(p) for p in paths]}, indent=2))
@@ -350,7 +348,7 @@ def _report_cmd(args: argparse.Namespace) -> Work:
     from pathlib import Path
 
     def work() -> int:
-        from occ_cosim.report import report
+        from occ_cosim.evaluation.report import report
 
         print(report([Path(d) for d in args.dirs], Path(args.out)), end="")
         return 0
@@ -359,7 +357,7 @@ def _report_cmd(args: argparse.Namespace) -> Work:
 
 
 def _bench_cmd(args: argparse.Namespace) -> Work:
-    from occ_cosim import bench
+    from occ_cosim.evaluation import bench
 
     only = args.only.split(",") if args.only else None
     unknown = sorted(set(only or []) - set(bench.SECTIONS))

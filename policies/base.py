@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from occ_cosim.params import EgoBody
+from occ_cosim.core.params import EgoBody
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ carries no information. This one:
   the last ``x_fine_m`` before the near edge), where x_goal is the crosswalk's
   length plus the ego's (its rear bumper past the far edge: the goal, terminal); a car farther away than x_min is
   at x_min. C, the crossing event that matters for yielding: 0 nobody, 1 somebody about to step on (off the road
-  within ``NEAR_M`` of the crosswalk), 2 somebody on it (``occ_cosim.metrics.crosswalk_presence``). Indexed
+  within ``NEAR_M`` of the crosswalk), 2 somebody on it (``occ_cosim.sim.metrics.crosswalk_presence``). Indexed
   ``s = (iv * n_x + ix) * N_C + c``.
 - **Actions:** speed scales {0, 0.1, ..., 1}, as the study's, and ``STOP``: a stop line at the crosswalk's near edge
   (a speed scale of 0 only lets the speed decay, by the P law, too slowly to stop short of a line at low speed).
@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from occ_cosim.params import check_ranges
+from occ_cosim.core.params import check_ranges
 from policies.pomdp import _split, stacked_transitions  # the same split onto a grid, the same assembly
 
 MODEL_FORMAT = 7           # of the POMDP: bump when the meaning of its arrays changes
@@ -148,7 +148,7 @@ class ObservationModel:
 
     def save(self, path: Path) -> None:
         """As ``.npz`` without pickles, complete or absent, with the digest that ``load`` checks."""
-        from occ_cosim.atomic import atomic_path
+        from occ_cosim.core.atomic import atomic_path
 
         with atomic_path(path) as tmp:
             np.savez(tmp, p_obs=self.p_obs, x_edges_m=self.x_edges_m, count=np.array(self.count),
@@ -187,9 +187,9 @@ class CrossingPomdpParams:
     x_fine_m: float = -6.0            # from here to the near edge the grid is finer: where the car stops short of it
     x_fine_step_m: float = 0.25       # (the stop margin is 1 m: on a 1 m grid half a stopped car is "on" the edge)
     crosswalk_length_m: float = 3.0   # along the path: our map's crosswalk (another map's may need another model)
-    body_length_m: float = 4.6        # the ego's (occ_cosim.params.EgoBody)
+    body_length_m: float = 4.6        # the ego's (occ_cosim.core.params.EgoBody)
     decision_period_s: float = 0.5
-    speed_gain_per_s: float = 1.0     # the speed controller's (occ_cosim.speed.SpeedParams.kp_per_s)
+    speed_gain_per_s: float = 1.0     # the speed controller's (occ_cosim.vehicle.speed.SpeedParams.kp_per_s)
     a_accel_mps2: float = 2.0         # its acceleration cap
     a_brake_mps2: float = 7.0         # its braking limit
     a_comf_mps2: float = 2.5          # its stop profile's comfortable deceleration

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from occ_cosim.params import EgoBody
+from occ_cosim.core.params import EgoBody
 from policies.belief import DiscreteBeliefFilter
 from policies.crossing_pomdp import (N_C, STOP, CrossingPomdp, CrossingPomdpParams, ObservationModel, StaleModelError,
                                      next_crosswalk, seen_at_crosswalk)

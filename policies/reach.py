@@ -31,11 +31,11 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from occ_cosim.geometry import PathBox
-from occ_cosim.speed import time_to_cover  # the car's own kinematics
+from occ_cosim.core.geometry import PathBox
+from occ_cosim.vehicle.speed import time_to_cover  # the car's own kinematics
 from policies.base import PolicyInput, SpeedCommand, SpeedPolicy
 
-UNOBSERVABLE = 2  # occupancy tile state (occ_cosim.occupancy.UNOBSERVABLE)
+UNOBSERVABLE = 2  # occupancy tile state (occ_cosim.perception.occupancy.UNOBSERVABLE)
 AWAY_GAP_M = 1.0   # a person walking away from the crosswalk still counts while this close to it
 WALKING_MPS = 0.3  # slower than this, a person counts as standing (it may set off in any direction)
 

@@ -5,7 +5,7 @@ committed network differs from a rebuild. --site NAME limits either to one netwo
 import argparse
 import sys
 
-from occ_cosim import network
+from occ_cosim.world import network
 
 
 def main() -> int:

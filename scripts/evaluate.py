@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from occ_cosim.atomic import write_text
-from occ_cosim.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize
-from occ_cosim.report import draw_rates, rate
-from occ_cosim.scenario import OccludedParams, RandomFlowParams
-from occ_cosim.workers import Interrupted
+from occ_cosim.core.atomic import write_text
+from occ_cosim.evaluation.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize
+from occ_cosim.viz.batch_figures import draw_rates, rate
+from occ_cosim.world.scenario import OccludedParams, RandomFlowParams
+from occ_cosim.evaluation.workers import Interrupted
 
 FAMILIES = ("occluded", "random")
 POLICIES = ("oracle", "baseline", "qmdp", "reach")
@@ -159,7 +159,7 @@ def write_results(out: Path, spec_of: dict, rows_of: dict) -> dict:
 def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
     import matplotlib.pyplot as plt
 
-    from occ_cosim.plots import save_fig  # sets the headless backend
+    from occ_cosim.viz.plots import save_fig  # sets the headless backend
 
     metrics = ("collision", "failed_to_yield", "deadlock", "reached_goal")
     fig, axes = plt.subplots(2, len(rows_of), figsize=(6.5 * len(rows_of), 8), dpi=110, squeeze=False)

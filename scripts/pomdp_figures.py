@@ -27,7 +27,7 @@ def observation_figure(path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from occ_cosim.plots import save_fig
+    from occ_cosim.viz.plots import save_fig
     from policies.crossing_pomdp import N_C, N_SEEN
     from policies.learned import load_observation
 
@@ -72,10 +72,10 @@ def belief_figure(path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from occ_cosim.cosim import LoopConfig
-    from occ_cosim.plots import save_fig
-    from occ_cosim.runner import simulate
-    from occ_cosim.scenario import make_scenario
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.viz.plots import save_fig
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.world.scenario import make_scenario
 
     fig, axes = plt.subplots(2, 2, figsize=(13, 6.5), sharex=True)
     for j, scene in enumerate(("hidden", "exposed")):

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from occ_cosim.cosim import LoopConfig
-from occ_cosim.site import check_site_arg
-from occ_cosim.runner import RunDir, simulate, write_run
-from occ_cosim.scenario import make_scenario, study_scene
+from occ_cosim.sim.episode import LoopConfig
+from occ_cosim.world.site import check_site_arg
+from occ_cosim.evaluation.runner import RunDir, simulate, write_run
+from occ_cosim.world.scenario import make_scenario, study_scene
 
 
 RUNS = [  # (label, policy spec, what the study reports)

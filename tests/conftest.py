@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from occ_cosim.geometry import PathFrame
-from occ_cosim.roadmap import RoadMap
-from occ_cosim.site import default_map
+from occ_cosim.core.geometry import PathFrame
+from occ_cosim.world.roadmap import RoadMap
+from occ_cosim.world.site import default_map
 
 
 @pytest.fixture(scope="session")

@@ -3,11 +3,11 @@ study's baseline in both scenes; the study's literal range stays available. Real
 
 import numpy as np
 
-from occ_cosim.occupancy import GridSpec, OcclusionGrid
-from occ_cosim.site import default_map
-from occ_cosim.runner import simulate
-from occ_cosim.scenario import STUDY_PARKED, make_scenario
-from occ_cosim.sumo_world import SumoWorld, start_pose
+from occ_cosim.perception.occupancy import GridSpec, OcclusionGrid
+from occ_cosim.world.site import default_map
+from occ_cosim.evaluation.runner import simulate
+from occ_cosim.world.scenario import STUDY_PARKED, make_scenario
+from occ_cosim.world.sumo_world import SumoWorld, start_pose
 from policies.baseline import CALIBRATED_COUNT_MAX, REFERENCE_COUNT, STUDY_COUNT_MAX, BaselinePolicy
 from policies.registry import parse_policy_spec
 

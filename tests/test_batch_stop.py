@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from occ_cosim.batch import read_rows
+from occ_cosim.evaluation.batch import read_rows
 
 ROOT = Path(__file__).resolve().parent.parent
 BATCH = ["batch", "--scenario", "random", "--episodes", "12", "--policies", "oracle,reach", "--seed", "3",

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from occ_cosim import cli as cli_module
-from occ_cosim.batch import read_rows
-from occ_cosim.site import default_map
+from occ_cosim.evaluation.batch import read_rows
+from occ_cosim.world.site import default_map
 from policies.pomdp import CrosswalkPomdp, CrosswalkPomdpParams
 from policies.qmdp import CorruptExportError, load_alpha, solve_qmdp
 from policies.registry import REGISTERED
@@ -160,9 +160,9 @@ class InfiniteScalePolicy(SpeedPolicy):
 
 
 def test_a_failure_inside_a_run_is_status_1_with_one_line(tmp_path, monkeypatch, capsys):
-    from occ_cosim.cosim import LoopConfig
-    from occ_cosim.runner import simulate
-    from occ_cosim.scenario import make_scenario
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.world.scenario import make_scenario
 
     monkeypatch.setitem(REGISTERED, "infinite", InfiniteScalePolicy)  # the registry is how a new policy is added
     with pytest.raises(ValueError):  # what used to be reported as bad input

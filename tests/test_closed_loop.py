@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from occ_cosim.batch import BatchError, BatchSpec, read_rows, run_batch, run_episode, wilson
-from occ_cosim.runner import RunDir, simulate
-from occ_cosim.site import default_map
-from occ_cosim.scenario import STUDY_PARKED, make_scenario
+from occ_cosim.evaluation.batch import BatchError, BatchSpec, read_rows, run_batch, run_episode, wilson
+from occ_cosim.evaluation.runner import RunDir, simulate
+from occ_cosim.world.site import default_map
+from occ_cosim.world.scenario import STUDY_PARKED, make_scenario
 
 CROSSWALK = default_map().crosswalk.box
 
@@ -251,7 +251,7 @@ def test_reproduce_study_writes_the_six_runs_and_the_comparison(tmp_path):
     for label in ("pomdp (ours: the study's next step, learned and position-aware; QMDP)",
                   "pomdp (the same, solved with the fast informed bound)"):
         assert same[("hidden", label)] and same[("empty", label)]
-    from occ_cosim.site import default_map
+    from occ_cosim.world.site import default_map
 
     near_edge_m = default_map().crosswalk.near_s_m
     # The exposed pedestrian: neither solver enters the crosswalk (QMDP is still rolling at its stop line, 1.0 m
@@ -283,7 +283,7 @@ def test_a_worker_that_dies_fails_its_episode_only(tmp_path, executor):
     as failed and every other episode runs as it would have."""
     if executor == "ray":
         pytest.importorskip("ray")
-    from occ_cosim.batch import CRASH_ENV
+    from occ_cosim.evaluation.batch import CRASH_ENV
 
     args = ["--episodes", 6, "--policies", "oracle", "--seed", 5, "--duration", 3, "--quiet", "--workers", 2,
             "--executor", executor]
@@ -316,7 +316,7 @@ def test_a_new_policy_is_one_small_class(monkeypatch):
 
 
 def test_footprint_distances_match_hand_computations():
-    from occ_cosim.geometry import box_corners, box_distance_to_polygons
+    from occ_cosim.core.geometry import box_corners, box_distance_to_polygons
 
     # A 4 x 2 box heading North at the origin; 2 x 2 boxes: 1 m to its East side, overlapping, corner to corner.
     others = box_corners([4.0, 1.5, 4.0], [0.0, 0.0, 5.0], 0.0, 2.0, 2.0)

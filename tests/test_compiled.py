@@ -1,13 +1,13 @@
-"""The compiled inner loops (occ_cosim.compiled) against plain references: the same numbers bit for bit."""
+"""The compiled inner loops (occ_cosim.core.compiled) against plain references: the same numbers bit for bit."""
 
 import numpy as np
 import pytest
 
-from occ_cosim import compiled
-from occ_cosim.footprints import crosswalk_index
-from occ_cosim.geometry import box_corners
-from occ_cosim.site import default_map
-from occ_cosim.vehicle import Vehicle, VehicleState
+from occ_cosim.core import compiled
+from occ_cosim.world.footprints import crosswalk_index
+from occ_cosim.core.geometry import box_corners
+from occ_cosim.world.site import default_map
+from occ_cosim.vehicle.plant import Vehicle, VehicleState
 
 
 def test_vehicle_rk4_step_is_the_python_reference_bit_for_bit():
@@ -33,7 +33,7 @@ def _corners_reference(e, n, psi, length, width):
 def _crosswalk_reference(roadmap, corners):
     """The separating-axis test written with numpy over all boxes, as the kernel replaced it except for one line: the
     crosswalk's corners are projected with a plain multiply and add, not a BLAS matrix product (which fuses them, so
-    the old code's answer could differ within about 1e-12 m of an edge; see occ_cosim/compiled.py)."""
+    the old code's answer could differ within about 1e-12 m of an edge; see occ_cosim/core/compiled.py)."""
     s, l = roadmap.frame.to_path(corners[..., 0], corners[..., 1])
     pts = np.stack([s, l], axis=-1)
     out = np.full(len(corners), -1, dtype=np.int8)
@@ -80,7 +80,7 @@ def test_tile_counts_split_by_state_and_rectangle(n_rows, r0, r1):
 
 
 def test_a_footprint_around_the_sensor_hides_every_tile_it_does_not_cover():
-    from occ_cosim.occupancy import FREE, OCCUPIED, UNOBSERVABLE, GridSpec, OcclusionGrid
+    from occ_cosim.perception.occupancy import FREE, OCCUPIED, UNOBSERVABLE, GridSpec, OcclusionGrid
 
     grid = OcclusionGrid(GridSpec(n_ahead=30, n_lateral=12, tiles_per_m=1.0))
     around = np.array([[[2.0, 1.0], [-2.0, 1.0], [-2.0, -1.0], [2.0, -1.0]]])   # the sensor at its centre
@@ -101,8 +101,8 @@ def test_the_mpc_writes_to_osqp_what_its_public_update_would():
     osqp.OSQP.update with the same data and warm start gives the same solution bit for bit."""
     import osqp
 
-    from occ_cosim.mpc import LateralMpc, _shifted_primal
-    from occ_cosim.vehicle import VehicleState
+    from occ_cosim.vehicle.mpc import LateralMpc, _shifted_primal
+    from occ_cosim.vehicle.plant import VehicleState
 
     mpc = LateralMpc()
     lay = mpc.layout
@@ -148,8 +148,8 @@ def _augmented_reference(v, ux, cf, cr, fy0f, fy0r, dt):
 
 def test_the_mpc_models_per_solve_kernels_match_their_numpy_references():
     """The augmented matrices, the long-step table's interpolation and the split into step matrices."""
-    from occ_cosim.mpc_model import NQ, augmented_matrices
-    from occ_cosim.vehicle import VehicleParams
+    from occ_cosim.vehicle.mpc_model import NQ, augmented_matrices
+    from occ_cosim.vehicle.plant import VehicleParams
 
     v, rng = VehicleParams(), np.random.default_rng(3)
     for _ in range(200):
@@ -176,7 +176,7 @@ def test_the_mpc_models_per_solve_kernels_match_their_numpy_references():
 
 
 def test_the_shifted_warm_start_matches_its_numpy_reference():
-    from occ_cosim.mpc import LateralMpc, _Plan, _shifted_primal
+    from occ_cosim.vehicle.mpc import LateralMpc, _Plan, _shifted_primal
 
     lay, rng = LateralMpc().layout, np.random.default_rng(4)
     for _ in range(200):

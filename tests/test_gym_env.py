@@ -9,8 +9,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import occ_cosim  # noqa: F401  (registers occ_cosim/Crosswalk-v0)
-from occ_cosim.runner import simulate
-from occ_cosim.scenario import make_scenario
+from occ_cosim.evaluation.runner import simulate
+from occ_cosim.world.scenario import make_scenario
 from policies.baseline import BaselinePolicy
 from policies.base import PolicyInput
 

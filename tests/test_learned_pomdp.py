@@ -134,8 +134,8 @@ def test_the_learned_observation_model_file_round_trips_and_an_altered_or_foreig
 
 
 def test_learn_in_sumo_resumes_without_losing_or_repeating_and_is_the_same_with_two_workers(tmp_path):
-    from occ_cosim.batch import read_rows
-    from occ_cosim.learn import LearnSpec, learn, samples_dir
+    from occ_cosim.evaluation.batch import read_rows
+    from occ_cosim.evaluation.learn import LearnSpec, learn, samples_dir
 
     spec = LearnSpec(episodes=3, seed=4100)
     one = learn(spec, tmp_path / "one.npz", workers=1, progress=False)
@@ -169,7 +169,7 @@ def test_learn_in_sumo_resumes_without_losing_or_repeating_and_is_the_same_with_
 
 
 def test_learn_refuses_another_runs_samples_a_second_run_without_resume_and_a_ground_truth_policy(tmp_path):
-    from occ_cosim.learn import LearnError, LearnSpec, learn, samples_dir
+    from occ_cosim.evaluation.learn import LearnError, LearnSpec, learn, samples_dir
 
     learn(LearnSpec(episodes=1, seed=4200), tmp_path / "m.npz", workers=1, progress=False)
     with pytest.raises(LearnError, match="--resume"):
@@ -201,9 +201,9 @@ def test_the_shipped_model_is_learned_and_differs_from_uniform_where_it_should()
 
 @pytest.mark.parametrize("solver", ["qmdp", "fib"])
 def test_the_pomdp_policy_runs_in_sumo_and_believes_in_the_pedestrian_it_sees(solver):
-    from occ_cosim.cosim import LoopConfig
-    from occ_cosim.runner import simulate
-    from occ_cosim.scenario import make_scenario
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.world.scenario import make_scenario
 
     spec = "pomdp" if solver == "qmdp" else "pomdp:solver=fib"
     res, m = simulate(make_scenario("exposed"), spec, LoopConfig(duration_s=5.0))

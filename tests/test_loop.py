@@ -5,11 +5,11 @@ in real SUMO in test_closed_loop.py."""
 import numpy as np
 import pytest
 
-from occ_cosim.cosim import Episode, FixedScalePolicy, LoopConfig, Sensed
-from occ_cosim.metrics import episode_metrics
-from occ_cosim.occupancy import Observation
-from occ_cosim.scenario import HIDDEN_PED_SL, STUDY_PARKED, Scenario
-from occ_cosim.scripted_world import ScriptedActor, ScriptedWorld
+from occ_cosim.sim.episode import Episode, FixedScalePolicy, LoopConfig, Sensed
+from occ_cosim.sim.metrics import episode_metrics
+from occ_cosim.perception.occupancy import Observation
+from occ_cosim.world.scenario import HIDDEN_PED_SL, STUDY_PARKED, Scenario
+from occ_cosim.world.scripted_world import ScriptedActor, ScriptedWorld
 from policies.oracle import OraclePolicy
 from policies.base import SpeedPolicy
 

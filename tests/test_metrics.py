@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from occ_cosim.batch import METRIC_COLUMNS, MEANS, RATES, BatchSpec, run_episode, summarize, summary_markdown, wilson
-from occ_cosim.cosim import LOG_COLUMNS, EpisodeResult
-from occ_cosim.footprints import crosswalk_index
-from occ_cosim.geometry import PathBox, box_corners
-from occ_cosim.metrics import A_STOP_MPS2, T_REACT_S, crosswalk_intervals, episode_metrics
-from occ_cosim.params import EgoBody
-from occ_cosim.site import default_map
+from occ_cosim.evaluation.batch import METRIC_COLUMNS, MEANS, RATES, BatchSpec, run_episode, summarize, summary_markdown, wilson
+from occ_cosim.sim.episode import LOG_COLUMNS, EpisodeResult
+from occ_cosim.world.footprints import crosswalk_index
+from occ_cosim.core.geometry import PathBox, box_corners
+from occ_cosim.sim.metrics import A_STOP_MPS2, T_REACT_S, crosswalk_intervals, episode_metrics
+from occ_cosim.core.params import EgoBody
+from occ_cosim.world.site import default_map
 
 MAP = default_map()
 BODY = EgoBody()

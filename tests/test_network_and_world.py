@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from conftest import path_centers
-from occ_cosim.scenario import (RandomFlowParams, Scenario, ScenarioError, StandingPedestrian,
+from occ_cosim.world.scenario import (RandomFlowParams, Scenario, ScenarioError, StandingPedestrian,
                                 TrafficCar, WalkingPedestrian, make_scenario)
-from occ_cosim.geometry import PathBox
-from occ_cosim.site import default_map
-from occ_cosim.sumo_world import EgoPose, SumoWorld, SumoWorldError, start_pose
+from occ_cosim.core.geometry import PathBox
+from occ_cosim.world.site import default_map
+from occ_cosim.world.sumo_world import EgoPose, SumoWorld, SumoWorldError, start_pose
 
 CROSSWALK = default_map().crosswalk.box
 
@@ -29,7 +29,7 @@ def test_committed_network_equals_a_rebuild():
 
 
 def test_check_fails_when_the_committed_network_differs(tmp_path, monkeypatch):
-    from occ_cosim import network
+    from occ_cosim.world import network
 
     altered = tmp_path / "fremont.net.xml"
     altered.write_text(network.net_file("fremont").read_text().replace('width="3.00"', 'width="4.00"', 1))
@@ -158,8 +158,8 @@ def test_the_ego_moved_through_the_bridge_reports_the_commanded_pose():
 TRAJECTORY_SCRIPT = """
 import hashlib, sys
 import numpy as np
-from occ_cosim.scenario import RandomFlowParams, make_scenario
-from occ_cosim.sumo_world import SumoWorld, start_pose
+from occ_cosim.world.scenario import RandomFlowParams, make_scenario
+from occ_cosim.world.sumo_world import SumoWorld, start_pose
 sc = make_scenario("random", int(sys.argv[1]), RandomFlowParams(ped_rate_per_s=0.3, horizon_s=20.0))
 h = hashlib.sha256()
 with SumoWorld(sc, start_pose()) as world:

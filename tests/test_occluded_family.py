@@ -12,12 +12,12 @@ import libsumo
 import numpy as np
 import pytest
 
-from occ_cosim.batch import BatchSpec
-from occ_cosim.params import EgoBody
-from occ_cosim.site import default_map
-from occ_cosim.scenario import (OccludedParams, Scenario, ScenarioError, WalkingPedestrian, default_duration_s,
+from occ_cosim.evaluation.batch import BatchSpec
+from occ_cosim.core.params import EgoBody
+from occ_cosim.world.site import default_map
+from occ_cosim.world.scenario import (OccludedParams, Scenario, ScenarioError, WalkingPedestrian, default_duration_s,
                                 make_scenario, nominal_ego_s_m, nominal_time_to_travel_s)
-from occ_cosim.sumo_world import SumoWorld, start_pose
+from occ_cosim.world.sumo_world import SumoWorld, start_pose
 
 ROOT = Path(__file__).resolve().parent.parent
 MAP = default_map()

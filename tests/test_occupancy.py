@@ -7,11 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from occ_cosim.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
-from occ_cosim.occupancy import FREE, OCCUPIED, UNOBSERVABLE, GridSpec, OcclusionGrid
-from occ_cosim.site import default_map
-from occ_cosim.scenario import HIDDEN_PED_SL, EXPOSED_PED_SL, STUDY_PARKED
-from occ_cosim.sumo_world import start_pose
+from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
+from occ_cosim.perception.occupancy import FREE, OCCUPIED, UNOBSERVABLE, GridSpec, OcclusionGrid
+from occ_cosim.world.site import default_map
+from occ_cosim.world.scenario import HIDDEN_PED_SL, EXPOSED_PED_SL, STUDY_PARKED
+from occ_cosim.world.sumo_world import start_pose
 
 
 # -- a slow, obviously correct reference: tile by tile, segment against every polygon edge -----------------------

@@ -4,14 +4,14 @@ vehicle (its rule by hand, then a scripted scene in real SUMO), and SUMO's oncom
 import numpy as np
 import pytest
 
-from occ_cosim.cosim import LoopConfig
-from occ_cosim.gap import GapParams, gap_stop
-from occ_cosim.geometry import PathBox
-from occ_cosim.mpc import LateralMpc
-from occ_cosim.site import default_map
-from occ_cosim.runner import simulate
-from occ_cosim.scenario import STUDY_PARKED, make_scenario
-from occ_cosim.speed import capped_front_track, front_track
+from occ_cosim.sim.episode import LoopConfig
+from occ_cosim.vehicle.gap import GapParams, gap_stop
+from occ_cosim.core.geometry import PathBox
+from occ_cosim.vehicle.mpc import LateralMpc
+from occ_cosim.world.site import default_map
+from occ_cosim.evaluation.runner import simulate
+from occ_cosim.world.scenario import STUDY_PARKED, make_scenario
+from occ_cosim.vehicle.speed import capped_front_track, front_track
 from policies.base import SpeedCommand
 
 MAP = default_map()
@@ -122,7 +122,7 @@ def test_in_sumo_the_ego_waits_behind_the_parked_vehicle_lets_the_oncoming_car_p
 
 
 def test_the_ego_footprint_of_one_pose_is_four_corners():
-    from occ_cosim.params import EgoBody
+    from occ_cosim.core.params import EgoBody
 
     body = EgoBody()
     one = body.corners(1.0, 2.0, 0.3)
@@ -138,7 +138,7 @@ def test_the_ego_footprint_of_one_pose_is_four_corners():
 def test_oncoming_cars_do_not_drive_into_the_ego_waiting_in_their_lane(seed):
     """Two random-flow episodes with traffic where SUMO's oncoming cars once drove into the ego standing in their
     lane at the crosswalk: the yield check read the ego's footprint with the wrong shape and never held them."""
-    from occ_cosim.scenario import RandomFlowParams
+    from occ_cosim.world.scenario import RandomFlowParams
 
     sc = make_scenario("random", seed=seed, flow_params=RandomFlowParams(oncoming_rate_per_s=0.1))
     _, summary = simulate(sc, "reach", LoopConfig(duration_s=30.0))
@@ -151,7 +151,7 @@ def test_an_oncoming_car_that_stood_beside_the_parked_vehicle_does_not_drive_int
     far end, waiting for pedestrians, while the ego pulls out; it then sets off towards the ego. It was released to
     SUMO's own driving because it was already past the point the ego keeps free, and hit the ego; it now stops
     short of the ego."""
-    from occ_cosim.scenario import RandomFlowParams
+    from occ_cosim.world.scenario import RandomFlowParams
 
     sc = make_scenario("random", seed=20300863, flow_params=RandomFlowParams(oncoming_rate_per_s=0.1))
     _, summary = simulate(sc, "reach", LoopConfig(duration_s=22.0))

@@ -8,14 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from occ_cosim import network
+from occ_cosim.world import network
 from occ_cosim.cli import main
-from occ_cosim.cosim import LoopConfig
-from occ_cosim.params import EgoBody
-from occ_cosim.replay import read_fcd, replay
-from occ_cosim.runner import run_to_dir
-from occ_cosim.scenario import make_scenario
-from occ_cosim.sumo_world import SETUP_STEPS
+from occ_cosim.sim.episode import LoopConfig
+from occ_cosim.core.params import EgoBody
+from occ_cosim.viz.replay import read_fcd, replay
+from occ_cosim.evaluation.runner import run_to_dir
+from occ_cosim.world.scenario import make_scenario
+from occ_cosim.world.sumo_world import SETUP_STEPS
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +88,7 @@ def xvfb_display():
     import shutil
     import subprocess
 
-    from occ_cosim import network
+    from occ_cosim.world import network
 
     if shutil.which("Xvfb") is None:
         pytest.skip("Xvfb is not installed (.ci/run installs Debian's xvfb where it can)")

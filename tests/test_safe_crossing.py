@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from occ_cosim.cosim import Episode, LoopConfig
-from occ_cosim.site import default_map
-from occ_cosim.runner import simulate
-from occ_cosim.scenario import Scenario, WalkingPedestrian, make_scenario
-from occ_cosim.scripted_world import ScriptedActor, ScriptedWorld
+from occ_cosim.sim.episode import Episode, LoopConfig
+from occ_cosim.world.site import default_map
+from occ_cosim.evaluation.runner import simulate
+from occ_cosim.world.scenario import Scenario, WalkingPedestrian, make_scenario
+from occ_cosim.world.scripted_world import ScriptedActor, ScriptedWorld
 from policies.reach import ReachPolicy, time_to_cover
 from policies.registry import REGISTERED, parse_policy_spec
 from policies.base import SpeedCommand, SpeedPolicy

@@ -9,8 +9,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from occ_cosim import network
-from occ_cosim.site import MapError, SiteError, load_site, site_names
+from occ_cosim.world import network
+from occ_cosim.world.site import MapError, SiteError, load_site, site_names
 
 SHIFT_EN_M = (500.0, -500.0)
 TURN_RAD = math.radians(40.0)

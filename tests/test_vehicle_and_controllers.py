@@ -9,15 +9,15 @@ import sys
 import numpy as np
 import pytest
 
-from occ_cosim.cosim import LoopConfig
-from occ_cosim.mpc import LateralMpc, MpcParams, expm_batch
-from occ_cosim.runner import drive
-from occ_cosim.site import default_map
-from occ_cosim.scenario import STUDY_PARKED
+from occ_cosim.sim.episode import LoopConfig
+from occ_cosim.vehicle.mpc import LateralMpc, MpcParams, expm_batch
+from occ_cosim.evaluation.runner import drive
+from occ_cosim.world.site import default_map
+from occ_cosim.world.scenario import STUDY_PARKED
 
 CROSSWALK = default_map().crosswalk.box
-from occ_cosim.speed import SpeedController
-from occ_cosim.vehicle import (Vehicle, VehicleError, VehicleParams, derated_max, fiala_inverse, fiala_lateral,
+from occ_cosim.vehicle.speed import SpeedController
+from occ_cosim.vehicle.plant import (Vehicle, VehicleError, VehicleParams, derated_max, fiala_inverse, fiala_lateral,
                                fiala_stiffness)
 
 P = VehicleParams()
@@ -138,7 +138,7 @@ def test_the_batched_exponential_matches_scipy():
 
 
 def test_the_long_step_table_matches_the_exact_discretisation():
-    from occ_cosim.mpc_model import TABLE_DU, augmented_matrices, long_step_table
+    from occ_cosim.vehicle.mpc_model import TABLE_DU, augmented_matrices, long_step_table
 
     u_grid, table = long_step_table(P, 0.2, 1.0)
     U = np.random.default_rng(0).uniform(1.0, 39.0, 100)
@@ -154,7 +154,7 @@ def test_the_long_step_table_matches_the_exact_discretisation():
 
 
 def test_the_qp_layout_writes_each_named_block_where_it_declared_its_entries():
-    from occ_cosim.mpc import QpLayout
+    from occ_cosim.vehicle.mpc import QpLayout
 
     lay = QpLayout(3)
     rows = np.concatenate([b.row_ids for b in lay.constraints])
@@ -243,8 +243,8 @@ def test_a_low_speed_cap_makes_the_horizon_too_short_to_plan_round_the_parked_ve
 def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():
     """max_iter=10: OSQP stops before convergence on most steps. Nothing crashes, no unsolved solution is applied
     (each step is a fallback) and the speed controller brakes while in fallback."""
-    from occ_cosim.cosim import Episode, FixedScalePolicy
-    from occ_cosim.scenario import make_scenario
+    from occ_cosim.sim.episode import Episode, FixedScalePolicy
+    from occ_cosim.world.scenario import make_scenario
 
     ep = Episode(make_scenario("empty"), FixedScalePolicy(1.0), None, LoopConfig(mpc_period_s=0.01, duration_s=3.0),
                  mpc=MpcParams(max_iter=10))
@@ -260,7 +260,7 @@ def test_which_osqp_ends_the_mpc_applies():
     the constraint (its primal residual); a primal infeasible problem (x >= 2 and x <= 1) never."""
     import osqp
     import scipy.sparse as sp
-    from occ_cosim.mpc import _usable
+    from occ_cosim.vehicle.mpc import _usable
 
     def info(A, l, u, **settings):
         s = osqp.OSQP()
@@ -282,8 +282,8 @@ def test_a_solve_stopped_early_but_feasible_is_applied_round_a_long_parked_vehic
     from rest at full speed. Three solves in a row stop at OSQP's iteration limit with the constraints met (primal
     residual at most 2e-4): taken as failures, the stale plan steered the car back into its lane beside the vehicle
     and it touched it; applied, the car passes it with its clearance."""
-    from occ_cosim.runner import simulate
-    from occ_cosim.scenario import make_scenario
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.world.scenario import make_scenario
 
     res, m = simulate(make_scenario("random", seed=20340505), "oracle", LoopConfig(duration_s=8.0))
     assert m["mpc_failures"] == 0 and not m["collision_vehicle"]

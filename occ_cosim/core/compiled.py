@@ -1,0 +1,373 @@
+"""The hot inner loops, compiled with numba (docs/design.md, "How fast"): the occlusion grid's per-row interval
+fill, its detection test and tile counts (``occ_cosim.perception.occupancy``), the footprints' corners and crosswalk test
+(``occ_cosim.world.footprints``), the vehicle's RK4 step (``occ_cosim.vehicle.plant``) and the lateral MPC's per-solve
+elementwise work (``occ_cosim.vehicle.mpc_model``, ``occ_cosim.vehicle.mpc``).
+
+Each is written as plain loops doing the same floating-point operations in the same order as the numpy or Python
+code it replaced, so results are the same bit for bit, without numpy's per-call overhead on small arrays or its
+(regions x half-planes x rows) temporaries (numba contracts no multiply-add into a fused one). Where the replaced
+code called numpy's transcendental functions (whose SIMD versions may round differently from the C library's), the
+callers still do; the vehicle step replaced Python's ``math`` calls and makes the same C-library calls. One
+exception: the crosswalk test projects the crosswalk's corners with a plain multiply and add where the old numpy
+code's matrix product went through BLAS, which fuses them; the two differ only for a box within about 1e-12 m of a
+crosswalk's edge (and the old answer there also depended on how many boxes were tested together).
+
+In the grid, a region is an intersection of six half-planes ``n . p >= c`` (``> c`` where strict); rows [0, n) of the region
+arrays are the footprints' shadows (strict), rows [n, 2n) the footprints themselves (closed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+FREE, OCCUPIED, UNOBSERVABLE = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def regions(polys, va_idx, vb_idx):
+    """The half-planes of every footprint's shadow and of the footprint itself (see ``occupancy._Regions``).
+    ``polys`` (n, 4, 2) counter-clockwise in the grid frame; ``va_idx``/``vb_idx`` its silhouette corners.
+    Returns normals (2n, 6, 2), offsets (2n, 6) and whether the sensor is inside a footprint."""
+    n = polys.shape[0]
+    normals = np.zeros((2 * n, 6, 2))
+    c = np.full((2 * n, 6), -1.0)
+    inside = False
+    for i in range(n):
+        all_behind = True
+        for k in range(4):
+            k1 = (k + 1) % 4
+            ex = polys[i, k1, 0] - polys[i, k, 0]
+            ey = polys[i, k1, 1] - polys[i, k, 1]
+            nx, ny = -ey, ex  # inward normal of a counter-clockwise polygon
+            ck = nx * polys[i, k, 0] + ny * polys[i, k, 1]
+            normals[n + i, k, 0], normals[n + i, k, 1], c[n + i, k] = nx, ny, ck
+            if ck > 0.0:  # the edge faces the sensor: the shadow lies beyond it (else 0 . p > -1 always holds)
+                normals[i, 2 + k, 0], normals[i, 2 + k, 1], c[i, 2 + k] = nx, ny, ck
+            if not ck <= 0.0:  # as numpy's all(offsets <= 0): a NaN offset does not put the sensor inside
+                all_behind = False
+        inside = inside or all_behind
+        ax_, ay_ = polys[i, va_idx[i], 0], polys[i, va_idx[i], 1]
+        bx_, by_ = polys[i, vb_idx[i], 0], polys[i, vb_idx[i], 1]
+        normals[i, 0, 0], normals[i, 0, 1], c[i, 0] = -ay_, ax_, 0.0   # cross(va, p) > 0
+        normals[i, 1, 0], normals[i, 1, 1], c[i, 1] = by_, -bx_, 0.0   # cross(p, vb) > 0
+    return normals, c, inside
+
+
+@numba.njit(cache=True)
+def tiles(normals, c, n_shadows, first, x, n_lateral, tiles_per_m, inside):
+    """Tile states from the regions ``first`` on (all, or only the footprints when the sensor is inside one):
+    per row, each region's interval of columns, counted in difference arrays and summed along the row."""
+    n_rows = x.shape[0]
+    centre = 0.5 * (n_lateral - 1)
+    n_regions = normals.shape[0]
+    shade = np.zeros((n_rows, n_lateral + 1), dtype=np.int64)
+    occupy = np.zeros((n_rows, n_lateral + 1), dtype=np.int64)
+    for r in range(first, n_regions):
+        strict = r < n_shadows
+        for i in range(n_rows):
+            lo, hi, ok = -np.inf, np.inf, True
+            for k in range(6):
+                nx, ny = normals[r, k, 0], normals[r, k, 1]
+                rhs = c[r, k] - nx * x[i]
+                if ny > 0:
+                    lo = max(lo, rhs / ny)
+                elif ny < 0:
+                    hi = min(hi, rhs / ny)
+                elif not (rhs < 0 or (rhs == 0 and not strict)):  # ny == 0: the whole row or none of it
+                    ok = False
+                    break
+            if not ok:
+                continue
+            v_lo = min(max(lo * tiles_per_m + centre, -1.0), float(n_lateral))
+            v_hi = min(max(hi * tiles_per_m + centre, -1.0), float(n_lateral))
+            j_lo = max(math.floor(v_lo) + 1 if strict else math.ceil(v_lo), 0)
+            j_hi = min(math.ceil(v_hi) - 1 if strict else math.floor(v_hi), n_lateral - 1)
+            if j_lo > j_hi:
+                continue
+            target = shade if strict else occupy
+            target[i, int(j_lo)] += 1
+            target[i, int(j_hi) + 1] -= 1
+    out = np.empty((n_rows, n_lateral), dtype=np.int8)
+    for i in range(n_rows):
+        s_sum, o_sum = 0, 0
+        for j in range(n_lateral):
+            s_sum += shade[i, j]
+            o_sum += occupy[i, j]
+            if inside:
+                out[i, j] = OCCUPIED if o_sum > 0 else UNOBSERVABLE
+            elif o_sum > 0:
+                out[i, j] = OCCUPIED
+            elif s_sum > 0:
+                out[i, j] = UNOBSERVABLE
+            else:
+                out[i, j] = FREE
+    return out
+
+
+@numba.njit(cache=True)
+def detected(polys, candidates, normals, c, edge_frac, ahead_m, half_width_m):
+    """For each candidate footprint: is some point along its edges in range and in no other footprint's shadow?"""
+    n = polys.shape[0]
+    out = np.zeros(candidates.shape[0], dtype=np.bool_)
+    for ci in range(candidates.shape[0]):
+        q = candidates[ci]
+        seen = False
+        for k in range(4):
+            k1 = (k + 1) % 4
+            ex = polys[q, k1, 0] - polys[q, k, 0]
+            ey = polys[q, k1, 1] - polys[q, k, 1]
+            for f in range(edge_frac.shape[0]):
+                px = polys[q, k, 0] + edge_frac[f] * ex
+                py = polys[q, k, 1] + edge_frac[f] * ey
+                if not (px >= 0.0 and px <= ahead_m and abs(py) <= half_width_m):
+                    continue
+                hidden = False
+                for p in range(n):
+                    if p == q:
+                        continue  # a person does not hide itself
+                    inside_all = True
+                    for h in range(6):
+                        if not (px * normals[p, h, 0] + py * normals[p, h, 1] - c[p, h] > 0.0):
+                            inside_all = False
+                            break
+                    if inside_all:
+                        hidden = True
+                        break
+                if not hidden:
+                    seen = True
+                    break
+            if seen:
+                break
+        out[ci] = seen
+    return out
+
+
+@numba.njit(cache=True)
+def count_states(tiles, rows, cols_a, cols_b):
+    """The tiles per state (free, occupied, unobservable) over the whole grid, and the unobservable ones in rows
+    [rows[0], rows[1]) of columns [cols_a[0], cols_a[1]) and of columns [cols_b[0], cols_b[1])."""
+    out = np.zeros(5, dtype=np.int64)
+    for i in range(tiles.shape[0]):
+        in_rows = rows[0] <= i < rows[1]
+        for j in range(tiles.shape[1]):
+            v = tiles[i, j]
+            out[v] += 1
+            if v == UNOBSERVABLE and in_rows:
+                if cols_a[0] <= j < cols_a[1]:
+                    out[3] += 1
+                if cols_b[0] <= j < cols_b[1]:
+                    out[4] += 1
+    return out
+
+
+@numba.njit(cache=True)
+def box_corners(center_e, center_n, fwd_e, fwd_n, half_length, half_width):
+    """Corners (n, 4, 2) of boxes given by centre, unit heading and half sizes, counter-clockwise from the
+    front-left corner (front-left, rear-left, rear-right, front-right)."""
+    n = center_e.shape[0]
+    out = np.empty((n, 4, 2))
+    signs = ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0))
+    for i in range(n):
+        a_e, a_n = half_length[i] * fwd_e[i], half_length[i] * fwd_n[i]       # half the length ahead
+        b_e, b_n = half_width[i] * -fwd_n[i], half_width[i] * fwd_e[i]       # half the width to the left
+        for k in range(4):
+            a, b = signs[k]
+            out[i, k, 0] = center_e[i] + a * a_e + b * b_e
+            out[i, k, 1] = center_n[i] + a * a_n + b * b_n
+    return out
+
+
+@numba.njit(cache=True)
+def crosswalk_index(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n, boxes):
+    """For each box (n, 4, 2) in the world frame: the index of the first crosswalk box (k, 4: s_min, s_max,
+    l_min, l_max in the path frame) it overlaps, -1 for none. Separating axes in the path frame: the crosswalk's
+    (its bounding box), then the box's own two edge normals."""
+    n = corners.shape[0]
+    out = np.full(n, -1, dtype=np.int8)
+    pts = np.empty((4, 2))
+    for i in range(n):
+        for c in range(4):
+            de, dn = corners[i, c, 0] - origin_e, corners[i, c, 1] - origin_n
+            pts[c, 0] = de * dir_e + dn * dir_n
+            pts[c, 1] = de * left_e + dn * left_n
+        s_lo, s_hi = min(pts[0, 0], pts[1, 0], pts[2, 0], pts[3, 0]), max(pts[0, 0], pts[1, 0], pts[2, 0], pts[3, 0])
+        l_lo, l_hi = min(pts[0, 1], pts[1, 1], pts[2, 1], pts[3, 1]), max(pts[0, 1], pts[1, 1], pts[2, 1], pts[3, 1])
+        for k in range(boxes.shape[0]):
+            s_min, s_max, l_min, l_max = boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3]
+            if not (s_hi > s_min and s_lo < s_max and l_hi > l_min and l_lo < l_max):
+                continue
+            cw = ((s_min, l_min), (s_max, l_min), (s_max, l_max), (s_min, l_max))
+            ok = True
+            for c1 in (1, 3):  # the box's edges from corner 0: their normals are its axes
+                ex, ey = pts[c1, 0] - pts[0, 0], pts[c1, 1] - pts[0, 1]
+                ax, ay = -ey, ex
+                b_lo, b_hi, w_lo, w_hi = np.inf, -np.inf, np.inf, -np.inf
+                for c in range(4):
+                    pb = pts[c, 0] * ax + pts[c, 1] * ay
+                    pw = cw[c][0] * ax + cw[c][1] * ay
+                    b_lo, b_hi, w_lo, w_hi = min(b_lo, pb), max(b_hi, pb), min(w_lo, pw), max(w_hi, pw)
+                if not (b_hi > w_lo and b_lo < w_hi):
+                    ok = False
+                    break
+            if ok:
+                out[i] = k
+                break
+    return out
+
+
+# -- the vehicle: the single-track model with Fiala tyres, one RK4 step (occ_cosim.vehicle.plant is the reference) ---------
+# The parameters, packed in this order (``VehicleParams`` fields, then gravity and the path's heading) by
+# ``vehicle.Vehicle._packed``.
+VEHICLE_FIELDS = ("mass_kg", "iz_kgm2", "a_m", "b_m", "h_cg_m", "drive_front_frac", "brake_front_frac",
+                  "slip_ux_min_mps", "c_alpha_front_npr", "c_alpha_rear_npr", "mu_front", "mu_rear")
+(V_MASS, V_IZ, V_A, V_B, V_H_CG, V_DRIVE_FRONT, V_BRAKE_FRONT, V_SLIP_UX_MIN, V_C_FRONT, V_C_REAR, V_MU_FRONT,
+ V_MU_REAR, V_G, V_HEADING) = range(len(VEHICLE_FIELDS) + 2)
+
+
+@numba.njit(cache=True)
+def _fiala_lateral(alpha, c_alpha, fy_max):
+    if fy_max <= 0.0:
+        return 0.0
+    t = math.tan(alpha)
+    x = abs(t) * c_alpha / (3.0 * fy_max)
+    if x >= 1.0:
+        return -math.copysign(fy_max, alpha)
+    return -c_alpha * t * (1.0 - x + x * x / 3.0)
+
+
+@numba.njit(cache=True)
+def _derated_max(mu, fz, fx):
+    cap = mu * fz
+    return math.sqrt(cap * cap - fx * fx) if abs(fx) < cap else 0.0
+
+
+@numba.njit(cache=True)
+def vehicle_derivatives(x, delta, ax, p, out):
+    uy, r, ux, psi = x[0], x[1], x[2], x[3]
+    mass = p[V_MASS]
+    fx = mass * ax
+    if ux <= 0.0 and fx < 0.0:
+        fx = 0.0
+    if fx >= 0.0:
+        fxf, fxr = p[V_DRIVE_FRONT] * fx, (1.0 - p[V_DRIVE_FRONT]) * fx
+    else:
+        fxf, fxr = p[V_BRAKE_FRONT] * fx, (1.0 - p[V_BRAKE_FRONT]) * fx
+    a, b = p[V_A], p[V_B]
+    wheelbase = a + b
+    fzf = (mass * p[V_G] * b - p[V_H_CG] * fx) / wheelbase
+    fzr = (mass * p[V_G] * a + p[V_H_CG] * fx) / wheelbase
+    ux_slip = max(ux, p[V_SLIP_UX_MIN])
+    alpha_f = math.atan2(uy + a * r, ux_slip) - delta
+    alpha_r = math.atan2(uy - b * r, ux_slip)
+    fyf = _fiala_lateral(alpha_f, p[V_C_FRONT], _derated_max(p[V_MU_FRONT], fzf, fxf))
+    fyr = _fiala_lateral(alpha_r, p[V_C_REAR], _derated_max(p[V_MU_REAR], fzr, fxr))
+    cd, sd = math.cos(delta), math.sin(delta)
+    fy_front = fyf * cd + fxf * sd
+    out[0] = (fy_front + fyr) / mass - r * ux
+    out[1] = (a * fy_front - b * fyr) / p[V_IZ]
+    out[2] = (fxf * cd - fyf * sd + fxr) / mass + r * uy
+    out[3] = r
+    sp, cp = math.sin(psi), math.cos(psi)
+    out[4] = ux * cp - uy * sp
+    out[5] = -ux * sp - uy * cp
+    dpsi = psi - p[V_HEADING]
+    out[6] = ux * math.cos(dpsi) - uy * math.sin(dpsi)
+    out[7] = ux * math.sin(dpsi) + uy * math.cos(dpsi)
+
+
+@numba.njit(cache=True)
+def vehicle_rk4(x, delta, ax, dt, p):
+    """One RK4 step of the state (8,) in ``VehicleState``'s order with the commands held."""
+    k1, k2, k3, k4, xs = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    vehicle_derivatives(x, delta, ax, p, k1)
+    for i in range(8):
+        xs[i] = x[i] + 0.5 * dt * k1[i]
+    vehicle_derivatives(xs, delta, ax, p, k2)
+    for i in range(8):
+        xs[i] = x[i] + 0.5 * dt * k2[i]
+    vehicle_derivatives(xs, delta, ax, p, k3)
+    for i in range(8):
+        xs[i] = x[i] + dt * k3[i]
+    vehicle_derivatives(xs, delta, ax, p, k4)
+    h6 = dt / 6.0
+    out = np.empty(8)
+    for i in range(8):
+        out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return out
+
+
+# -- the lateral MPC's per-solve data (occ_cosim.vehicle.mpc_model, occ_cosim.vehicle.mpc) ---------------------------------------------
+# Elementwise only: the matrix products of the exponentials stay numpy's (BLAS), whose rounding a loop would not match.
+@numba.njit(cache=True)
+def augmented_matrices(m, iz, a, b, ux, cf, cr, fy0f, fy0r, dt):
+    """``mpc_model.augmented_matrices``: (n, 7, 7), rows 0 to 3 scaled by each step's length."""
+    n = ux.shape[0]
+    M = np.zeros((n, 7, 7))
+    for k in range(n):
+        u = ux[k]
+        M[k, 0, 0] = -(cf[k] + cr[k]) / (m * u)
+        M[k, 0, 1] = -(a * cf[k] - b * cr[k]) / (m * u) - u
+        M[k, 1, 0] = -(a * cf[k] - b * cr[k]) / (iz * u)
+        M[k, 1, 1] = -(a * a * cf[k] + b * b * cr[k]) / (iz * u)
+        M[k, 2, 1] = 1.0
+        M[k, 3, 0] = 1.0
+        M[k, 3, 2] = u
+        M[k, 0, 4] = cf[k] / m
+        M[k, 1, 4] = a * cf[k] / iz
+        M[k, 0, 6] = (fy0f[k] + fy0r[k]) / m
+        M[k, 1, 6] = (a * fy0f[k] - b * fy0r[k]) / iz
+        for i in range(4):
+            for j in range(7):
+                M[k, i, j] *= dt[k]
+        M[k, 4, 5] = 1.0
+    return M
+
+
+@numba.njit(cache=True)
+def interpolate_rows(table, pos, out):
+    """out[k] = the table linearly interpolated at fractional row pos[k] (pos >= 0, below the last row)."""
+    for k in range(pos.shape[0]):
+        i0 = int(pos[k])
+        w = pos[k] - i0
+        for i in range(table.shape[1]):
+            for j in range(table.shape[2]):
+                out[k, i, j] = (1.0 - w) * table[i0, i, j] + w * table[i0 + 1, i, j]
+
+
+@numba.njit(cache=True)
+def step_matrices(E, n_short, nq):
+    """(phi, g0, g1, gamma) of every step from the exponentials E: row 0 the short step (all ``n_short`` share it),
+    then one row per later step; columns nq, nq + 1, nq + 2 the hold, ramp and offset. The short steps hold delta:
+    their ramp column is 0."""
+    n = n_short + E.shape[0] - 1
+    phi, g0, g1, gamma = np.empty((n, nq, nq)), np.empty((n, nq)), np.empty((n, nq)), np.empty((n, nq))
+    for k in range(n):
+        r = 0 if k < n_short else k - n_short + 1
+        for i in range(nq):
+            for j in range(nq):
+                phi[k, i, j] = E[r, i, j]
+            ramp = 0.0 if k < n_short else E[r, i, nq + 1]
+            g1[k, i] = ramp
+            g0[k, i] = E[r, i, nq] - ramp
+            gamma[k, i] = E[r, i, nq + 2]
+    return phi, g0, g1, gamma
+
+
+@numba.njit(cache=True)
+def shifted_primal(plan_t, plan_z, t_nodes, node_of_var, col_of_var, var_at):
+    """``mpc._shifted_primal``: each variable interpolated in time between the last plan's nodes around it."""
+    n_steps = plan_t.shape[0] - 1
+    idx = np.empty(t_nodes.shape[0], dtype=np.int64)
+    w = np.empty(t_nodes.shape[0])
+    for i in range(t_nodes.shape[0]):
+        j = min(max(np.searchsorted(plan_t, t_nodes[i], side="right") - 1, 0), n_steps - 1)
+        idx[i] = j
+        w[i] = min(max((t_nodes[i] - plan_t[j]) / (plan_t[j + 1] - plan_t[j]), 0.0), 1.0)
+    out = np.empty(node_of_var.shape[0])
+    for v in range(node_of_var.shape[0]):
+        i0, wv, c = idx[node_of_var[v]], w[node_of_var[v]], col_of_var[v]
+        out[v] = (1.0 - wv) * plan_z[var_at[i0, c]] + wv * plan_z[var_at[i0 + 1, c]]
+    return out

@@ -1,0 +1,259 @@
+"""``occ-cosim bench``: speed measurements written as a JSON report (goals are checked here, never in tests)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from occ_cosim.core.atomic import write_text
+
+
+def _stats_ms(samples_s) -> dict:
+    a = np.asarray(samples_s) * 1e3
+    return {"median": round(float(np.median(a)), 4), "p99": round(float(np.percentile(a, 99)), 4),
+            "n": int(a.size)}
+
+
+def bench_qmdp(site) -> dict:
+    from policies.belief import DiscreteBeliefFilter
+    from policies.pomdp import CrosswalkPomdp
+    from policies.qmdp import solve_qmdp
+
+    solve_s, vi_s = [], []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        model = CrosswalkPomdp()
+        sol = solve_qmdp(model.T, model.R, model.params.gamma, model.terminal)
+        solve_s.append(time.perf_counter() - t0)
+        vi_s.append(sol.solve_s)
+    filt = DiscreteBeliefFilter(model.T, model.O)
+    rng = np.random.default_rng(0)
+    b = filt.initial()
+    upd, act = [], []
+    for k in range(2000):
+        a, o = int(rng.integers(model.n_actions)), int(rng.integers(model.n_obs))
+        t0 = time.perf_counter()
+        b = filt.update(b, a, o)
+        t1 = time.perf_counter()
+        int(np.argmax(sol.alpha @ b))
+        t2 = time.perf_counter()
+        upd.append(t1 - t0)
+        act.append(t2 - t1)
+    return {
+        "qmdp_solve_s": round(float(np.median(solve_s)), 4),
+        "qmdp_value_iteration_s": round(float(np.median(vi_s)), 4),
+        "qmdp_iterations": sol.iterations,
+        "belief_update_ms": _stats_ms(upd),
+        "policy_action_ms": _stats_ms(act),
+        "goals": {"qmdp_solve_s": "< 0.5", "belief_update_ms.median": "< 0.2", "policy_action_ms.median": "< 0.05"},
+    }
+
+
+def _study_footprints(roadmap, parked, persons):
+    from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
+
+    s = [parked.center[0]] + [p[0] for p in persons]
+    l = [parked.center[1]] + [p[1] for p in persons]
+    n = len(persons)
+    return Footprints.from_path(roadmap, ["parked"] + [f"p{k}" for k in range(n)], [KIND_VEHICLE] + [KIND_PERSON] * n,
+                                s, l, [parked.length_m] + [1.0] * n, [parked.width_m] + [1.0] * n)
+
+
+def _random_footprints(roadmap, rng, n):
+    from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
+
+    person = rng.random(n) < 0.5
+    return Footprints.from_path(roadmap, [f"o{k}" for k in range(n)], np.where(person, KIND_PERSON, KIND_VEHICLE),
+                                rng.uniform(3.0, 70.0, n), rng.uniform(-7.0, 7.0, n),
+                                np.where(person, 0.5, rng.uniform(3.5, 6.0, n)),
+                                np.where(person, 0.5, rng.uniform(1.7, 2.3, n)), rng.uniform(-0.3, 0.3, n))
+
+
+def bench_grid(site) -> dict:
+    """Per-grid time (tiles, counts and detection) along the study's drive and for crowded scenes."""
+    from occ_cosim.perception.occupancy import OcclusionGrid, site_grid
+    from occ_cosim.world.scenario import study_scene
+    from occ_cosim.world.sumo_world import start_pose
+
+    roadmap = site.map
+    frame, scene = roadmap.frame, study_scene(roadmap)
+    grid = OcclusionGrid(site_grid(site), roadmap)
+    poses = [start_pose(frame, s, 0.0 if s < 8 else 2.6) for s in np.linspace(0.0, 20.0, 41)]
+
+    def timed(footprints_list, repeats):
+        samples = []
+        for _ in range(repeats):
+            for pose, fp in zip(poses, footprints_list):
+                t0 = time.perf_counter()
+                grid.compute(pose.e_m, pose.n_m, pose.psi_rad, fp)
+                samples.append(time.perf_counter() - t0)
+        return _stats_ms(samples)
+
+    study = _study_footprints(roadmap, scene.parked, [scene.hidden_sl, scene.exposed_sl])
+    rng = np.random.default_rng(0)
+    report = {"grid_ms": {"study_scene": timed([study] * len(poses), 25)}}
+    for n in (10, 50):
+        report["grid_ms"][f"occluders_{n}"] = timed([_random_footprints(roadmap, rng, n) for _ in poses], 10)
+    report["goals"] = {"grid_ms.study_scene.median": "< 0.15", "grid_ms.occluders_50.median": "< 1",
+                       "growth": "at most linear in the occluders"}
+    return report
+
+
+def bench_mpc(site) -> dict:
+    """The lateral MPC at the X1's 100 Hz on a realistic drive: from rest round the study's parked vehicle at the
+    full desired speed and on along the road (15 s, 1500 steps). Timed per control step: matrix update plus solve."""
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.evaluation.runner import drive
+    from occ_cosim.vehicle.plant import Vehicle
+
+    res, summary = drive(1.0, False, LoopConfig(mpc_period_s=0.01), site=site)
+    solve = res.mpc_solve_ms / 1e3
+    res_stop, summary_stop = drive(1.0, True, LoopConfig(mpc_period_s=0.01), site=site)
+    solve_stop = res_stop.mpc_solve_ms / 1e3
+    veh = Vehicle(frame=site.map.frame)
+    veh.reset(ux_mps=8.0)
+    samples = []
+    for k in range(3000):
+        t0 = time.perf_counter()
+        veh.step(0.02 * np.sin(0.01 * k), 0.5, 0.01)
+        samples.append(time.perf_counter() - t0)
+    return {
+        "mpc_step_ms": _stats_ms(solve),
+        "mpc_step_ms_stop_at_crosswalk": _stats_ms(solve_stop),
+        "mpc_failures": summary["mpc_failures"] + summary_stop["mpc_failures"],
+        "vehicle_step_us": {k: (round(v * 1e3, 2) if k != "n" else v) for k, v in _stats_ms(samples).items()},
+        "drive_wall_s_100hz_mpc": round(summary["wall_s"], 3),
+        "goals": {"mpc_step_ms.median": "< 0.4", "mpc_step_ms.p99": "< 2"},
+    }
+
+
+def bench_episode(site) -> dict:
+    """A 15 s hidden-pedestrian QMDP run in SUMO, where its time goes, and bare libsumo stepping of the scene."""
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.world.scenario import make_scenario
+    from occ_cosim.world.sumo_world import SumoWorld, start_pose
+
+    scenario = make_scenario("hidden", roadmap=site.map)
+    simulate(scenario, "qmdp", LoopConfig(duration_s=2.0), site=site)  # warm: imports, the solved QMDP file
+    walls, loops, stages = [], [], []
+    for _ in range(9):
+        t0 = time.perf_counter()
+        res, _ = simulate(scenario, "qmdp", LoopConfig(), site=site)
+        walls.append(time.perf_counter() - t0)
+        loops.append(res.wall_s)
+        stages.append(res.timing_s)
+    k = int(np.argsort(walls)[len(walls) // 2])
+    oracle_walls = []  # an episode that drives all the time (round the parked vehicle, then the stop)
+    for _ in range(7):
+        t0 = time.perf_counter()
+        simulate(scenario, "oracle", LoopConfig(), site=site)
+        oracle_walls.append(time.perf_counter() - t0)
+    pose = start_pose(site.map.frame)
+    steps = []
+    with SumoWorld(scenario, pose, roadmap=site.map) as world:
+        for _ in range(1500):
+            t0 = time.perf_counter()
+            world.step(pose)
+            steps.append(time.perf_counter() - t0)
+    wall = float(np.median(walls))
+    return {
+        "episode_wall_s": round(wall, 4),
+        "episode_wall_s_range": [round(min(walls), 4), round(max(walls), 4)],
+        "episode_loop_s": round(float(np.median(loops)), 4),
+        "realtime_factor": round(15.0 / wall, 1),
+        "episode_wall_s_hidden_oracle": round(float(np.median(oracle_walls)), 4),
+        "episode_wall_s_hidden_oracle_range": [round(min(oracle_walls), 4), round(max(oracle_walls), 4)],
+        "episode_profile_s": {name: round(v, 4) for name, v in stages[k].items()},
+        "episode_profile_note": "one episode, median of 9: SUMO steps (with reading footprints back), perception "
+                                "(grid and detection), policy, lateral MPC (update and solve), vehicle; rest is "
+                                "the loop (speed control, logging); episode_wall_s adds SUMO start and close",
+        "sumo_step_ms": _stats_ms(steps),
+        "goals": {"episode_wall_s": "< 0.15", "realtime_factor": ">= 100", "episode_wall_s_hidden_oracle": "< 0.25"},
+    }
+
+
+def bench_batch(site, n_episodes: int = 40) -> dict:
+    """Throughput of the batch's local process pool with 1 and 2 workers: over the whole batch (pool start
+    included), and steady (after each worker's first episode, so process start and imports are left out)."""
+    from occ_cosim.evaluation.batch import BatchSpec, pool_results
+    from policies.study_qmdp import load_or_solve
+
+    load_or_solve()
+    spec = BatchSpec("random", n_episodes, ("qmdp",), seed=100, duration_s=15.0, site=site.ref)
+    whole, steady = {}, {}
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        arrivals = [time.perf_counter() - t0 for _ in pool_results(spec.manifest(), spec.tasks(), workers)]
+        whole[workers] = n_episodes / arrivals[-1]
+        steady[workers] = (n_episodes - workers) / (arrivals[-1] - arrivals[workers - 1])
+    return {
+        "batch_episodes_per_s": {"1_worker": round(whole[1], 3), "2_workers": round(whole[2], 3)},
+        "batch_episodes_per_s_steady": {"1_worker": round(steady[1], 3), "2_workers": round(steady[2], 3)},
+        "speedup_2_workers": round(whole[2] / whole[1], 3),
+        "speedup_2_workers_steady": round(steady[2] / steady[1], 3),
+        "episodes": n_episodes,
+        "goals": {"speedup_2_workers": ">= 1.9"},
+    }
+
+
+def bench_pomdp(site) -> dict:
+    """The learned crossing POMDP (policies.crossing_pomdp): building it and each offline solver, medians of 3."""
+    from policies.crossing_pomdp import CrossingPomdp
+    from policies.learned import load_observation, solve
+
+    observation = load_observation()
+    build_s, times = [], {"qmdp": [], "fib": []}
+    iterations = {}
+    for _ in range(3):
+        t0 = time.perf_counter()
+        model = CrossingPomdp(observation)
+        model.T, model.R, model.O  # noqa: B018  (built lazily: build them now)
+        build_s.append(time.perf_counter() - t0)
+        for solver in times:
+            t0 = time.perf_counter()
+            sol = solve(model, solver)
+            times[solver].append(time.perf_counter() - t0)
+            iterations[solver] = sol.iterations
+    return {"states": model.n_states, "build_s": round(float(np.median(build_s)), 4),
+            **{f"{k}_solve_s": round(float(np.median(v)), 4) for k, v in times.items()},
+            **{f"{k}_iterations": v for k, v in iterations.items()},
+            "goals": {"qmdp_solve_s": "< 0.5", "fib_solve_s": "< 0.5"}}
+
+
+SECTIONS = {"qmdp": bench_qmdp, "pomdp": bench_pomdp, "grid": bench_grid, "mpc": bench_mpc,
+            "episode": bench_episode, "batch": bench_batch}
+
+
+def run(out: Path, only: list[str] | None = None, progress: bool = False, site=None) -> dict:
+    """The sections named in ``only`` (default all) on ``site`` (default: the default site), as a JSON report."""
+    from occ_cosim.world.site import default_site
+
+    site = site or default_site()
+    names = only or list(SECTIONS)
+    report = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                          "processor": platform.processor() or platform.machine()}}
+    all_cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    from tqdm import tqdm
+
+    for name in tqdm(names, unit="section", desc="bench", disable=not progress):
+        # Single-process sections run pinned to one core ("on one core", and no migration between cores, which
+        # here adds up to 30 % of noise); the batch section uses them all.
+        pinned = all_cpus is not None and name != "batch"
+        if pinned:
+            os.sched_setaffinity(0, {max(all_cpus)})
+        t0 = time.perf_counter()
+        try:
+            report[name] = SECTIONS[name](site)
+        finally:
+            if pinned:
+                os.sched_setaffinity(0, all_cpus)
+        report[name]["section_wall_s"] = round(time.perf_counter() - t0, 3)
+        report[name]["pinned_to_one_core"] = pinned
+    write_text(out, json.dumps(report, indent=2) + "\n")
+    return report

@@ -1,0 +1,1 @@
+"""Perception: the occlusion grid, its counts and the detection of persons."""

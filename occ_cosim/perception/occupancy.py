@@ -1,0 +1,229 @@
+"""Perception: the geometric occlusion grid and the observations the policies use (docs/perception.md).
+
+The grid has ``n_ahead`` x ``n_lateral`` square tiles (210 x 48 at 3 tiles per metre: 70 m ahead, 8 m to each
+side). Tile (i, j) has its centre (i + 0.5) / 3 m ahead of the sensor and (j - 23.5) / 3 m to its left; the grid
+is aligned with the road heading (the study) or, as an option, with the car's heading. The sensor is the roof lidar
+above the ego's centre of gravity.
+
+Each tile is decided exactly for its centre from the footprint polygons of every actor except the ego (persons
+occlude too): occupied when the centre lies inside (or on) a footprint, unobservable when the segment from the
+sensor to the centre crosses a footprint, free otherwise.
+
+How it is computed without a per-tile loop: seen from a sensor outside a convex footprint, the set of points whose
+segment from the sensor crosses the footprint (its shadow, the footprint included) is itself convex: strictly inside
+the cone spanned by the footprint's two silhouette corners and strictly beyond each edge that faces the sensor. A
+convex region meets each row of tiles in one interval of columns, found with one division per row and half-plane;
+the union over footprints is a difference array summed along the rows. Cost: O(footprints x rows) plus one pass over
+the tiles, so it grows linearly with the number of occluders.
+
+Pedestrian detection: a person whose footprint overlaps the crosswalk is detected when part of its footprint is
+visible and in range. It is decided on ``detection_samples`` points spread along each edge of the footprint: a point
+is visible when it lies in no other footprint's shadow (if a boundary point is visible, so is the point where its
+ray first meets the person) and in range when it lies in the grid's rectangle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from occ_cosim.core import compiled
+from occ_cosim.world.footprints import KIND_PERSON, Footprints
+from occ_cosim.core.params import check_ranges
+from occ_cosim.world.roadmap import RoadMap
+from occ_cosim.world.site import default_map
+
+FREE, OCCUPIED, UNOBSERVABLE = compiled.FREE, compiled.OCCUPIED, compiled.UNOBSERVABLE
+# Corner order of geometry.box_corners (counter-clockwise): front-left, rear-left, rear-right, front-right.
+_CORNER_A = np.array([1.0, -1.0, -1.0, 1.0])
+_CORNER_B = np.array([1.0, 1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    n_ahead: int = 210
+    n_lateral: int = 48
+    tiles_per_m: float = 3.0
+    align: str = "road"          # "road": the study's road-aligned grid; "car": aligned with the ego's heading
+    detection_samples: int = 16  # points per footprint edge for the detection test
+
+    def __post_init__(self) -> None:
+        if self.align not in ("road", "car"):
+            raise ValueError(f"GridSpec.align must be one of road, car (got {self.align!r})")
+        check_ranges(self, (("n_ahead", 1, 10000), ("n_lateral", 2, 10000), ("detection_samples", 2, 10000)),
+                     integer=True)
+        check_ranges(self, (("tiles_per_m", 0.1, 100.0),))
+
+    @property
+    def ahead_m(self) -> float:
+        return self.n_ahead / self.tiles_per_m
+
+    @property
+    def half_width_m(self) -> float:
+        return 0.5 * self.n_lateral / self.tiles_per_m
+
+
+def site_grid(site, **overrides) -> GridSpec:
+    """A site's grid: the study's 210 x 48 tiles unless the site's file sets other ``GridSpec`` fields."""
+    return GridSpec(**{**site.grid, **overrides})
+
+
+@dataclass(frozen=True)
+class Observation:
+    """Tile counts and detection for one grid, as the policies and the log use them."""
+
+    n_free: int
+    n_occupied: int
+    n_unobservable: int           # whole grid (the study)
+    n_unobservable_road: int      # tiles over the drivable road (both lanes)
+    n_unobservable_ego_lane: int
+    ped_detected: bool            # some person on the crosswalk is detected
+    detected_ids: tuple[str, ...]  # the persons on a crosswalk that are detected
+    visible_ids: tuple[str, ...] = ()  # every person detected, wherever it is (a lidar sees sidewalks too)
+
+    def as_dict(self) -> dict:
+        return {"n_free": self.n_free, "n_occupied": self.n_occupied, "n_unobservable": self.n_unobservable,
+                "n_unobservable_road": self.n_unobservable_road,
+                "n_unobservable_ego_lane": self.n_unobservable_ego_lane, "ped_detected": self.ped_detected}
+
+
+@dataclass(frozen=True)
+class GridResult:
+    tiles: np.ndarray             # (n_ahead, n_lateral) int8: FREE, OCCUPIED, UNOBSERVABLE
+    observation: Observation
+    sensor_e_m: float
+    sensor_n_m: float
+    heading_rad: float            # of the grid's "ahead" axis (Gerdes heading)
+
+
+class OcclusionGrid:
+    """Computes grids for one grid spec; build once, call ``compute`` every perception step."""
+
+    def __init__(self, spec: GridSpec | None = None, roadmap: RoadMap | None = None) -> None:
+        self.spec = spec = spec or GridSpec()
+        self.map = roadmap or default_map()
+        self.frame = self.map.frame
+        self._x = (np.arange(spec.n_ahead) + 0.5) / spec.tiles_per_m                       # ahead of the sensor
+        self._y = (np.arange(spec.n_lateral) - 0.5 * (spec.n_lateral - 1)) / spec.tiles_per_m  # left of it
+        k = spec.detection_samples
+        self._edge_frac = (np.arange(k) + 0.5) / k  # points along each edge, corners excluded (ties)
+
+    # -- frames -----------------------------------------------------------------------------------------------------
+    def grid_heading(self, ego_psi_rad: float) -> float:
+        return self.frame.heading_rad if self.spec.align == "road" else ego_psi_rad
+
+    def to_grid(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float, points_en: np.ndarray) -> np.ndarray:
+        """World points (..., 2) -> grid frame (x ahead, y left of the sensor)."""
+        fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
+        rot = np.array([[fe, -fn], [fn, fe]])  # columns: ahead, left
+        return (points_en - (sensor_e_m, sensor_n_m)) @ rot
+
+    def footprints_in_grid(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float,
+                           footprints: Footprints) -> np.ndarray:
+        """Footprint corners (n, 4, 2) in the grid frame, counter-clockwise."""
+        if len(footprints) == 0:
+            return np.zeros((0, 4, 2))
+        fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
+        de, dn = footprints.center_e_m - sensor_e_m, footprints.center_n_m - sensor_n_m
+        cx, cy = (de * fe + dn * fn)[:, None], (dn * fe - de * fn)[:, None]
+        rel = footprints.psi_rad - heading_rad
+        cos_r, sin_r = np.cos(rel)[:, None], np.sin(rel)[:, None]
+        a = _CORNER_A * (0.5 * footprints.length_m)[:, None]   # along the footprint's heading
+        b = _CORNER_B * (0.5 * footprints.width_m)[:, None]    # to its left
+        out = np.empty((len(footprints), 4, 2))
+        out[..., 0] = cx + a * cos_r - b * sin_r
+        out[..., 1] = cy + a * sin_r + b * cos_r
+        return out
+
+    def tile_world_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
+        """Tile centres in the world frame (east, north), each (n_ahead, n_lateral)."""
+        fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
+        x, y = self._x[:, None], self._y[None, :]
+        return sensor_e_m + x * fe - y * fn, sensor_n_m + x * fn + y * fe
+
+    def tile_path_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
+        """Tile centres in the path frame, each (n_ahead, n_lateral)."""
+        return self.frame.to_path(*self.tile_world_coords(sensor_e_m, sensor_n_m, heading_rad))
+
+    # -- the grid ---------------------------------------------------------------------------------------------------
+    def tiles(self, polygons_grid: np.ndarray, regions: "_Regions | None" = None) -> np.ndarray:
+        """Tile states for footprints already in the grid frame, shape (n, 4, 2), counter-clockwise."""
+        spec = self.spec
+        if len(polygons_grid) == 0:
+            return np.zeros((spec.n_ahead, spec.n_lateral), dtype=np.int8)
+        r = regions or _Regions(polygons_grid)
+        # The sensor inside a footprint: every segment starts in it, so only the footprints themselves count.
+        first = r.n if r.sensor_inside else 0
+        return compiled.tiles(r.normals, r.c, r.n, first, self._x, spec.n_lateral, spec.tiles_per_m,
+                                 r.sensor_inside)
+
+    # -- detection --------------------------------------------------------------------------------------------------
+    def detected(self, polygons_grid: np.ndarray, candidates: np.ndarray,
+                 regions: "_Regions | None" = None) -> np.ndarray:
+        """For each candidate index into ``polygons_grid``: is part of that footprint visible and in range?"""
+        candidates = np.asarray(candidates, dtype=np.int64)
+        if candidates.size == 0:
+            return np.zeros(0, dtype=bool)
+        r = regions or _Regions(polygons_grid)
+        if r.sensor_inside:  # a footprint around the sensor hides everything
+            return np.zeros(len(candidates), dtype=bool)
+        return compiled.detected(polygons_grid, candidates, r.normals, r.c, self._edge_frac, self.spec.ahead_m,
+                                    self.spec.half_width_m)
+
+    # -- everything for one step ------------------------------------------------------------------------------------
+    def compute(self, sensor_e_m: float, sensor_n_m: float, ego_psi_rad: float, footprints: Footprints) -> GridResult:
+        heading = self.grid_heading(ego_psi_rad)
+        polys = self.footprints_in_grid(sensor_e_m, sensor_n_m, heading, footprints)
+        regions = _Regions(polys) if len(polys) else None
+        tiles = self.tiles(polys, regions)
+        n_free, n_occupied, n_unobs, n_road, n_lane = self._counts(tiles, sensor_e_m, sensor_n_m, heading)
+        cand = np.flatnonzero(footprints.kind == KIND_PERSON)
+        seen = self.detected(polys, cand, regions)
+        visible = tuple(footprints.ids[k] for k, v in zip(cand, seen) if v)
+        ids = tuple(footprints.ids[k] for k, v in zip(cand, seen) if v and footprints.crosswalk_idx[k] >= 0)
+        obs = Observation(int(n_free), int(n_occupied), int(n_unobs), n_road, n_lane, bool(ids), ids, visible)
+        return GridResult(tiles, obs, sensor_e_m, sensor_n_m, heading)
+
+    def _counts(self, tiles: np.ndarray, sensor_e_m: float, sensor_n_m: float, heading: float):
+        """Tiles per state, then the unobservable ones over the drivable road and over the ego lane."""
+        road, lane = self.map.road, self.map.ego_lane
+        if self.spec.align == "road":
+            # Rows and columns map to s and l directly: the road and the lane are rectangles of whole tiles.
+            s0, l0 = self.frame.to_path(sensor_e_m, sensor_n_m)
+            rows = np.searchsorted(s0 + self._x, [road.s_min, road.s_max], side="left")
+            ly = l0 + self._y
+            road_cols = np.searchsorted(ly, [road.l_min, road.l_max], side="left")
+            lane_cols = np.searchsorted(ly, [lane.l_min, lane.l_max], side="left")
+            return tuple(int(v) for v in compiled.count_states(tiles, rows, road_cols, lane_cols))
+        none = np.zeros(2, dtype=np.int64)
+        n_free, n_occupied, n_unobs = compiled.count_states(tiles, none, none, none)[:3]
+        unobs = tiles == UNOBSERVABLE
+        s, l = self.tile_path_coords(sensor_e_m, sensor_n_m, heading)
+        on_road = (l >= road.l_min) & (l < road.l_max) & (s >= road.s_min) & (s < road.s_max)
+        in_lane = on_road & (l >= lane.l_min) & (l < lane.l_max)
+        return (int(n_free), int(n_occupied), int(n_unobs), int(np.count_nonzero(unobs & on_road)),
+                int(np.count_nonzero(unobs & in_lane)))
+
+
+class _Regions:
+    """The convex regions of one grid, as half-planes (normal . p >= offset, or > for strict), six per region:
+    rows [0, n) are the footprints' shadows (strict), rows [n, 2n) the footprints themselves (closed), padded with
+    half-planes that always hold.
+
+    A footprint's shadow, seen from a sensor at the origin outside it, is the set of points whose segment from the
+    sensor crosses it: strictly inside the cone spanned by its two silhouette corners and strictly beyond each of its
+    edges that face the sensor (offset > 0). Edges that do not face the sensor get 0 . p > -1, which always holds.
+    The silhouette corners (smallest and largest angle from the sensor, about the footprint's centre) are found here
+    with numpy's arctan2; the half-planes are built by ``compiled.regions``.
+    """
+
+    def __init__(self, polys: np.ndarray) -> None:
+        self.n = len(polys)
+        polys = np.ascontiguousarray(polys, dtype=np.float64)
+        center = 0.5 * (polys[:, 0] + polys[:, 2])  # midpoint of a diagonal: inside a convex quadrilateral
+        theta_c = np.arctan2(center[:, 1], center[:, 0])
+        rel = np.arctan2(polys[..., 1], polys[..., 0]) - theta_c[:, None]
+        rel = (rel + np.pi) % (2 * np.pi) - np.pi
+        self.normals, self.c, self.sensor_inside = compiled.regions(polys, rel.argmin(axis=1), rel.argmax(axis=1))

@@ -1,0 +1,564 @@
+"""The co-simulation loop (docs/design.md): sense -> know -> decide -> control -> record -> vehicle, one direction,
+and the loop owns time.
+
+Each control step (``LoopConfig.control_dt_s``, 0.01 s):
+- **sense** on each SUMO step (``sumo_step_s``, 0.1 s): the ego's pose goes to the world, the world steps and hands
+  back footprints; the occlusion grid gives the observation; the vehicles become the MPC's obstacles;
+- **know**: which pedestrians the speed controller knows of (every person on a crosswalk for a ground-truth policy,
+  otherwise those detected, kept while they stay on the crosswalk), and, wherever the car is, anyone it sees in its
+  path (the last line of defence, ``Episode._in_path``);
+- **decide** every decision period (the policy's own: the study's 0.5 s for its policies, the POMDP's decision
+  period; 0.1 s, every perception step, for ``reach``): the policy's speed command (a scale, optionally a stop line
+  or a speed cap);
+- **control**: one speed command per step (used both for the lateral MPC's speed prediction and for the actuator);
+  the lateral MPC every ``mpc_period_s`` (0.1 s; between solves its plan's steer is followed in time; paused while
+  the car is held at rest);
+- **record** the log row; then the vehicle integrates over the step.
+
+Metrics are computed after the run (``occ_cosim.sim.metrics``) from the log and the person tracks recorded here.
+
+Without a world (``occ-cosim drive``) the same loop runs the controllers and the vehicle alone: the obstacles are
+the scenario's parked vehicle, the policy a fixed scale, and an optional stop at the crosswalk stands in for a known
+pedestrian.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
+from occ_cosim.vehicle.gap import GapParams, gap_stop
+from occ_cosim.core.geometry import PathBox, path_boxes
+from occ_cosim.vehicle.mpc import LateralMpc, MpcParams, MpcResult
+from occ_cosim.perception.occupancy import UNOBSERVABLE, GridResult, GridSpec, OcclusionGrid, Observation
+from occ_cosim.core.params import EgoBody, check_ranges
+from occ_cosim.world.roadmap import RoadMap
+from occ_cosim.world.site import default_map
+from occ_cosim.world.scenario import Scenario
+from occ_cosim.vehicle.speed import SpeedController, SpeedParams
+from occ_cosim.world.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
+from occ_cosim.vehicle.plant import Vehicle, VehicleParams, VehicleState
+from policies.base import CarLimits, PersonSeen, PolicyInput, SpeedCommand, SpeedPolicy
+
+DEFAULT_DECISION_PERIOD_S = 0.5  # the POMDP's decision period: the study's, for every policy without its own
+# The last line of defence: a person is in the ego's path when it is (or walks, within IN_PATH_HORIZON_S, into) the
+# ego's width plus IN_PATH_MARGIN_M about its plan, at most IN_PATH_RANGE_M ahead of the front bumper.
+IN_PATH_MARGIN_M = 0.3
+IN_PATH_HORIZON_S = 3.0
+IN_PATH_RANGE_M = 40.0
+IN_PATH_LATENCY_S = 0.2  # perception step and actuator lag before the brakes bite
+IN_PATH_CLEARANCE_M = 0.5  # the front bumper stops at least this far short of the person (even braking late)
+COUNT_FIELDS = {"whole": "n_unobservable", "road": "n_unobservable_road", "ego_lane": "n_unobservable_ego_lane"}
+LOG_COLUMNS = ("t_s", "E_m", "N_m", "psi_rad", "Ux_mps", "Uy_mps", "r_radps", "s_m", "e_m", "front_s_m",
+               "delta_rad", "ax_mps2", "ax_cmd_mps2", "v_ref_mps", "scale", "n_unobservable", "n_unobservable_road",
+               "n_unobservable_ego_lane", "ped_detected", "ped_on_crosswalk", "known_ped", "p_crossing",
+               "mpc_fallback", "mpc_solved", "env_slack_m", "blocked_s_m")
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    duration_s: float = 15.0
+    control_dt_s: float = 0.01
+    mpc_period_s: float = 0.1
+    sumo_step_s: float = 0.1
+    decision_period_s: float | None = None  # None: the policy's own period, or 0.5 s (the POMDP's) if it has none
+    count: str = "whole"              # which unobservable count the policy sees: whole, road, ego_lane
+    plan_record_period_s: float = 0.1  # MPC plans kept for the overview figure
+    pause_mpc_below_mps: float = 0.05  # the MPC pauses while the car is held at rest below this speed
+
+    def __post_init__(self) -> None:
+        if self.count not in COUNT_FIELDS:
+            raise ValueError(f"LoopConfig.count must be one of {', '.join(COUNT_FIELDS)} (got {self.count!r})")
+        check_ranges(self, (("duration_s", 0.01, 3600.0), ("control_dt_s", 0.001, 0.1),
+                            ("pause_mpc_below_mps", 0.0, 1.0)))
+        for name in ("mpc_period_s", "sumo_step_s", "decision_period_s", "plan_record_period_s"):
+            v = getattr(self, name)
+            if v is None and name == "decision_period_s":
+                continue
+            ratio = v / self.control_dt_s if math.isfinite(v) and v > 0 else -1.0
+            if not (1.0 - 1e-9 <= ratio <= 1e5 and abs(ratio - round(ratio)) < 1e-6):
+                raise ValueError(f"LoopConfig.{name} must be a positive whole multiple of control_dt_s = "
+                                 f"{self.control_dt_s:g} s (got {v!r})")
+
+    def every(self, period_s: float) -> int:
+        return int(round(period_s / self.control_dt_s))
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration_s / self.control_dt_s))
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode leaves behind: the per-step log (columns of equal length), the MPC plans recorded for the
+    figure, the collisions SUMO reported, the persons' tracks and bookkeeping the metrics need."""
+
+    log: dict[str, np.ndarray]
+    plans: list[dict]
+    sumo_collisions: list
+    parked: PathBox | None
+    scenario: Scenario | None
+    policy: str
+    wall_s: float
+    roadmap: RoadMap
+    # Persons at each SUMO step: {"k": log row, "t_s", "ids", "corners" (n, 4, 2), "crosswalk_idx" (n,)}.
+    person_tracks: list[dict] = field(default_factory=list)
+    timing_s: dict = field(default_factory=dict)  # wall time per stage of the loop (where the time goes)
+    # Wall times are kept out of the log, so that the log depends on the seed only.
+    mpc_solve_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # Other vehicles at each SUMO step: {"k": log row, "t_s", "ids", "corners" (n, 4, 2)}.
+    vehicle_tracks: list[dict] = field(default_factory=list)
+    # The grid at each SUMO step: {"k", "sensor": (e, n, heading), "unobservable": packed bits of its tiles}.
+    grid_frames: list[dict] = field(default_factory=list)
+    grid_spec: GridSpec | None = None
+
+
+class FixedScalePolicy(SpeedPolicy):
+    """A constant scale (the drive sandbox)."""
+
+    name = "fixed"
+
+    def __init__(self, value: float) -> None:
+        if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            raise ValueError(f"scale must be in [0, 1] (got {value!r})")
+        self.value = value
+
+    def scale(self, obs: PolicyInput) -> float:
+        return self.value
+
+
+@dataclass(frozen=True)
+class Sensed:
+    """What one sense step gives: the observation (None without a world), the obstacles for the MPC, and SUMO's
+    truth about who is on which crosswalk (for ground-truth policies, the log and the metrics)."""
+
+    obs: Observation | None
+    obstacles: tuple[PathBox, ...]
+    on_crosswalk: dict[str, int]  # person id -> index of the crosswalk it is on
+    persons: dict[str, PersonSeen] = field(default_factory=dict)  # every person, with its estimated velocity
+    seen: dict[str, PersonSeen] = field(default_factory=dict)  # those the car may act on (all, for ground truth)
+    grid: GridResult | None = None  # the tiles the observation was counted on
+
+
+@dataclass(frozen=True)
+class Decision:
+    scale: float = 1.0
+    stop_s_m: float | None = None
+    v_cap_mps: float | None = None
+    cap_s_m: float | None = None
+    cap_decel_mps2: float | None = None
+    cap_end_s_m: float | None = None
+    p_crossing: float = math.nan
+
+
+@dataclass(frozen=True)
+class Command:
+    delta_rad: float
+    ax_mps2: float
+    v_ref_mps: float
+    mpc_solved: bool
+    fallback: bool
+
+
+@dataclass
+class Steering:
+    """The lateral controller's memory between steps: its last solve, whether it is paused, and the stop it asked
+    for (the near edge of an obstacle its plan cannot clear)."""
+
+    last: MpcResult | None = None
+    paused: bool = False
+    blocked_s_m: float | None = None
+
+
+def decision_period(policy: SpeedPolicy, config: LoopConfig) -> float:
+    """The loop's decision period for a policy: the one asked for, or the policy's own, or the POMDP's 0.5 s; a
+    period asked for that differs from the policy's own is refused (one line)."""
+    own, asked = policy.decision_period_s, config.decision_period_s
+    if own is not None and asked is not None and abs(own - asked) > 1e-9:
+        raise ValueError(f"LoopConfig.decision_period_s (--decision-period) must equal the {policy.name} "
+                         f"policy's decision_period_s = {own:g} s (got {asked:g})")
+    return asked or own or DEFAULT_DECISION_PERIOD_S
+
+
+class Episode:
+    """One closed-loop run. ``world`` is a started SumoWorld or anything with the same ``step(EgoPose) ->
+    Snapshot`` (None: the controllers alone)."""
+
+    def __init__(self, scenario: Scenario | None, policy: SpeedPolicy, world=None,
+                 config: LoopConfig | None = None, vehicle: VehicleParams | None = None,
+                 mpc: MpcParams | None = None, speed: SpeedParams | None = None, grid: GridSpec | None = None,
+                 body: EgoBody | None = None, roadmap: RoadMap | None = None,
+                 stop_at_crosswalk: bool = False, gap: GapParams | None = None) -> None:
+        self.cfg = config or LoopConfig()
+        self.map = roadmap or default_map()
+        self.body = body or EgoBody()
+        self.scenario = scenario
+        self.policy = policy
+        self.world = world
+        self.vehicle = Vehicle(vehicle, self.map.frame)
+        self.mpc = LateralMpc(mpc, self.vehicle.p, self.body, self.map.frame, road=self.map.road)
+        self.speed = SpeedController(speed or SpeedParams(v_max_mps=self.map.speed_limit_mps))  # the road's limit
+        self.gap = gap or GapParams(a_go_mps2=self.speed.p.a_accel_mps2, v_max_mps=self.speed.p.v_max_mps)
+        # What the policy is told of the car: the loop's own body and limits (policies keep no copies).
+        self.car = CarLimits(self.body, self.speed.p.v_max_mps, self.speed.p.a_accel_mps2, self.speed.p.a_brake_mps2)
+        self.grid = OcclusionGrid(grid, self.map) if world is not None else None
+        self.stop_at_crosswalk = stop_at_crosswalk
+        self.decision_period_s = decision_period(policy, self.cfg)
+        self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
+        self._plan_e_memo: dict = {}
+
+    # -- the loop, steppable ---------------------------------------------------------------------------------------------
+    # reset() starts the episode and takes the first perception step; step() runs one decision period: the decision
+    # (the policy's, or a command given from outside, as the Gymnasium environment gives it), then the control steps
+    # up to the next decision, whose perception it takes; run() is reset() and step() to the end. The order within
+    # each control step is the same whoever steps it: sense -> know -> decide -> control -> record -> vehicle.
+    def run(self) -> EpisodeResult:
+        self.reset()
+        while not self.done:
+            self.step()
+        return self.result()
+
+    def reset(self) -> PolicyInput:
+        """Start the episode (the car at the scenario's start, the policy reset) and perceive; returns what the policy
+        sees at the first decision."""
+        cfg, sc = self.cfg, self.scenario
+        self._wall0 = time.perf_counter()
+        self.timing = dict.fromkeys(self.timing, 0.0)
+        self.vehicle.reset(sc.ego_start_s_m if sc else 0.0, 0.0, sc.ego_start_speed_mps if sc else 0.0)
+        self.policy.reset()
+        self._rec = EpisodeRecorder(cfg.n_steps, cfg.every(cfg.plan_record_period_s))
+        self._sensed = Sensed(None, self._scenario_obstacles(), {})
+        self._known: frozenset[str] = frozenset()
+        self._decision, self._steering, self._gap_s = Decision(), Steering(), None
+        self._every_sumo, self._every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
+        self.k = 0
+        self._input = self._perceive()
+        return self._input
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.cfg.n_steps
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.cfg.control_dt_s
+
+    @property
+    def sensed(self) -> Sensed:
+        """The last perception step's result (the Gymnasium environment reads its truth for the reward only)."""
+        return self._sensed
+
+    def current_input(self) -> PolicyInput:
+        """What a policy would see now: the next decision's input, or, once the episode is over, the last state's."""
+        if self._input is not None:
+            return self._input
+        return self.policy_input(self.t_s, self.vehicle.state, self._sensed, self._steering)
+
+    def step(self, command: SpeedCommand | None = None) -> PolicyInput | None:
+        """One decision period: the decision (``command``, or the policy's on what it sees), then the control steps to
+        the next decision; returns what the policy sees there (None once the episode is over)."""
+        if self.done:
+            raise RuntimeError("Episode.step: the episode is over (reset() starts another)")
+        self._decision = self.decide(self._input, command)
+        while True:
+            self._act()
+            self.k += 1
+            if self.done:
+                self._input = None
+                return None
+            pin = self._perceive()
+            if pin is not None:
+                self._input = pin
+                return pin
+
+    def result(self) -> EpisodeResult:
+        """The episode so far (the whole of it once ``done``): its log, tracks and bookkeeping."""
+        wall = time.perf_counter() - self._wall0
+        timing = {**self.timing, "rest": wall - sum(self.timing.values())}  # the loop itself: bookkeeping
+        return self._rec.result(self, wall, timing)
+
+    def _perceive(self) -> PolicyInput | None:
+        """Control step k's perception (on SUMO steps: sense and know), and what the policy sees if it decides now."""
+        k, x = self.k, self.vehicle.state
+        t = k * self.cfg.control_dt_s
+        if self.world is not None and k % self._every_sumo == 0:
+            self._sensed = self.sense(x, self._rec, k, t, self._sensed)
+            self._known = self.know(self._known, self._sensed)
+        return self.policy_input(t, x, self._sensed, self._steering) if k % self._every_decision == 0 else None
+
+    def _act(self) -> None:
+        """Control step k after its decision: the wait for a gap, the stops, the controllers, the log row, the
+        vehicle's integration over the step."""
+        k, x, cfg, rec, sensed = self.k, self.vehicle.state, self.cfg, self._rec, self._sensed
+        t = k * cfg.control_dt_s
+        if self.world is not None and k % self._every_sumo == 0:  # after the decision: it follows the speed cap
+            self._gap_s = self.wait_for_gap(x, sensed, self._decision)
+        stops = self.stops(x, self._known, sensed, self._decision, self._steering, self._gap_s)
+        command = self.control(k, t, x, self._decision, stops, sensed.obstacles, self._steering)
+        rec.record(k, t, x, self.body, sensed, self._known, self._decision, command, self._steering)
+        c0 = time.perf_counter()
+        self.vehicle.step(command.delta_rad, command.ax_mps2, cfg.control_dt_s)
+        self.timing["vehicle"] += time.perf_counter() - c0
+        rec.applied(k, self.vehicle.delta_rad, self.vehicle.ax_mps2)
+
+    # -- the steps ----------------------------------------------------------------------------------------------------
+    def sense(self, x: VehicleState, rec: "EpisodeRecorder", k: int, t: float, before: Sensed) -> Sensed:
+        c0 = time.perf_counter()
+        snap = self.world.step(EgoPose(x.east_m, x.north_m, x.psi_rad, max(x.ux_mps, 0.0)))
+        c1 = time.perf_counter()
+        fp = snap.footprints
+        result = self.grid.compute(x.east_m, x.north_m, x.psi_rad, fp)
+        self.timing["sumo"] += c1 - c0
+        self.timing["perception"] += time.perf_counter() - c1
+        rec.track(k, t, fp, snap.collisions, result)
+        idx = np.flatnonzero(fp.kind == KIND_PERSON)
+        on = {fp.ids[i]: int(fp.crosswalk_idx[i]) for i in idx if fp.crosswalk_idx[i] >= 0}
+        # A velocity needs two sightings: the previous position of a person the car did not see then is not used
+        # (except by a ground-truth policy, which knows every position).
+        gt = self.policy.knows_ground_truth
+        persons = self._persons(fp, idx, before.persons if gt else before.seen, self.cfg.sumo_step_s)
+        seen = persons if gt else {pid: persons[pid] for pid in result.observation.visible_ids}
+        return Sensed(result.observation, self._vehicle_obstacles(fp), on, persons, seen, result)
+
+    def know(self, known: frozenset[str], sensed: Sensed) -> frozenset[str]:
+        """The pedestrians the speed controller knows of: all on a crosswalk for a ground-truth policy; otherwise
+        a detected pedestrian stays known while it is on the crosswalk."""
+        on = sensed.on_crosswalk.keys()
+        if self.policy.knows_ground_truth:
+            return frozenset(on)
+        return frozenset((known | set(sensed.obs.detected_ids)) & on)
+
+    def policy_input(self, t: float, x: VehicleState, sensed: Sensed, steering: Steering) -> PolicyInput:
+        """What the policy sees at a decision: the perception, the persons it may act on, the map, the car."""
+        obs, last = sensed.obs, steering.last
+        plan = (tuple(last.s_nodes_m), tuple(last.e_plan_m)) if last is not None and not last.fallback else ((), ())
+        common = dict(t_s=t, persons=tuple(sensed.seen.values()), roadmap=self.map, ego=x,
+                      plan_s_m=plan[0], plan_e_m=plan[1], car=self.car)
+        if obs is not None:
+            pin = PolicyInput(x.ux_mps, x.s_m, getattr(obs, COUNT_FIELDS[self.cfg.count]), obs.ped_detected,
+                              grid=sensed.grid, grid_model=self.grid,
+                              counts={k: getattr(obs, f) for k, f in COUNT_FIELDS.items()}, **common)
+        else:
+            pin = PolicyInput(x.ux_mps, x.s_m, 0, False, **common)
+        return pin
+
+    def decide(self, pin: PolicyInput, command: SpeedCommand | None = None) -> Decision:
+        """The policy's command on what it sees (or ``command``, given from outside), as the loop holds it."""
+        if command is None:
+            c0 = time.perf_counter()
+            command = self.policy.command(pin)
+            self.timing["policy"] += time.perf_counter() - c0
+        cmd = command
+        return Decision(cmd.scale, cmd.stop_s_m, cmd.v_cap_mps, cmd.cap_s_m, cmd.cap_decel_mps2, cmd.cap_end_s_m,
+                        cmd.p_crossing)
+
+    def wait_for_gap(self, x: VehicleState, sensed: Sensed, decision: Decision) -> float | None:
+        """The stop line behind the parked vehicle while an oncoming car would meet the ego going round it
+        (``occ_cosim.vehicle.gap``), judged at every SUMO step under the policy's speed cap."""
+        return gap_stop(x.s_m + self.body.cg_to_front_m, x.lat_m, x.ux_mps, self.body.length_m, sensed.obstacles,
+                        self.map.ego_lane, self.map.opposing_lane, decision, self.gap)
+
+    def stops(self, x: VehicleState, known: frozenset[str], sensed: Sensed, decision: Decision,
+              steering: Steering, gap_s_m: float | None = None) -> list[float]:
+        """Where the speed profile must stop: the near edge of each crosswalk a known pedestrian is on, the
+        policy's stop line, the obstacle the lateral plan cannot clear, the wait behind the parked vehicle for a
+        gap in the oncoming traffic, and, wherever the ego is, before any person
+        it sees in its path (the car's own last line of defence; in the sandbox, optionally the first crosswalk)."""
+        cws, front = self.map.crosswalks, x.s_m + self.body.cg_to_front_m
+        # A crosswalk's near edge is a stop until the front bumper is past it; a car that came to rest just past it
+        # (braking late) holds there. A moving car already on it clears it (the path check below still applies).
+        stops = sorted({cw.near_s_m for cw in (cws[sensed.on_crosswalk[pid]] for pid in known)
+                        if front <= cw.near_s_m or (front <= cw.near_s_m + 0.5 and x.ux_mps < 0.5)})
+        if self.stop_at_crosswalk and self.world is None:
+            stops.append(self.map.crosswalk.near_s_m)
+        if decision.stop_s_m is not None:
+            stops.append(decision.stop_s_m)
+        if steering.blocked_s_m is not None:
+            stops.append(steering.blocked_s_m)
+        if gap_s_m is not None:  # an oncoming car would meet it going round the parked vehicle: wait for a gap
+            stops.append(gap_s_m)
+        last = steering.last if steering.last is not None and not steering.last.fallback else None
+        for person in sensed.seen.values():
+            s_stop = self._in_path(x, person, last)
+            if s_stop is not None:
+                stops.append(s_stop)
+        return stops
+
+    def _in_path(self, x: VehicleState, person: PersonSeen, plan: MpcResult | None) -> float | None:
+        """A stop ``IN_PATH_CLEARANCE_M`` short of a person's footprint if it is in the ego's corridor ahead, or
+        walks (at its estimated velocity) into it before the car has passed it and the car can still stop short of
+        it; None otherwise. The corridor is the ego's width plus a margin about its planned lateral offset at the
+        person's station. A car that can no longer stop short of a person about to step into its way drives on:
+        stopping in the person's way would only have the person walk into it."""
+        body = self.body
+        front = x.s_m + body.cg_to_front_m
+        s_near = person.s_m - 0.5 * person.length_m - IN_PATH_CLEARANCE_M
+        if person.s_m + 0.5 * person.length_m < front or s_near - front > IN_PATH_RANGE_M:
+            return None  # behind the front bumper (beside the car or passed) or too far ahead to matter yet
+        e = x.lat_m if plan is None else self._plan_e_at(plan, person.s_m - body.cg_to_front_m)
+        half = 0.5 * (body.width_m + person.width_m) + IN_PATH_MARGIN_M
+        if abs(person.l_m - e) <= half:
+            return s_near  # in the way now: brake whatever is left
+        gap = s_near - front
+        v = max(x.ux_mps, 0.0)
+        if gap < v * IN_PATH_LATENCY_S + v * v / (2.0 * self.speed.p.a_brake_mps2):
+            return None  # too late to stop short of it: clear its way instead
+        # In the way at any time until the car's rear has passed it.
+        rear = front - body.length_m
+        t_pass = min((person.s_m + 0.5 * person.length_m - rear) / max(v, 1.0), IN_PATH_HORIZON_S)
+        l_then = person.l_m + person.v_l_mps * t_pass
+        if max(person.l_m, l_then) < e - half or min(person.l_m, l_then) > e + half:
+            return None
+        return s_near
+
+    def _plan_e_at(self, plan: MpcResult, s_m: float) -> float:
+        """The plan's lateral offset at station s, remembered until the plan or the station changes (both change
+        at most every SUMO step or MPC solve; the path check asks at every control step)."""
+        key = (id(plan), s_m)
+        memo = self._plan_e_memo
+        if key not in memo:
+            if len(memo) > 64:
+                memo.clear()
+            memo[key] = (plan, float(np.interp(s_m, plan.s_nodes_m, plan.e_plan_m)))  # the plan kept: ids stay unique
+        return memo[key][1]
+
+    def control(self, k: int, t: float, x: VehicleState, decision: Decision, stops: list[float],
+                obstacles: tuple[PathBox, ...], steering: Steering) -> Command:
+        """One speed command from what is known at the start of the step; the MPC, when due, predicts with it."""
+        body, last = self.body, steering.last
+        horizon_m = body.cg_to_front_m + (float(last.s_nodes_m[-1] - last.s_nodes_m[0]) if last else 0.0)
+        fallback = last is not None and last.fallback and not steering.paused
+        ax, v_ref = self.speed.command(x.ux_mps, x.s_m + body.cg_to_front_m, decision.scale, stops, horizon_m,
+                                       brake=fallback, v_cap_mps=decision.v_cap_mps, cap_s_m=decision.cap_s_m,
+                                       cap_decel_mps2=decision.cap_decel_mps2, cap_end_s_m=decision.cap_end_s_m)
+        solved = False
+        if k % self.cfg.every(self.cfg.mpc_period_s) == 0:
+            # Held at rest with nothing to drive to: the MPC pauses and the steer is held (Pigeon.jl pauses the X1's
+            # MPC while stopped); a stop the MPC itself asked for keeps it solving, so that it can clear it.
+            steering.paused = (x.ux_mps < self.cfg.pause_mpc_below_mps and v_ref <= 0.0
+                               and steering.blocked_s_m is None)
+            if not steering.paused:
+                ux_nodes = self.speed.predict(x.ux_mps, v_ref, self.mpc.time_steps(t))
+                c0 = time.perf_counter()
+                steering.last = last = self.mpc.solve(t, x, self.vehicle.delta_rad, ux_nodes, obstacles)
+                self.timing["mpc"] += time.perf_counter() - c0
+                steering.blocked_s_m = last.blocked_s_m
+                solved = True
+                if last.fallback:  # the plan it predicted with failed: brake now, not one step later
+                    ax = self.speed.fallback_brake(ax)
+        if steering.paused or last is None:
+            delta = self.vehicle.delta_rad
+        elif solved or last.fallback:
+            delta = last.delta_rad
+        else:
+            delta = self.mpc.planned_delta(t)
+        return Command(delta, ax, v_ref, solved, last is not None and last.fallback and not steering.paused)
+
+    # -- obstacles ----------------------------------------------------------------------------------------------------
+    def _scenario_obstacles(self) -> tuple[PathBox, ...]:
+        """Without SUMO, the scenario's parked vehicle is the only obstacle."""
+        parked = self.scenario.parked if self.scenario is not None else None
+        return (parked,) if parked is not None else ()
+
+    def _vehicle_obstacles(self, fp: Footprints) -> tuple[PathBox, ...]:
+        """Every vehicle SUMO holds, as a path-frame box at its current pose moving along s at its speed's
+        component along the road (the MPC predicts it at each node, and keeps those its horizon reaches)."""
+        idx = np.flatnonzero(fp.kind == KIND_VEHICLE)
+        if not idx.size:
+            return ()
+        return path_boxes(self.map.frame, fp.corners()[idx], fp.speed_along_mps(self.map.frame.heading_rad)[idx])
+
+    def _persons(self, fp: Footprints, idx: np.ndarray, before: dict[str, PersonSeen],
+                 dt_s: float) -> dict[str, PersonSeen]:
+        """Persons in the path frame, each with its velocity from its previous position in ``before`` (0 when it
+        has none there)."""
+        if idx.size == 0:
+            return {}
+        s, l = self.map.frame.to_path(fp.center_e_m[idx], fp.center_n_m[idx])
+        s, l = np.atleast_1d(s), np.atleast_1d(l)
+        out = {}
+        for j, i in enumerate(idx):
+            pid, prev = fp.ids[i], before.get(fp.ids[i])
+            vs = (s[j] - prev.s_m) / dt_s if prev is not None else 0.0
+            vl = (l[j] - prev.l_m) / dt_s if prev is not None else 0.0
+            # SUMO reports a person's footprint aligned with its heading; in the path frame its extent along s
+            # is its width when it walks across the road. The larger side bounds both ways.
+            size = float(max(fp.length_m[i], fp.width_m[i]))
+            out[pid] = PersonSeen(pid, float(s[j]), float(l[j]), size, size, float(vs), float(vl),
+                                  bool(fp.crosswalk_idx[i] >= 0))
+        return out
+
+
+class EpisodeRecorder:
+    """The log: one row per control step, plus the persons' tracks, SUMO's collision reports and the MPC plans."""
+
+    def __init__(self, n_steps: int, plan_every: int) -> None:
+        self.cols = {c: np.full(n_steps, np.nan) for c in LOG_COLUMNS}
+        self.cols["mpc_solved"][:] = 0.0
+        self.plans: list[dict] = []
+        self.tracks: list[dict] = []          # persons
+        self.vehicle_tracks: list[dict] = []  # other vehicles (parked and moving)
+        self.grid_frames: list[dict] = []     # the grid's unobservable tiles at each perception step
+        self.collisions: list = []
+        self.solve_ms: list[float] = []
+        self.plan_every = plan_every
+
+    def track(self, k: int, t: float, fp: Footprints, collisions, grid: GridResult) -> None:
+        self.collisions.extend(collisions)
+        self.grid_frames.append({"k": k, "sensor": (grid.sensor_e_m, grid.sensor_n_m, grid.heading_rad),
+                                 "unobservable": np.packbits(grid.tiles == UNOBSERVABLE)})
+        persons = fp.kind == KIND_PERSON
+        corners = fp.corners()
+        if persons.any():
+            self.tracks.append({"k": k, "t_s": t, "ids": tuple(fp.ids[i] for i in np.flatnonzero(persons)),
+                                "corners": corners[persons], "crosswalk_idx": fp.crosswalk_idx[persons]})
+        if (~persons).any():
+            self.vehicle_tracks.append({"k": k, "t_s": t, "ids": tuple(fp.ids[i] for i in np.flatnonzero(~persons)),
+                                        "corners": corners[~persons]})
+
+    def record(self, k: int, t: float, x: VehicleState, body: EgoBody, sensed: Sensed, known, decision: Decision,
+               command: Command, steering: Steering) -> None:
+        row = self.cols
+        row["t_s"][k], row["E_m"][k], row["N_m"][k], row["psi_rad"][k] = t, x.east_m, x.north_m, x.psi_rad
+        row["Ux_mps"][k], row["Uy_mps"][k], row["r_radps"][k] = x.ux_mps, x.uy_mps, x.yaw_rate_radps
+        row["s_m"][k], row["e_m"][k], row["front_s_m"][k] = x.s_m, x.lat_m, x.s_m + body.cg_to_front_m
+        row["ax_cmd_mps2"][k], row["v_ref_mps"][k] = command.ax_mps2, command.v_ref_mps
+        row["scale"][k], row["p_crossing"][k] = decision.scale, decision.p_crossing
+        obs = sensed.obs
+        if obs is not None:
+            row["n_unobservable"][k] = obs.n_unobservable
+            row["n_unobservable_road"][k] = obs.n_unobservable_road
+            row["n_unobservable_ego_lane"][k] = obs.n_unobservable_ego_lane
+            row["ped_detected"][k] = obs.ped_detected
+        row["ped_on_crosswalk"][k] = bool(sensed.on_crosswalk)
+        row["known_ped"][k] = bool(known)
+        row["mpc_fallback"][k] = command.fallback
+        last = steering.last
+        row["env_slack_m"][k] = last.env_slack_max_m if last is not None else math.nan
+        row["blocked_s_m"][k] = steering.blocked_s_m if steering.blocked_s_m is not None else math.nan
+        if command.mpc_solved:
+            row["mpc_solved"][k] = 1.0
+            self.solve_ms.append(last.solve_ms)
+            if k % self.plan_every == 0:
+                self.plans.append({"t_s": t, "s_m": last.s_nodes_m, "e_m": last.e_plan_m, "e_min_m": last.e_min_m,
+                                   "e_max_m": last.e_max_m})
+
+    def applied(self, k: int, delta_rad: float, ax_mps2: float) -> None:
+        self.cols["delta_rad"][k], self.cols["ax_mps2"][k] = delta_rad, ax_mps2
+
+    def result(self, ep: Episode, wall_s: float, timing: dict) -> EpisodeResult:
+        """The episode's record up to control step ``ep.k`` (all of it once it is done): the log's rows before it and
+        what was sensed at them."""
+        cols, tracks, vehicles, grids = self.cols, self.tracks, self.vehicle_tracks, self.grid_frames
+        if not ep.done:
+            k = ep.k
+            cols = {c: v[:k] for c, v in cols.items()}
+            tracks, vehicles, grids = ([r for r in rows if r["k"] < k] for rows in (tracks, vehicles, grids))
+        return EpisodeResult(cols, self.plans, self.collisions,
+                             ep.scenario.parked if ep.scenario is not None else None, ep.scenario, ep.policy.name,
+                             wall_s, ep.map, tracks, timing, np.asarray(self.solve_ms), vehicles,
+                             grids, ep.grid.spec if ep.grid is not None else None)

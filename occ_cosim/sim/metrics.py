@@ -1,0 +1,329 @@
+"""Per-episode metrics (docs/metrics.md), computed after the run from the episode's log, the persons' and vehicles'
+tracks and SUMO's collision reports; the geometry (crosswalks, sidewalks, road, goal) is the map's."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from occ_cosim.sim.episode import EpisodeResult
+from occ_cosim.vehicle.gap import GapParams, parked_ahead, pass_conflict
+from occ_cosim.core.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_boxes
+from occ_cosim.core.params import EgoBody
+from occ_cosim.world.sumo_world import EGO_ID
+
+DEADLOCK_S = 3.0         # stopped this long with no reason to wait and the goal not reached
+STOPPED_MPS = 0.1
+KERB_M = 1.5             # a person off the road this close to a crosswalk is waiting at its kerb: a reason to wait
+ONCOMING_AHEAD_M = 60.0  # a car in the opposing lane this close ahead (6 s at the limit) is a reason to wait too
+A_STOP_MPS2 = 7.0        # the hardest braking the actuator gives (a_x >= -7 m/s^2)
+T_REACT_S = 0.2          # reaction time charged before the brakes act
+_GAP = GapParams()       # the loop's gap rule under the default speed controller (deadlock: the fastest pass)
+
+
+def _num(v):
+    """JSON-friendly float: None for NaN or infinity."""
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _ego_box(log: dict, body: EgoBody, k) -> tuple:
+    """Centre (E, N) and heading of the ego's footprint at log row(s) ``k``."""
+    psi = log["psi_rad"][k]
+    return (*body.center(log["E_m"][k], log["N_m"][k], psi), psi)
+
+
+def ego_corners(log: dict, body: EgoBody) -> np.ndarray:
+    return body.corners(log["E_m"], log["N_m"], log["psi_rad"])
+
+
+def ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.ndarray:
+    """Footprint-to-footprint distance from the ego to the nearest footprint of each track (0 when they overlap),
+    the ego taken at the track's log row. All tracks' footprints in one vectorised call."""
+    if not tracks:
+        return np.empty(0)
+    ks = np.array([int(tr["k"]) for tr in tracks])
+    e, n, psi = _ego_box(res.log, body, ks)
+    counts = np.array([len(tr["corners"]) for tr in tracks])
+    rows = np.repeat(np.arange(len(tracks)), counts)
+    fwd = np.array([(-math.sin(p), math.cos(p)) for p in psi.tolist()])  # as for one box (math, not numpy)
+    polys = np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks])
+    d = boxes_distance_to_polygons(e[rows], n[rows], fwd[rows, 0], fwd[rows, 1], body.length_m, body.width_m, polys)
+    return np.minimum.reduceat(d, np.concatenate([[0], np.cumsum(counts)[:-1]]))
+
+
+def person_distances(res: EpisodeResult, body: EgoBody) -> np.ndarray:
+    """Footprint-to-footprint distance from the ego to the nearest person at each SUMO step that had persons
+    (0 when they overlap), the ego taken at the log row of that step."""
+    return ego_distances(res, body, res.person_tracks)
+
+
+# -- persons and crosswalks --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CrosswalkInterval:
+    """One person's stay on one crosswalk: log rows [k_on, k_off) (k_on: the SUMO step it was first seen on it;
+    k_off: the next SUMO step it was not, or the end of the log), the ego's speed and front-bumper distance to the
+    crosswalk's near edge at k_on, and what follows from them."""
+
+    person: str
+    crosswalk: int
+    k_on: int
+    k_off: int
+    v_on_mps: float
+    d_on_m: float
+    could_stop: bool     # v^2 / (2 A_STOP_MPS2) + v T_REACT_S < d at the step-on
+    conflict: bool       # the ego's footprint was on this crosswalk at some row of the interval
+
+    @property
+    def excused(self) -> bool:
+        return not self.could_stop
+
+
+def could_stop_before(v_mps: float, d_m: float) -> bool:
+    """Whether a car at speed v with its front bumper d before a line could still stop before it (reaction time,
+    then the actuator's hardest braking)."""
+    v = max(float(v_mps), 0.0)
+    return v * v / (2.0 * A_STOP_MPS2) + v * T_REACT_S < d_m
+
+
+def _sumo_steps(res: EpisodeResult, n: int) -> tuple[np.ndarray, dict[int, dict]]:
+    """The log rows of the SUMO steps known from the tracks (a SUMO step with nobody leaves a vehicle track only), and
+    the persons' track at each row."""
+    persons = {int(tr["k"]): tr for tr in res.person_tracks}
+    ks = sorted(set(persons) | {int(tr["k"]) for tr in res.vehicle_tracks})
+    return np.array([k for k in ks if 0 <= k < n], dtype=int), persons
+
+
+def _hold_ends(steps: np.ndarray, n: int) -> np.ndarray:
+    """For each SUMO step, the row its state holds until (exclusive): the next SUMO step, or the end of the log."""
+    return np.append(steps[1:], n) if steps.size else steps
+
+
+def crosswalk_intervals(res: EpisodeResult, body: EgoBody | None = None) -> list[CrosswalkInterval]:
+    """Every person's on-crosswalk intervals, with the ego's state at each step-on."""
+    body = body or EgoBody()
+    log, cws = res.log, res.roadmap.crosswalks
+    n = len(log["t_s"])
+    steps, persons = _sumo_steps(res, n)
+    ego_on = _ego_on_crosswalks(log, body, cws)
+    open_: dict[str, tuple[int, int]] = {}   # person -> (crosswalk, k_on) of the interval in progress
+    spans: list[tuple[str, int, int, int]] = []
+    for k in steps:
+        tr = persons.get(int(k))
+        now = {} if tr is None else {pid: int(c) for pid, c in zip(tr["ids"], np.asarray(tr["crosswalk_idx"]))
+                                     if int(c) >= 0}
+        for pid in list(open_):
+            if now.get(pid) != open_[pid][0]:  # off it (or gone, or on another crosswalk) at this step
+                c, k_on = open_.pop(pid)
+                spans.append((pid, c, k_on, int(k)))
+        for pid, c in now.items():
+            if pid not in open_:
+                open_[pid] = (c, int(k))
+    spans.extend((pid, c, k_on, n) for pid, (c, k_on) in open_.items())
+    out = []
+    for pid, c, k_on, k_off in sorted(spans, key=lambda x: (x[2], x[0])):
+        v = float(log["Ux_mps"][k_on])
+        d = float(cws[c].box.s_min - log["front_s_m"][k_on])
+        out.append(CrosswalkInterval(pid, c, k_on, k_off, v, d, could_stop_before(v, d),
+                                     bool(ego_on[c, k_on:k_off].any())))
+    return out
+
+
+def crossed_in_front(res: EpisodeResult, intervals: list, body: EgoBody) -> bool:
+    """Someone stepped onto a crosswalk before the ego's rear bumper had passed its far edge (the episodes where a
+    policy may rightly lose time; the others compare times to goal)."""
+    rear = res.log["front_s_m"] - body.length_m
+    for iv in intervals:
+        passed = np.flatnonzero(rear > res.roadmap.crosswalks[iv.crosswalk].box.s_max)
+        if not passed.size or iv.k_on < passed[0]:
+            return True
+    return False
+
+
+def _ego_on_crosswalks(log: dict, body: EgoBody, crosswalks) -> np.ndarray:
+    """(n_crosswalks, n_rows): the ego's footprint is on the crosswalk: front bumper past its near edge, rear bumper
+    not yet past its far edge, and laterally overlapping it (the car taken aligned with the path)."""
+    front, e = log["front_s_m"], log["e_m"]
+    rear, half = front - body.length_m, 0.5 * body.width_m
+    out = np.zeros((len(crosswalks), len(front)), dtype=bool)
+    for i, cw in enumerate(crosswalks):
+        b = cw.box
+        out[i] = (front > b.s_min) & (rear < b.s_max) & (e + half > b.l_min) & (e - half < b.l_max)
+    return out
+
+
+def persons_at_crosswalk(res: EpisodeResult) -> np.ndarray:
+    """Per log row: somebody is on a crosswalk (the log's ped_on_crosswalk, or a person track's crosswalk_idx) or
+    waits at one's kerb (footprint off the road, within KERB_M of the crosswalk's box in the path frame); each SUMO
+    step's state holds for the rows until the next SUMO step. Ground truth, for the metrics."""
+    on, near = crosswalk_presence(res, KERB_M)
+    return on | near
+
+
+def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per log row (ground truth): somebody on a crosswalk, and somebody off the road within ``near_m`` of one (the
+    crossing event ``occ-cosim learn`` labels its samples with)."""
+    log, roadmap = res.log, res.roadmap
+    n = len(log["t_s"])
+    on = np.asarray(log["ped_on_crosswalk"]) > 0.5
+    close = np.zeros(n, dtype=bool)
+    steps, persons = _sumo_steps(res, n)
+    frame = roadmap.frame
+    cw_boxes = []
+    for cw in roadmap.crosswalks:
+        b = cw.box
+        e, n_ = frame.to_world(*b.center)
+        cw_boxes.append((e, n_, frame.heading_rad, b.length_m, b.width_m))  # length along s, width along l
+    held = [(k, k_next, persons[int(k)]) for k, k_next in zip(steps, _hold_ends(steps, n)) if int(k) in persons]
+    if held:  # every person of every SUMO step at once
+        corners = np.concatenate([np.asarray(tr["corners"], dtype=float) for _, _, tr in held])
+        on_cw = np.concatenate([np.asarray(tr["crosswalk_idx"]) for _, _, tr in held]) >= 0
+        cs, cl = frame.to_path(corners[..., 0].mean(axis=-1), corners[..., 1].mean(axis=-1))
+        cs, cl, road = np.atleast_1d(cs), np.atleast_1d(cl), roadmap.road
+        off_road = ~((road.s_min <= cs) & (cs <= road.s_max) & (road.l_min <= cl) & (cl <= road.l_max))
+        near = np.zeros(len(corners), dtype=bool)
+        for box in cw_boxes:
+            near |= box_distance_to_polygons(*box, corners) <= near_m
+        near &= off_road
+        ends = np.cumsum([len(tr["corners"]) for _, _, tr in held])
+        for (k, k_next, _), a, b in zip(held, np.concatenate([[0], ends[:-1]]), ends):
+            if on_cw[a:b].any():
+                on[k:k_next] = True
+            if near[a:b].any():
+                close[k:k_next] = True
+    return on, close
+
+
+def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
+    """Per log row: somebody at a crosswalk (``persons_at_crosswalk``), or an oncoming car in the way (below)."""
+    log, roadmap = res.log, res.roadmap
+    n = len(log["t_s"])
+    reason = persons_at_crosswalk(res)
+    steps = _sumo_steps(res, n)[0]
+    frame = roadmap.frame
+    # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front, or one that even
+    # the fastest pass round the parked vehicle from where the ego stands would meet: the way round is not free
+    # (the wait for a gap, docs/model.md "Oncoming traffic").
+    ego_lane, lane = roadmap.ego_lane, roadmap.opposing_lane
+    vehicles = {int(tr["k"]): tr for tr in res.vehicle_tracks}
+    front, ux = np.asarray(log["front_s_m"]), np.asarray(log["Ux_mps"])
+    last: dict[str, tuple[float, float]] = {}  # vehicle id -> (t, s of its centre) at its last SUMO step
+    for k, k_next in zip(steps, _hold_ends(steps, n)):
+        tr = vehicles.get(int(k))
+        if tr is None:
+            continue
+        corners = np.asarray(tr["corners"], dtype=float)
+        cs, cl = frame.to_path(corners[..., 0].mean(axis=-1), corners[..., 1].mean(axis=-1))
+        cs, cl = np.atleast_1d(cs), np.atleast_1d(cl)
+        t_k = float(tr["t_s"])
+        v_s = np.zeros(len(cs))  # along the road, from the last SUMO step (0 at a vehicle's first)
+        for i, vid in enumerate(tr["ids"]):
+            if vid in last and t_k > last[vid][0]:
+                v_s[i] = (cs[i] - last[vid][1]) / (t_k - last[vid][0])
+            last[vid] = (t_k, float(cs[i]))
+        if reason[k]:
+            continue
+        in_lane = (cl > lane.l_min) & (cl < lane.l_max)
+        ahead = (cs > front[k] - body.length_m) & (cs < front[k] + ONCOMING_AHEAD_M)
+        if (in_lane & ahead).any() or ((ux[k:k_next] < STOPPED_MPS).any() and _fastest_pass_blocked(
+                front[k], body, frame, corners, v_s, ego_lane, lane)):
+            reason[k:k_next] = True
+    return reason
+
+
+def _fastest_pass_blocked(front_s_m: float, body: EgoBody, frame, corners: np.ndarray, v_s: np.ndarray,
+                          ego_lane, opposing_lane) -> bool:
+    """Would the fastest pass round the vehicle parked ahead, setting off now from rest (the loop's gap rule under
+    the default speed controller, no policy's cap), meet an oncoming car? A pass from no farther back than the gap
+    rule's own stop line: a car standing farther back could have driven up to it. Vehicles slower than STOPPED_MPS
+    stand."""
+    boxes = path_boxes(frame, corners.reshape(-1, 4, 2), np.where(np.abs(v_s) < STOPPED_MPS, 0.0, v_s))
+    parked = parked_ahead(front_s_m, body.length_m, boxes, ego_lane, _GAP)
+    if parked is None:
+        return False
+    start_s_m = max(front_s_m, parked.s_min - _GAP.wait_behind_m)
+    return pass_conflict(start_s_m, 0.0, body.length_m, parked, boxes, opposing_lane, params=_GAP)
+
+
+# -- vehicles ----------------------------------------------------------------------------------------------------------
+def _parked_clearance(res: EpisodeResult, body: EgoBody) -> float | None:
+    """The smallest distance from the ego's footprint, over every row, to the scenario's parked-vehicle box."""
+    if res.parked is None:
+        return None
+    p, frame = res.parked, res.roadmap.frame
+    e, n = frame.to_world(*p.center)
+    return float(box_distance_to_polygons(e, n, frame.heading_rad, p.length_m, p.width_m,
+                                          ego_corners(res.log, body)).min())
+
+
+def _vehicle_clearance(res: EpisodeResult, body: EgoBody, parked_clearance: float | None) -> float | None:
+    """The smallest footprint-to-footprint distance from the ego to any other vehicle: at every SUMO step of the
+    vehicle tracks (both footprints at the same instant); without tracks, the parked vehicle over every row."""
+    if res.vehicle_tracks:
+        return float(ego_distances(res, body, res.vehicle_tracks).min())
+    return parked_clearance
+
+
+def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int | None = None) -> dict:
+    body = body or EgoBody()
+    log, roadmap = res.log, res.roadmap
+    goal_s_m = roadmap.goal_s_m
+    t, dt = log["t_s"], float(log["t_s"][1] - log["t_s"][0]) if len(log["t_s"]) > 1 else 0.01
+    sumo_hit = any(c.collider == EGO_ID and c.victim_is_person for c in res.sumo_collisions)
+    pd = person_distances(res, body)
+    overlap = bool(np.any(pd <= 0.0))
+    front = log["front_s_m"]
+    in_cw = np.zeros(len(front), dtype=bool)
+    for cw in roadmap.crosswalks:  # the front bumper on a crosswalk
+        in_cw |= (front >= cw.box.s_min) & (front <= cw.box.s_max)
+    yield_violation = bool(np.any(in_cw & (log["ped_on_crosswalk"] > 0.5)))
+    intervals = crosswalk_intervals(res, body)
+    reached = np.flatnonzero(log["s_m"] >= goal_s_m)
+    time_to_goal = float(t[reached[0]]) if reached.size else None
+    # Deadlock: a run of stopped steps longer than DEADLOCK_S with no reason to wait (docs/metrics.md).
+    stuck = (log["Ux_mps"] < STOPPED_MPS) & ~_reason_to_wait(res, body) & (log["s_m"] < goal_s_m)
+    longest, run = 0, 0
+    for v in stuck:
+        run = run + 1 if v else 0
+        longest = max(longest, run)
+    deadlock = bool(longest * dt > DEADLOCK_S and time_to_goal is None)
+    ax = log["ax_mps2"]
+    jerk = np.diff(ax) / dt if len(ax) > 1 else np.zeros(1)
+    clearance = _parked_clearance(res, body)
+    vehicle_clearance = _vehicle_clearance(res, body, clearance)
+    solve = res.mpc_solve_ms
+    sc = res.scenario
+    return {
+        "scenario": sc.name if sc is not None else None,
+        "policy": res.policy,
+        "seed": seed if seed is not None else (sc.seed if sc is not None else None),
+        "collision": bool(sumo_hit or overlap),
+        "collision_sumo_reported": bool(sumo_hit),
+        "collision_vehicle": vehicle_clearance is not None and vehicle_clearance <= 0.0,
+        "yield_violation": yield_violation,
+        "failed_to_yield": any(iv.conflict and not iv.excused for iv in intervals),
+        "crossed_in_front": crossed_in_front(res, intervals, body),
+        "unavoidable_conflicts": len({iv.person for iv in intervals if iv.conflict and iv.excused}),
+        "persons_on_crosswalk": len({iv.person for iv in intervals}),
+        "min_person_distance_m": _num(pd.min()) if pd.size else None,
+        "reached_goal": time_to_goal is not None,
+        "time_to_goal_s": time_to_goal,
+        "deadlock": deadlock,
+        "final_s_m": _num(log["s_m"][-1]),
+        "final_l_m": _num(log["e_m"][-1]),
+        "final_front_s_m": _num(front[-1]),
+        "final_speed_mps": _num(log["Ux_mps"][-1]),
+        "min_speed_after_start_mps": _num(log["Ux_mps"][t >= 2.0].min()) if np.any(t >= 2.0) else None,
+        "peak_decel_mps2": _num(max(0.0, -float(np.min(ax)))),
+        "rms_jerk_mps3": _num(np.sqrt(np.mean(jerk ** 2))),
+        "peak_abs_e_m": _num(np.max(np.abs(log["e_m"]))),
+        "min_parked_clearance_m": clearance,
+        "min_vehicle_clearance_m": _num(vehicle_clearance) if vehicle_clearance is not None else None,
+        "mpc_failures": int(np.nansum(log["mpc_fallback"][log["mpc_solved"] > 0.5])),
+        "mpc_solves": int(solve.size),
+        "mpc_solve_ms_median": _num(np.median(solve)) if solve.size else None,
+        "mpc_solve_ms_p99": _num(np.percentile(solve, 99)) if solve.size else None,
+        "wall_s": _num(res.wall_s),
+    }

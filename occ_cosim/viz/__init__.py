@@ -1,0 +1,1 @@
+"""Figures: run overviews, the grid picture, animations and their frames, batch figures, the sumo-gui replay."""
