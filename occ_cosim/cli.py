@@ -374,28 +374,51 @@ def _bench_cmd(args: argparse.Namespace) -> Work:
     return work
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="occ-cosim", description="SUMO co-simulation of an autonomous car at a crosswalk hidden by a parked "
-        "vehicle: scripted runs, random-flow batches, the controllers alone, the occlusion grid, the QMDP solve "
-        "and the benchmark.")
-    parser.add_argument("--version", action="version", version=f"occ-cosim {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+# -- the parser: argument groups several commands share, then one function per command ---------------------------------
+SCENARIO_HELP = "empty, hidden, exposed, random, occluded or oncoming"
 
-    def site_args(p):
-        p.add_argument("--site", default="fremont",
-                       help="a shipped site (fremont), a network PATH.net.xml or a PATH.site.json (default fremont)")
-        p.add_argument("--route", help="FROM_EDGE,TO_EDGE: the ego's route through a network file (default: the "
-                                       "network's first through-route)")
 
+def _site_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--site", default="fremont",
+                   help="a shipped site (fremont), a network PATH.net.xml or a PATH.site.json (default fremont)")
+    p.add_argument("--route", help="FROM_EDGE,TO_EDGE: the ego's route through a network file (default: the "
+                                   "network's first through-route)")
+
+
+def _flow_args(p: argparse.ArgumentParser, families: str = "random and occluded families'") -> None:
+    p.add_argument("--ped-rate", type=float, help=f"the {families} pedestrian flow (see scenario)")
+    p.add_argument("--oncoming-rate", type=float, help=f"the {families} oncoming cars (see scenario)")
+
+
+def _loop_args(p: argparse.ArgumentParser, duration_help: str) -> None:
+    p.add_argument("--duration", type=float, help=f"simulated seconds ({duration_help})")
+    p.add_argument("--mpc-period", type=float, dest="mpc_period", help="lateral MPC period (s, default 0.1)")
+    p.add_argument("--overview-at", type=float, dest="overview_at",
+                   help="the instant (s) the overview's overhead view shows (default: when the car reaches "
+                        "the parked vehicle)")
+    p.add_argument("--out", required=True, help="run directory (written complete or not at all)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+
+
+def _executor_args(p: argparse.ArgumentParser, resume_help: str) -> None:
+    p.add_argument("--workers", type=int, help="processes or Ray tasks at once (default: all local cores)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address", help="Ray cluster address (default: start a local Ray for the run)")
+    p.add_argument("--resume", action="store_true", help=resume_help)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_site(sub) -> None:
     p = sub.add_parser("site", help="print what a site's network was understood to be (JSON)")
     p.add_argument("name", help="a shipped site (fremont), a network PATH.net.xml or a PATH.site.json")
     p.add_argument("--route", help="FROM_EDGE,TO_EDGE: the ego's route through a network file")
     p.add_argument("--describe", action="store_true", help="print the site as JSON")
     p.set_defaults(func=_site_cmd)
 
+
+def _add_scenario(sub) -> None:
     p = sub.add_parser("scenario", help="load a scenario into SUMO and print it as SUMO holds it (path frame)")
-    p.add_argument("name", help="empty, hidden, exposed, random, occluded or oncoming")
+    p.add_argument("name", help=SCENARIO_HELP)
     p.add_argument("--describe", action="store_true", help="print the scenario read back from SUMO as JSON")
     p.add_argument("--seed", type=int, default=0, help="scenario seed (random family and SUMO's RNG)")
     p.add_argument("--ped-rate", type=float,
@@ -404,24 +427,28 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{OCCLUDED_DEFAULTS.flow_ped_rate_per_s:g} for occluded)")
     p.add_argument("--oncoming-rate", type=float,
                    help="random and occluded families: oncoming cars per second (Poisson; default 0: none)")
-    site_args(p)
+    _site_args(p)
     p.set_defaults(func=_scenario_cmd)
 
+
+def _add_grid(sub) -> None:
     p = sub.add_parser("grid", help="the occlusion grid seen from an ego placed at (s, l) in a scenario")
-    p.add_argument("--scenario", required=True, help="empty, hidden, exposed, random, occluded or oncoming")
+    p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--s", type=float, required=True, help="ego centre of gravity along the path (m)")
     p.add_argument("--l", type=float, required=True, help="ego centre of gravity left of the path (m)")
     p.add_argument("--align", choices=("road", "car"), default="road", help="grid alignment")
     p.add_argument("--npy", help="write the 210 x 48 int8 tile array (0 free, 1 occupied, 2 unobservable)")
     p.add_argument("--png", help="write the grid picture")
-    site_args(p)
+    _site_args(p)
     p.set_defaults(func=_grid_cmd)
 
+
+def _add_solve(sub) -> None:
     from dataclasses import fields
 
-    from policies.pomdp import CrosswalkPomdpParams
     from policies.cache import QMDP_TOL
+    from policies.pomdp import CrosswalkPomdpParams
 
     p = sub.add_parser("solve", help="solve the crosswalk POMDP with QMDP and write qmdp.npz")
     for f in fields(CrosswalkPomdpParams):
@@ -431,24 +458,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_solve_cmd)
 
-    def loop_args(p, duration_help):
-        p.add_argument("--duration", type=float, help=f"simulated seconds ({duration_help})")
-        p.add_argument("--mpc-period", type=float, dest="mpc_period", help="lateral MPC period (s, default 0.1)")
-        p.add_argument("--overview-at", type=float, dest="overview_at",
-                       help="the instant (s) the overview's overhead view shows (default: when the car reaches "
-                            "the parked vehicle)")
-        p.add_argument("--out", required=True, help="run directory (written complete or not at all)")
-        p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
 
+def _add_drive(sub) -> None:
     p = sub.add_parser("drive", help="the vehicle and controllers alone on the study's path (no SUMO)")
-    p.add_argument("--stop-at-crosswalk", action="store_true", help="a known pedestrian: stop before s = 19.5")
+    p.add_argument("--stop-at-crosswalk", action="store_true", help="a known pedestrian: stop before the crosswalk")
     p.add_argument("--scale", type=float, default=1.0, help="speed scale in [0, 1] (default 1)")
-    loop_args(p, "default 15")
-    site_args(p)
+    _loop_args(p, "default 15")
+    _site_args(p)
     p.set_defaults(func=_drive_cmd)
 
+
+def _add_run(sub) -> None:
     p = sub.add_parser("run", help="one closed-loop episode in SUMO: log.csv, summary.json, overview.png, FCD")
-    p.add_argument("--scenario", required=True, help="empty, hidden, exposed, random, occluded or oncoming")
+    p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     p.add_argument("--policy", required=True,
                    help="oracle, baseline, qmdp, reach, pomdp, an entry point's name, or package.module:Class, "
                         "with optional settings: baseline:count_max=1800, reach:v_creep_mps=1.5")
@@ -456,33 +478,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", choices=("whole", "road", "ego_lane"), help="the unobservable count the policy sees")
     p.add_argument("--decision-period", type=float, dest="decision_period",
                    help="policy period (s; default the policy's own: 0.5, reach 0.1)")
-    p.add_argument("--ped-rate", type=float, help="random and occluded families' pedestrian flow (see scenario)")
-    p.add_argument("--oncoming-rate", type=float, help="random and occluded families' oncoming cars (see scenario)")
+    _flow_args(p)
     p.add_argument("--animate", action="store_true",
                    help="also write animation.gif (and animation.mp4 where ffmpeg is installed)")
     p.add_argument("--quiet", action="store_true", help="no progress bar (the animation's)")
-    loop_args(p, "default: the scenario family's, 15; occluded 30")
-    site_args(p)
+    _loop_args(p, "default: the scenario family's, 15; occluded 30")
+    _site_args(p)
     p.set_defaults(func=_run_cmd)
 
+
+def _add_batch(sub) -> None:
     p = sub.add_parser("batch", help="episodes x policies over seeded scenarios: episodes.csv, summary.csv/.md")
     p.add_argument("--scenario", default="random", help="scenario family (default random)")
     p.add_argument("--episodes", type=int, required=True)
-    p.add_argument("--policies", default="oracle,baseline,qmdp", help="comma-separated policy specs (as --policy of run)")
+    p.add_argument("--policies", default="oracle,baseline,qmdp",
+                   help="comma-separated policy specs (as --policy of run)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses scenario seed SEED + i")
     p.add_argument("--duration", type=float,
                    help="simulated seconds per episode (default: the scenario family's, 15; occluded 30)")
-    p.add_argument("--workers", type=int, help="processes or Ray tasks at once (default: all local cores)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
-    p.add_argument("--ray-address", help="Ray cluster address (default: start a local Ray for the run)")
-    p.add_argument("--ped-rate", type=float, help="random and occluded families' pedestrian flow (see scenario)")
-    p.add_argument("--oncoming-rate", type=float, help="random and occluded families' oncoming cars (see scenario)")
+    _flow_args(p)
     p.add_argument("--out", required=True, help="batch directory")
-    p.add_argument("--resume", action="store_true", help="continue a batch in --out")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    site_args(p)
+    _executor_args(p, "continue a batch in --out")
+    _site_args(p)
     p.set_defaults(func=_batch_cmd)
 
+
+def _add_learn(sub) -> None:
     p = sub.add_parser("learn", help="learn the crossing POMDP's observation model in SUMO (occluded family)")
     p.add_argument("--episodes", type=int, required=True)
     p.add_argument("--seed", type=int, default=0, help="episode i uses scenario seed SEED + i")
@@ -490,17 +511,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", choices=("whole", "road", "ego_lane"),
                    help="the unobservable count to model (default: the one that tells most about a crossing)")
     p.add_argument("--duration", type=float, help="simulated seconds per episode (default 30)")
-    p.add_argument("--ped-rate", type=float, help="the occluded family's pedestrian flow (see scenario)")
-    p.add_argument("--oncoming-rate", type=float, help="the occluded family's oncoming cars (see scenario)")
-    p.add_argument("--workers", type=int, help="processes or Ray tasks at once (default: all local cores)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
-    p.add_argument("--ray-address", help="Ray cluster address (default: start a local Ray for the run)")
+    _flow_args(p, "occluded family's")
     p.add_argument("--out", required=True, help="the model file (.npz); its samples go to OUT.samples/")
-    p.add_argument("--resume", action="store_true", help="continue the samples in OUT.samples/")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    site_args(p)
+    _executor_args(p, "continue the samples in OUT.samples/")
+    _site_args(p)
     p.set_defaults(func=_learn_cmd)
 
+
+def _add_replay(sub) -> None:
     p = sub.add_parser("replay", help="play a run's FCD back in sumo-gui (or headless in sumo)")
     p.add_argument("run_dir", help="a run directory written by 'occ-cosim run'")
     p.add_argument("--headless", action="store_true", help="replay in sumo without a display (for checks)")
@@ -513,6 +531,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_replay_cmd)
 
+
+def _add_animate(sub) -> None:
     p = sub.add_parser("animate", help="an existing run as an animation: animation.gif (and .mp4 with ffmpeg)")
     p.add_argument("run_dir", help="a run directory written by 'occ-cosim run'")
     p.add_argument("--every", type=int, default=1, help="one frame every N SUMO steps (default 1: every 0.1 s)")
@@ -521,17 +541,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_animate_cmd)
 
+
+def _add_report(sub) -> None:
     p = sub.add_parser("report", help="compare batch directories: report.md, report.csv and report.png")
     p.add_argument("dirs", nargs="+", metavar="DIR", help="batch directories written by 'occ-cosim batch'")
     p.add_argument("--out", required=True, help="directory for report.md, report.csv and report.png")
     p.set_defaults(func=_report_cmd)
 
+
+def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="measure speed and write a JSON report")
     p.add_argument("--only", help="comma-separated sections (default: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="report file (JSON)")
-    site_args(p)
+    _site_args(p)
     p.set_defaults(func=_bench_cmd)
+
+
+COMMANDS = (_add_site, _add_scenario, _add_grid, _add_solve, _add_drive, _add_run, _add_batch, _add_learn,
+            _add_replay, _add_animate, _add_report, _add_bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="occ-cosim", description="SUMO co-simulation of an autonomous car at a crosswalk hidden by a parked "
+        "vehicle: scripted runs, random-flow batches, the controllers alone, the occlusion grid, the QMDP solve "
+        "and the benchmark.")
+    parser.add_argument("--version", action="version", version=f"occ-cosim {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in COMMANDS:
+        add(sub)
     return parser
 
 

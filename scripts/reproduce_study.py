@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
-"""The study's six runs (docs/policies.md, "The study's outcomes"): hidden / exposed pedestrian x oracle / baseline / QMDP, each a full run
-directory, a figure comparing their speeds, and ``results.md``: each run's outcome next to the study's.
+"""The study's six runs (docs/policies.md, "The study's outcomes"): hidden / exposed pedestrian x oracle / baseline /
+QMDP, each a full run directory, a figure comparing their speeds, and ``results.md``: each run's outcome next to the
+study's.
 
 The baseline runs twice: with its default bin range, calibrated to our exact grid (twice the whole-grid count at the
-start pose, 6528 tiles), which reproduces the study's behaviour, and with the study's literal range (1800 tiles:
-our whole-grid count starts at 3264, so the scale is 0 and the car never moves). The QMDP is the study's model and Algorithm 1 with our default parameters.
+start pose, 6528 tiles), which reproduces the study's behaviour, and with the study's literal range (1800 tiles: our
+whole-grid count starts at 3264, so the scale is 0 and the car never moves). The QMDP is the study's model and
+Algorithm 1 with our default parameters.
 
     python scripts/reproduce_study.py --out study_runs
 """
@@ -77,7 +79,8 @@ def outcome(m: dict, log: dict, roadmap) -> tuple[str, str]:
     if m["reached_goal"]:
         going = np.flatnonzero(ux > 0.5 * ux.max())  # once under way (past half its top speed)
         after = ux[going[0]:int(np.flatnonzero(log["s_m"] >= goal_s_m)[0])] if going.size else ux
-        return "goal", (f"{start}; reaches the goal (s = {goal_s_m:g} m) at {m['time_to_goal_s']:.1f} s without stopping "
+        return "goal", (f"{start}; reaches the goal (s = {goal_s_m:g} m) at {m['time_to_goal_s']:.1f} s "
+                        f"without stopping "
                         f"(slowest {after.min():.1f} m/s once under way)") if after.min() > 0.1 else \
             ("stops", f"{start}; stops on the way, reaches the goal at {m['time_to_goal_s']:.1f} s")
     if not moving.size:

@@ -1,6 +1,7 @@
-"""The house's rule, checked by import-linter on the project's own contracts (pyproject.toml, [tool.importlinter]):
-each layer imports only the layers below it, and only the SUMO bridge and the replay import libsumo and traci. The
-contracts hold on the code as it is, and break when an upward import or a SUMO import is added to a copy of it."""
+"""The house's rules, checked by the tools that hold them: import-linter on the project's own contracts
+(pyproject.toml, [tool.importlinter]: each layer imports only the layers below it, and only the SUMO bridge and the
+replay import libsumo and traci), which hold on the code as it is and break when an upward import or a SUMO import is
+added to a copy of it; and ruff's pyflakes rules (no unused or undefined names)."""
 
 import shutil
 import subprocess
@@ -44,3 +45,10 @@ def test_an_upward_or_sumo_import_breaks_a_contract(tmp_path, module, line, brok
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "1 broken" in proc.stdout
     assert any(ln.startswith(broken) and ln.endswith("BROKEN") for ln in proc.stdout.splitlines()), proc.stdout
+
+
+def test_ruff_finds_no_unused_or_undefined_names():
+    pytest.importorskip("ruff")
+    proc = subprocess.run([sys.executable, "-m", "ruff", "check", "occ_cosim", "policies", "scripts", "tests"],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr

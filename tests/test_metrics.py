@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from occ_cosim.evaluation.batch import METRIC_COLUMNS, MEANS, RATES, BatchSpec, run_episode, summarize, summary_markdown, wilson
+from occ_cosim.evaluation.batch import (METRIC_COLUMNS, MEANS, RATES, BatchSpec, run_episode, summarize,
+                                        summary_markdown, wilson)
 from occ_cosim.sim.episode import LOG_COLUMNS, EpisodeResult
 from occ_cosim.world.footprints import crosswalk_index
 from occ_cosim.core.geometry import PathBox, box_corners

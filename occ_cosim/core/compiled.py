@@ -1,7 +1,7 @@
-"""The hot inner loops, compiled with numba (docs/design.md, "How fast"): the occlusion grid's per-row interval
-fill, its detection test and tile counts (``occ_cosim.perception.occupancy``), the footprints' corners and crosswalk test
-(``occ_cosim.world.footprints``), the vehicle's RK4 step (``occ_cosim.vehicle.plant``) and the lateral MPC's per-solve
-elementwise work (``occ_cosim.vehicle.mpc_model``, ``occ_cosim.vehicle.mpc``).
+"""The hot inner loops, compiled with numba (docs/design.md, "How fast"): the occlusion grid's per-row interval fill,
+its detection test and tile counts (``occ_cosim.perception.occupancy``), the footprints' corners and crosswalk test
+(``occ_cosim.world.footprints``), the vehicle's RK4 step (``occ_cosim.vehicle.plant``) and the lateral MPC's
+per-solve elementwise work (``occ_cosim.vehicle.mpc_model``, ``occ_cosim.vehicle.mpc``).
 
 Each is written as plain loops doing the same floating-point operations in the same order as the numpy or Python
 code it replaced, so results are the same bit for bit, without numpy's per-call overhead on small arrays or its
@@ -12,9 +12,8 @@ exception: the crosswalk test projects the crosswalk's corners with a plain mult
 code's matrix product went through BLAS, which fuses them; the two differ only for a box within about 1e-12 m of a
 crosswalk's edge (and the old answer there also depended on how many boxes were tested together).
 
-In the grid, a region is an intersection of six half-planes ``n . p >= c`` (``> c`` where strict); rows [0, n) of the region
-arrays are the footprints' shadows (strict), rows [n, 2n) the footprints themselves (closed).
-"""
+In the grid, a region is an intersection of six half-planes ``n . p >= c`` (``> c`` where strict); rows [0, n) of
+the region arrays are the footprints' shadows (strict), rows [n, 2n) the footprints themselves (closed)."""
 
 from __future__ import annotations
 
@@ -218,7 +217,7 @@ def crosswalk_index(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n, b
     return out
 
 
-# -- the vehicle: the single-track model with Fiala tyres, one RK4 step (occ_cosim.vehicle.plant is the reference) ---------
+# -- the vehicle: the single-track model with Fiala tyres, one RK4 step (occ_cosim.vehicle.plant is the reference) --
 # The parameters, packed in this order (``VehicleParams`` fields, then gravity and the path's heading) by
 # ``vehicle.Vehicle._packed``.
 VEHICLE_FIELDS = ("mass_kg", "iz_kgm2", "a_m", "b_m", "h_cg_m", "drive_front_frac", "brake_front_frac",
@@ -299,7 +298,7 @@ def vehicle_rk4(x, delta, ax, dt, p):
     return out
 
 
-# -- the lateral MPC's per-solve data (occ_cosim.vehicle.mpc_model, occ_cosim.vehicle.mpc) ---------------------------------------------
+# -- the lateral MPC's per-solve data (occ_cosim.vehicle.mpc_model, occ_cosim.vehicle.mpc) ---------------------------
 # Elementwise only: the matrix products of the exponentials stay numpy's (BLAS), whose rounding a loop would not match.
 @numba.njit(cache=True)
 def augmented_matrices(m, iz, a, b, ux, cf, cr, fy0f, fy0r, dt):

@@ -299,8 +299,8 @@ def ray_connect(workers: int, address: str | None) -> bool:
 
 @contextmanager
 def running(executor: str, workers: int, ray_address: str | None):
-    """A batch's (or ``occ-cosim learn``'s) run: SIGINT and SIGTERM raise ``occ_cosim.evaluation.workers.Interrupted`` inside,
-    and a local Ray started for it (``executor="ray"`` without an address) is shut down when it ends."""
+    """A batch's (or ``occ-cosim learn``'s) run: SIGINT and SIGTERM raise ``workers.Interrupted`` inside, and a local
+    Ray started for it (``executor="ray"`` without an address) is shut down when it ends."""
     with stop_on_signals():
         started_ray = ray_connect(workers, ray_address) if executor == "ray" else False
         if executor == "ray":
@@ -383,15 +383,32 @@ def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
         raise BatchError(f"out: {out} holds files but no batch to resume")
 
 
-def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: str = "local",
-              ray_address: str | None = None, resume: bool = False, progress: bool = True) -> dict:
-    out = Path(out)
+def check_executor(executor: str, workers: int | None, error: type[ValueError] | None = None) -> int:
+    """The number of workers (None: all local cores), after checking the executor and the count; ``error`` is the
+    class of the one-line error (a batch's or learn's)."""
+    error = error or BatchError
     if executor not in ("local", "ray"):
-        raise BatchError(f"executor must be one of local, ray (got {executor!r})")
+        raise error(f"executor must be one of local, ray (got {executor!r})")
     if workers is None:
         workers = os.cpu_count() or 1
     if not (isinstance(workers, int) and 1 <= workers <= 4096):
-        raise BatchError(f"workers must be an integer in [1, 4096] (got {workers!r})")
+        raise error(f"workers must be an integer in [1, 4096] (got {workers!r})")
+    return workers
+
+
+def run_tasks(manifest: dict, tasks, workers: int, executor: str, write, total: int, done: int, path: Path,
+              progress: bool, desc: str, fn=None, failed_row=None) -> None:
+    """Run ``tasks`` on the executor and ``write(row, wall_s)`` each result as it comes (``append_results``); ``fn``
+    and ``failed_row`` as for ``pool_results`` (``occ-cosim learn`` runs its own episodes on this machinery)."""
+    source = (pool_results(manifest, tasks, workers, fn, failed_row) if executor == "local"
+              else ray_results(manifest, tasks, fn, failed_row))
+    append_results(source, write, total, done, path, progress, desc)
+
+
+def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: str = "local",
+              ray_address: str | None = None, resume: bool = False, progress: bool = True) -> dict:
+    out = Path(out)
+    workers = check_executor(executor, workers)
     prepare_out(spec, out, resume)
     with running(executor, workers, ray_address):
         return _run(spec, out, workers, executor, progress)
@@ -420,8 +437,8 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
         times_out.add({"episode": row["episode"], "policy": row["policy"], "wall_s": f"{wall_s:.4f}"})
 
     try:
-        source = pool_results(manifest, todo, workers) if executor == "local" else ray_results(manifest, todo)
-        append_results(source, write, len(spec.tasks()), len(done), episodes_path, progress, f"batch {spec.scenario}")
+        run_tasks(manifest, todo, workers, executor, write, len(spec.tasks()), len(done), episodes_path, progress,
+                  f"batch {spec.scenario}")
     finally:
         rows_out.close()
         times_out.close()

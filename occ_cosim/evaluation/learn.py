@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -271,16 +270,12 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
           ray_address: str | None = None, resume: bool = False, progress: bool = True,
           count: str | None = None) -> dict:
     """Run (or resume) the episodes, then write the model to ``out`` (complete or absent)."""
-    from occ_cosim.evaluation.batch import Appender, append_results, csv_text, pool_results, ray_results, read_rows, running
+    from occ_cosim.evaluation.batch import Appender, check_executor, csv_text, read_rows, run_tasks, running
 
     out = Path(out)
     if count is not None and count not in COUNTS:
         raise LearnError(f"count must be one of {', '.join(COUNTS)} (got {count!r})")
-    if executor not in ("local", "ray"):
-        raise LearnError(f"executor must be one of local, ray (got {executor!r})")
-    workers = workers or os.cpu_count() or 1
-    if not (isinstance(workers, int) and 1 <= workers <= 4096):
-        raise LearnError(f"workers must be an integer in [1, 4096] (got {workers!r})")
+    workers = check_executor(executor, workers, LearnError)
     work = samples_dir(out)
     manifest_path, samples_path = work / "learn.json", work / "samples.csv"
     mine = json.loads(json.dumps(spec.manifest()))
@@ -307,10 +302,8 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
         appender = Appender(samples_path, COLUMNS)
         t0 = time.perf_counter()
         try:
-            source = (pool_results(mine, todo, workers, learn_episode, _row) if executor == "local"
-                      else ray_results(mine, todo, learn_episode, _row))
-            append_results(source, lambda row, _: appender.add(row), spec.episodes, len(done), samples_path,
-                           progress, "learn")
+            run_tasks(mine, todo, workers, executor, lambda row, _: appender.add(row), spec.episodes, len(done),
+                      samples_path, progress, "learn", learn_episode, _row)
         finally:
             appender.close()
     rows = read_rows(samples_path)

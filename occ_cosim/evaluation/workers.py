@@ -28,7 +28,8 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 SINGLE_THREAD_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 # Imported once by the forkserver, so each worker forked from it starts in milliseconds, not in the second the
 # imports take.
-PRELOAD = ["occ_cosim.evaluation.batch", "occ_cosim.evaluation.runner", "occ_cosim.world.sumo_world", "policies.registry", "libsumo"]
+PRELOAD = ["occ_cosim.evaluation.batch", "occ_cosim.evaluation.runner", "occ_cosim.world.sumo_world",
+           "policies.registry", "libsumo"]
 POLL_S = 1.0  # how often a worker looks for its batch where the kernel has no pidfd
 
 

@@ -211,7 +211,7 @@ class Episode:
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
         self._plan_e_memo: dict = {}
 
-    # -- the loop, steppable ---------------------------------------------------------------------------------------------
+    # -- the loop, steppable -------------------------------------------------------------------------------------------
     # reset() starts the episode and takes the first perception step; step() runs one decision period: the decision
     # (the policy's, or a command given from outside, as the Gymnasium environment gives it), then the control steps
     # up to the next decision, whose perception it takes; run() is reset() and step() to the end. The order within

@@ -25,33 +25,13 @@ from occ_cosim.viz.frames import Frames, load_frames  # noqa: E402
 from occ_cosim.world.site import recorded_site  # noqa: E402
 from occ_cosim.perception.occupancy import OcclusionGrid  # noqa: E402
 from occ_cosim.core.params import EgoBody  # noqa: E402
-from occ_cosim.world.roadmap import RoadMap  # noqa: E402
+from occ_cosim.viz.plots import draw_map, draw_speeds  # noqa: E402
 
 FPS_DEFAULT = 10.0  # one frame per SUMO step of 0.1 s: real time
 
 
 class AnimateError(ValueError):
     pass
-
-
-def _path_poly(frame, s0: float, s1: float, l0: float, l1: float) -> np.ndarray:
-    e, n = frame.to_world(np.array([s0, s1, s1, s0]), np.array([l0, l0, l1, l1]))
-    return np.column_stack([e, n])
-
-
-def _draw_map(ax, roadmap: RoadMap, s_lo: float, s_hi: float) -> np.ndarray:
-    """The static scene (as the overview draws it); returns the corners of the drawn area."""
-    frame, road = roadmap.frame, roadmap.road
-    walk_l = (min([road.l_min] + [w.box.l_min for w in roadmap.sidewalks]),
-              max([road.l_max] + [w.box.l_max for w in roadmap.sidewalks]))
-    ax.fill(*_path_poly(frame, s_lo, s_hi, *walk_l).T, color="0.8", zorder=0)
-    ax.fill(*_path_poly(frame, s_lo, s_hi, road.l_min, road.l_max).T, color="0.35", zorder=0)
-    ax.plot(*_path_poly(frame, s_lo, s_hi, roadmap.ego_lane.l_max, roadmap.ego_lane.l_max)[:2].T, color="w",
-            ls="--", lw=0.8, zorder=1)
-    for cw in roadmap.crosswalks:
-        ax.fill(*_path_poly(frame, cw.box.s_min, cw.box.s_max, *walk_l).T, facecolor="none", edgecolor="w",
-                hatch="///", lw=0.5, zorder=1)
-    return _path_poly(frame, s_lo, s_hi, *walk_l)
 
 
 def _ego_corners(log: dict, k: int, body: EgoBody) -> np.ndarray:
@@ -114,12 +94,7 @@ def _figure(log: dict, frames: Frames, summary: dict, dpi: float):
     # The part of the road where it happens: from the ego's start to 15 m past the last crosswalk.
     s_lo = max(roadmap.road.s_min, float(np.nanmin(log["s_m"])) - 5.0)
     s_hi = min(roadmap.road.s_max, max(cw.far_s_m for cw in roadmap.crosswalks) + 15.0)
-    corners = _draw_map(ax, roadmap, s_lo, s_hi)
-    ax.set_xlim(corners[:, 0].min() - 2, corners[:, 0].max() + 2)
-    ax.set_ylim(corners[:, 1].min() - 2, corners[:, 1].max() + 2)
-    ax.set_aspect("equal")
-    ax.set_xlabel("East (m)")
-    ax.set_ylabel("North (m)")
+    draw_map(ax, roadmap, s_lo, s_hi)
     tiles = ax.scatter(np.zeros(0), np.zeros(0), marker="s", c="0.6", alpha=0.55, linewidths=0, zorder=2,
                        label="unobservable tiles")
     vehicles = PolyCollection([], facecolors="gold", edgecolors="k", linewidths=0.4, zorder=3)
@@ -139,14 +114,9 @@ def _figure(log: dict, frames: Frames, summary: dict, dpi: float):
                    bbox=dict(facecolor="w", alpha=0.8, lw=0))
     ax2 = fig.add_subplot(gs[1])
     t = log["t_s"]
-    ax2.plot(t, log["Ux_mps"], label="speed Ux")
-    ax2.plot(t, log["v_ref_mps"], ls="--", label="reference")
-    ax2.plot(t, 10.0 * log["scale"], lw=0.8, alpha=0.7, label="scale x 10")
+    draw_speeds(ax2, log, "reference")
     cursor = ax2.axvline(0.0, color="0.3", lw=0.8)
     ax2.set_xlabel("t (s)")
-    ax2.set_ylabel("m/s")
-    ax2.legend(fontsize=7, loc="upper left")
-    ax2.grid(alpha=0.3)
     fig.tight_layout()
     fig.canvas.draw()  # the layout is fixed now: a tile's square marker can be sized in points
     side_px = np.diff(ax.transData.transform([(0.0, 0.0), (1.0 / frames.grid_spec.tiles_per_m, 0.0)]), axis=0)[0, 0]

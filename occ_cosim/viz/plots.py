@@ -80,9 +80,75 @@ def save_fig(fig, path: Path) -> None:
         plt.close(fig)
 
 
-def _path_poly(frame, s0: float, s1: float, l0: float, l1: float) -> np.ndarray:
+def path_poly(frame, s0: float, s1: float, l0: float, l1: float) -> np.ndarray:
     e, n = frame.to_world(np.array([s0, s1, s1, s0]), np.array([l0, l0, l1, l1]))
     return np.column_stack([e, n])
+
+
+def draw_map(ax, roadmap, s_lo: float, s_hi: float) -> None:
+    """The static scene from station ``s_lo`` to ``s_hi``, in the world frame on equal axes, as every overhead
+    figure draws it (the overview, the animation): sidewalks, road, centre line, crosswalks."""
+    frame, road = roadmap.frame, roadmap.road
+    walk_l = (min([road.l_min] + [w.box.l_min for w in roadmap.sidewalks]),
+              max([road.l_max] + [w.box.l_max for w in roadmap.sidewalks]))
+    ax.fill(*path_poly(frame, s_lo, s_hi, *walk_l).T, color="0.8", zorder=0)  # sidewalks (and the kerb gaps)
+    ax.fill(*path_poly(frame, s_lo, s_hi, road.l_min, road.l_max).T, color="0.35", zorder=0)
+    ax.plot(*path_poly(frame, s_lo, s_hi, roadmap.ego_lane.l_max, roadmap.ego_lane.l_max)[:2].T, color="w",
+            ls="--", lw=0.8, zorder=1)
+    for cw in roadmap.crosswalks:
+        ax.fill(*path_poly(frame, cw.box.s_min, cw.box.s_max, *walk_l).T, facecolor="none", edgecolor="w",
+                hatch="///", lw=0.5, zorder=1)
+    corners = path_poly(frame, s_lo, s_hi, *walk_l)
+    ax.set_xlim(corners[:, 0].min() - 2, corners[:, 0].max() + 2)
+    ax.set_ylim(corners[:, 1].min() - 2, corners[:, 1].max() + 2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("East (m)")
+    ax.set_ylabel("North (m)")
+
+
+def draw_speeds(ax, log: dict, reference_label: str) -> None:
+    """Speed, reference and scale over time (the overview's and the animation's lower panel)."""
+    ax.plot(log["t_s"], log["Ux_mps"], label="speed Ux")
+    ax.plot(log["t_s"], log["v_ref_mps"], ls="--", label=reference_label)
+    ax.plot(log["t_s"], 10.0 * log["scale"], lw=0.8, alpha=0.7, label="scale x 10")
+    ax.set_ylabel("m/s")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.grid(alpha=0.3)
+
+
+def _draw_counts(ax, log: dict) -> None:
+    """The three unobservable counts over time, the detections, and the study's bin range."""
+    from policies.baseline import STUDY_COUNT_MAX
+
+    for key, lab in (("n_unobservable", "whole grid"), ("n_unobservable_road", "road"),
+                     ("n_unobservable_ego_lane", "ego lane")):
+        ax.plot(log["t_s"], log[key], label=lab)
+    det = log["ped_detected"] > 0.5
+    if det.any():
+        ax.plot(log["t_s"][det], np.zeros(det.sum()), "|", color="limegreen", ms=10, label="pedestrian detected")
+    ax.axhline(STUDY_COUNT_MAX, color="0.5", ls=":", lw=0.8)  # the study's bin range
+    ax.set_ylabel("unobservable tiles")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("t (s)")
+
+
+def _draw_actors(ax, res, t_show: float) -> None:
+    """The parked vehicle, and the pedestrians and other vehicles at ``t_show``."""
+    if res.parked is not None:
+        p = res.parked
+        ax.fill(*path_poly(res.roadmap.frame, p.s_min, p.s_max, p.l_min, p.l_max).T, color="gold",
+                label="parked vehicle")
+    if res.person_tracks:
+        track = min(res.person_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
+        for j, c in enumerate(track["corners"]):
+            ax.fill(*c.T, color="orangered", label="pedestrian" if j == 0 else None)
+    if res.vehicle_tracks:  # the other vehicles then (the parked one is drawn above)
+        track = min(res.vehicle_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
+        others = [c for vid, c in zip(track["ids"], track["corners"]) if vid != "parked"]
+        for j, c in enumerate(others):
+            ax.fill(*c.T, facecolor="none", edgecolor="darkorange", lw=1.5,
+                    label=f"other vehicle at t = {t_show:.1f} s" if j == 0 else None)
 
 
 def overview_instant(res, instant_s: float | None = None) -> float:
@@ -112,30 +178,8 @@ def save_overview(path: Path, res, title: str = "", instant_s: float | None = No
     fig = plt.figure(figsize=(11, 9 if has_grid else 7), dpi=110)
     gs = fig.add_gridspec(3 if has_grid else 2, 1, height_ratios=[2.2, 1, 1] if has_grid else [2.2, 1])
     ax = fig.add_subplot(gs[0])
-    s_lo, s_hi = -5.0, roadmap.goal_s_m + 5.0
-    road = roadmap.road
-    walk_l = (min([road.l_min] + [w.box.l_min for w in roadmap.sidewalks]),
-              max([road.l_max] + [w.box.l_max for w in roadmap.sidewalks]))
-    ax.fill(*_path_poly(frame, s_lo, s_hi, *walk_l).T, color="0.8", zorder=0)  # sidewalks (and the kerb gaps)
-    ax.fill(*_path_poly(frame, s_lo, s_hi, road.l_min, road.l_max).T, color="0.35", zorder=0)
-    ax.plot(*_path_poly(frame, s_lo, s_hi, roadmap.ego_lane.l_max, roadmap.ego_lane.l_max)[:2].T, color="w",
-            ls="--", lw=0.8)
-    for cw in roadmap.crosswalks:
-        ax.fill(*_path_poly(frame, cw.box.s_min, cw.box.s_max, *walk_l).T, facecolor="none", edgecolor="w",
-                hatch="///", lw=0.5)
-    if res.parked is not None:
-        p = res.parked
-        ax.fill(*_path_poly(frame, p.s_min, p.s_max, p.l_min, p.l_max).T, color="gold", label="parked vehicle")
-    if res.person_tracks:
-        track = min(res.person_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
-        for j, c in enumerate(track["corners"]):
-            ax.fill(*c.T, color="orangered", label="pedestrian" if j == 0 else None)
-    if res.vehicle_tracks:  # the other vehicles then (the parked one is drawn above)
-        track = min(res.vehicle_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
-        others = [c for vid, c in zip(track["ids"], track["corners"]) if vid != "parked"]
-        for j, c in enumerate(others):
-            ax.fill(*c.T, facecolor="none", edgecolor="darkorange", lw=1.5,
-                    label=f"other vehicle at t = {t_show:.1f} s" if j == 0 else None)
+    draw_map(ax, roadmap, -5.0, roadmap.goal_s_m + 5.0)
+    _draw_actors(ax, res, t_show)
     ax.plot(log["E_m"], log["N_m"], color="deepskyblue", lw=1.2, label="ego path (CG)")
     ego_c = ego_corners({kk: log[kk][k_show:k_show + 1] for kk in ("E_m", "N_m", "psi_rad")}, body)[0]
     ax.fill(*ego_c.T, facecolor="none", edgecolor="deepskyblue", lw=1.5, label=f"ego at t = {t_show:.1f} s")
@@ -146,35 +190,13 @@ def save_overview(path: Path, res, title: str = "", instant_s: float | None = No
         for key in ("e_min_m", "e_max_m"):
             e, n = frame.to_world(plan["s_m"], plan[key])
             ax.plot(e, n, color="magenta", lw=0.6, ls=":")
-    corners = _path_poly(frame, s_lo, s_hi, *walk_l)
-    ax.set_xlim(corners[:, 0].min() - 2, corners[:, 0].max() + 2)
-    ax.set_ylim(corners[:, 1].min() - 2, corners[:, 1].max() + 2)
-    ax.set_aspect("equal")
-    ax.set_xlabel("East (m)")
-    ax.set_ylabel("North (m)")
     ax.legend(loc="upper right", fontsize=7, ncol=2)
     ax.set_title(title, fontsize=10)
     ax2 = fig.add_subplot(gs[1])
-    ax2.plot(log["t_s"], log["Ux_mps"], label="speed Ux")
-    ax2.plot(log["t_s"], log["v_ref_mps"], ls="--", label="reference scale x v_des")
-    ax2.plot(log["t_s"], 10.0 * log["scale"], lw=0.8, alpha=0.7, label="scale x 10")
+    draw_speeds(ax2, log, "reference scale x v_des")
     ax2.axvline(t_show, color="0.6", lw=0.6)
-    ax2.set_ylabel("m/s")
-    ax2.legend(fontsize=7, loc="upper left")
-    ax2.grid(alpha=0.3)
     if has_grid:
-        ax3 = fig.add_subplot(gs[2], sharex=ax2)
-        for key, lab in (("n_unobservable", "whole grid"), ("n_unobservable_road", "road"),
-                         ("n_unobservable_ego_lane", "ego lane")):
-            ax3.plot(log["t_s"], log[key], label=lab)
-        det = log["ped_detected"] > 0.5
-        if det.any():
-            ax3.plot(log["t_s"][det], np.zeros(det.sum()), "|", color="limegreen", ms=10, label="pedestrian detected")
-        ax3.axhline(1800.0, color="0.5", ls=":", lw=0.8)
-        ax3.set_ylabel("unobservable tiles")
-        ax3.legend(fontsize=7, loc="upper right")
-        ax3.grid(alpha=0.3)
-        ax3.set_xlabel("t (s)")
+        _draw_counts(fig.add_subplot(gs[2], sharex=ax2), log)
     else:
         ax2.set_xlabel("t (s)")
     fig.tight_layout()

@@ -1,16 +1,15 @@
 """Scenarios: frozen, validated descriptions of the actors SUMO is to hold (docs/scenarios.md).
 
 A scenario is plain data in the path frame: the actors only; the road, its lanes and crosswalks are the map's
-(``occ_cosim.world.roadmap``), and ``Scenario.check_on(roadmap)`` validates the actors' places against it. ``make_scenario(name, seed)`` builds the study's scripted scenes
-(``empty``, ``hidden``, ``exposed``), the seeded ``random`` scene (Poisson pedestrian arrivals from both sidewalks,
-walking speeds around 1.3 m/s, some pedestrians pausing on the crossing, a parked vehicle of random size and gap to
-the crosswalk, and optional oncoming traffic) and the seeded ``occluded`` scene (the hard case: a random parked
-vehicle, an ego arriving at rest or at speed, and zero to three pedestrians who come out from behind the parked
-vehicle while the ego is a few seconds from the crosswalk, to cross, to stand on it or to wait at the kerb and walk
-away; the random flows run on top at a low rate). Random draws happen here, in Python, from one numpy generator
-seeded by the scenario seed, so a scenario is fully determined (and inspectable) before SUMO starts; SUMO's own RNG is seeded
-with the same number.
-"""
+(``occ_cosim.world.roadmap``), and ``Scenario.check_on(roadmap)`` validates the actors' places against it.
+``make_scenario(name, seed)`` builds the study's scripted scenes (``empty``, ``hidden``, ``exposed``), the seeded
+``random`` scene (Poisson pedestrian arrivals from both sidewalks, walking speeds around 1.3 m/s, some pedestrians
+pausing on the crossing, a parked vehicle of random size and gap to the crosswalk, and optional oncoming traffic)
+and the seeded ``occluded`` scene (the hard case: a random parked vehicle, an ego arriving at rest or at speed, and
+zero to three pedestrians who come out from behind the parked vehicle while the ego is a few seconds from the
+crosswalk, to cross, to stand on it or to wait at the kerb and walk away; the random flows run on top at a low
+rate). Random draws happen here, in Python, from one numpy generator seeded by the scenario seed, so a scenario is
+fully determined (and inspectable) before SUMO starts; SUMO's own RNG is seeded with the same number."""
 
 from __future__ import annotations
 
@@ -21,6 +20,7 @@ import numpy as np
 
 from occ_cosim.core.geometry import PathBox
 from occ_cosim.core.params import EgoBody
+from occ_cosim.world.families import FAMILIES
 from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
 
@@ -34,11 +34,8 @@ EXPOSED_PED_SL = (21.0, 4.09)
 STUDY_PED_SIZE_M = 1.0
 STUDY_NEAR_EDGE_S_M, STUDY_RIGHT_EDGE_L_M, STUDY_LEFT_EDGE_L_M = 19.5, -1.8, 5.4
 
-SCENARIO_NAMES = ("empty", "hidden", "exposed", "random", "occluded", "oncoming")
-# Each family's default episode length: the study's 15 s; the occluded family's 30 s, long enough for a careful
-# policy that slows or waits behind the parked vehicle to reach the goal.
-DEFAULT_DURATION_S = {"empty": 15.0, "hidden": 15.0, "exposed": 15.0, "random": 15.0, "occluded": 30.0,
-                      "oncoming": 20.0}
+SCENARIO_NAMES = tuple(FAMILIES)  # the registry's (occ_cosim.world.families), each with its default duration
+DEFAULT_DURATION_S = {name: f.duration_s for name, f in FAMILIES.items()}
 # The scripted oncoming-traffic scene: the study's parked vehicle, no pedestrian, the ego arriving at 8 m/s from
 # 30 m before the path's origin and an oncoming car entering at the road's far end at 10 m/s at once: driving on,
 # they would meet beside the parked vehicle (docs/scenarios.md).
@@ -417,27 +414,46 @@ def make_scenario(name: str, seed: int = 0, flow_params: RandomFlowParams | None
     """The named scenario on ``roadmap`` (default: the project's network). ``seed`` drives the random and occluded
     families (and SUMO's RNG for all of them); ``flow_params`` is the random family's, ``occluded_params`` the
     occluded family's."""
-    if name not in SCENARIO_NAMES:
+    if name not in FAMILIES:
         raise ScenarioError(f"scenario must be one of {', '.join(SCENARIO_NAMES)} (got {name!r})")
     roadmap = roadmap or default_map()
+    build = FAMILIES[name].builder()
+    scenario = build(seed, roadmap, flow_params or RandomFlowParams(), occluded_params or OccludedParams())
+    return scenario.check_on(roadmap)
+
+
+# -- the families (occ_cosim.world.families names them) -----------------------------------------------------------
+def empty_scene(seed: int, roadmap: RoadMap, flow_params=None, occluded_params=None) -> Scenario:
+    """The study's scene without a pedestrian."""
+    return Scenario("empty", seed, parked=study_scene(roadmap).parked)
+
+
+def hidden_scene(seed: int, roadmap: RoadMap, flow_params=None, occluded_params=None) -> Scenario:
+    """The study's hidden pedestrian, standing on the crosswalk just past the parked vehicle."""
     study = study_scene(roadmap)
-    if name == "empty":
-        sc = Scenario("empty", seed, parked=study.parked)
-    elif name == "hidden":
-        sc = Scenario("hidden", seed, parked=study.parked,
-                      standing=(StandingPedestrian("hidden", *study.hidden_sl),))
-    elif name == "exposed":
-        sc = Scenario("exposed", seed, parked=study.parked,
-                      standing=(StandingPedestrian("exposed", *study.exposed_sl),))
-    elif name == "oncoming":
-        sc = Scenario("oncoming", seed, parked=study.parked,
-                      traffic=(TrafficCar("car.0", 0.0, ONCOMING_SCENE_CAR_MPS),),
-                      ego_start_s_m=study.oncoming_ego_s_m, ego_start_speed_mps=ONCOMING_SCENE_EGO[1])
-    elif name == "random":
-        sc = sample_random(seed, flow_params or RandomFlowParams(), roadmap)
-    else:
-        sc = sample_occluded(seed, occluded_params or OccludedParams(), roadmap)
-    return sc.check_on(roadmap)
+    return Scenario("hidden", seed, parked=study.parked, standing=(StandingPedestrian("hidden", *study.hidden_sl),))
+
+
+def exposed_scene(seed: int, roadmap: RoadMap, flow_params=None, occluded_params=None) -> Scenario:
+    """The study's exposed pedestrian, standing on the crosswalk in the opposing lane."""
+    study = study_scene(roadmap)
+    return Scenario("exposed", seed, parked=study.parked,
+                    standing=(StandingPedestrian("exposed", *study.exposed_sl),))
+
+
+def oncoming_scene(seed: int, roadmap: RoadMap, flow_params=None, occluded_params=None) -> Scenario:
+    """The scripted oncoming-traffic scene (ONCOMING_SCENE_EGO, ONCOMING_SCENE_CAR_MPS)."""
+    study = study_scene(roadmap)
+    return Scenario("oncoming", seed, parked=study.parked, traffic=(TrafficCar("car.0", 0.0, ONCOMING_SCENE_CAR_MPS),),
+                    ego_start_s_m=study.oncoming_ego_s_m, ego_start_speed_mps=ONCOMING_SCENE_EGO[1])
+
+
+def random_family(seed: int, roadmap: RoadMap, flow_params: RandomFlowParams, occluded_params=None) -> Scenario:
+    return sample_random(seed, flow_params, roadmap)
+
+
+def occluded_family(seed: int, roadmap: RoadMap, flow_params, occluded_params: OccludedParams) -> Scenario:
+    return sample_occluded(seed, occluded_params, roadmap)
 
 
 def _draw_parked(rng: np.random.Generator, params, roadmap: RoadMap) -> PathBox:
