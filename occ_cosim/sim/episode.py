@@ -6,7 +6,7 @@ Each control step (``LoopConfig.control_dt_s``, 0.01 s):
   back footprints; the occlusion grid gives the observation; the vehicles become the MPC's obstacles;
 - **know**: which pedestrians the speed controller knows of (every person on a crosswalk for a ground-truth policy,
   otherwise those detected, kept while they stay on the crosswalk), and, wherever the car is, anyone it sees in its
-  path (the last line of defence, ``Episode._in_path``);
+  path (the last line of defence, ``occ_cosim.sim.safety``);
 - **decide** every decision period (the policy's own: the study's 0.5 s for its policies, the POMDP's decision
   period; 0.1 s, every perception step, for ``reach``): the policy's speed command (a scale, optionally a stop line
   or a speed cap);
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -42,16 +42,11 @@ from occ_cosim.world.scenario import Scenario
 from occ_cosim.vehicle.speed import SpeedController, SpeedParams
 from occ_cosim.world.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
 from occ_cosim.vehicle.plant import Vehicle, VehicleParams, VehicleState
+from occ_cosim.sim.safety import SafetyLayer
+from occ_cosim.sim.tracking import PersonTracker
 from policies.base import CarLimits, PersonSeen, PolicyInput, SpeedCommand, SpeedPolicy
 
 DEFAULT_DECISION_PERIOD_S = 0.5  # the POMDP's decision period: the study's, for every policy without its own
-# The last line of defence: a person is in the ego's path when it is (or walks, within IN_PATH_HORIZON_S, into) the
-# ego's width plus IN_PATH_MARGIN_M about its plan, at most IN_PATH_RANGE_M ahead of the front bumper.
-IN_PATH_MARGIN_M = 0.3
-IN_PATH_HORIZON_S = 3.0
-IN_PATH_RANGE_M = 40.0
-IN_PATH_LATENCY_S = 0.2  # perception step and actuator lag before the brakes bite
-IN_PATH_CLEARANCE_M = 0.5  # the front bumper stops at least this far short of the person (even braking late)
 COUNT_FIELDS = {"whole": "n_unobservable", "road": "n_unobservable_road", "ego_lane": "n_unobservable_ego_lane"}
 LOG_COLUMNS = ("t_s", "E_m", "N_m", "psi_rad", "Ux_mps", "Uy_mps", "r_radps", "s_m", "e_m", "front_s_m",
                "delta_rad", "ax_mps2", "ax_cmd_mps2", "v_ref_mps", "scale", "n_unobservable", "n_unobservable_road",
@@ -164,10 +159,10 @@ class Command:
     fallback: bool
 
 
-@dataclass
+@dataclass(frozen=True)
 class Steering:
-    """The lateral controller's memory between steps: its last solve, whether it is paused, and the stop it asked
-    for (the near edge of an obstacle its plan cannot clear)."""
+    """The lateral controller's state between steps, as ``Episode.control`` returns it: its last solve, whether it is
+    paused, and the stop it asked for (the near edge of an obstacle its plan cannot clear)."""
 
     last: MpcResult | None = None
     paused: bool = False
@@ -209,7 +204,8 @@ class Episode:
         self.stop_at_crosswalk = stop_at_crosswalk
         self.decision_period_s = decision_period(policy, self.cfg)
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
-        self._plan_e_memo: dict = {}
+        self.tracker = PersonTracker(self.map.frame, self.cfg.sumo_step_s, policy.knows_ground_truth)
+        self.safety = SafetyLayer(self.map, self.body, self.speed.p.a_brake_mps2)
 
     # -- the loop, steppable -------------------------------------------------------------------------------------------
     # reset() starts the episode and takes the first perception step; step() runs one decision period: the decision
@@ -298,7 +294,7 @@ class Episode:
         if self.world is not None and k % self._every_sumo == 0:  # after the decision: it follows the speed cap
             self._gap_s = self.wait_for_gap(x, sensed, self._decision)
         stops = self.stops(x, self._known, sensed, self._decision, self._steering, self._gap_s)
-        command = self.control(k, t, x, self._decision, stops, sensed.obstacles, self._steering)
+        command, self._steering = self.control(k, t, x, self._decision, stops, sensed.obstacles, self._steering)
         rec.record(k, t, x, self.body, sensed, self._known, self._decision, command, self._steering)
         c0 = time.perf_counter()
         self.vehicle.step(command.delta_rad, command.ax_mps2, cfg.control_dt_s)
@@ -320,17 +316,14 @@ class Episode:
         # A velocity needs two sightings: the previous position of a person the car did not see then is not used
         # (except by a ground-truth policy, which knows every position).
         gt = self.policy.knows_ground_truth
-        persons = self._persons(fp, idx, before.persons if gt else before.seen, self.cfg.sumo_step_s)
+        persons = self.tracker.persons(fp, idx, before.persons if gt else before.seen)
         seen = persons if gt else {pid: persons[pid] for pid in result.observation.visible_ids}
         return Sensed(result.observation, self._vehicle_obstacles(fp), on, persons, seen, result)
 
     def know(self, known: frozenset[str], sensed: Sensed) -> frozenset[str]:
-        """The pedestrians the speed controller knows of: all on a crosswalk for a ground-truth policy; otherwise
-        a detected pedestrian stays known while it is on the crosswalk."""
-        on = sensed.on_crosswalk.keys()
-        if self.policy.knows_ground_truth:
-            return frozenset(on)
-        return frozenset((known | set(sensed.obs.detected_ids)) & on)
+        """The pedestrians the speed controller knows of (``PersonTracker.know``)."""
+        return self.tracker.know(known, sensed.obs.detected_ids if sensed.obs is not None else (),
+                                 sensed.on_crosswalk)
 
     def policy_input(self, t: float, x: VehicleState, sensed: Sensed, steering: Steering) -> PolicyInput:
         """What the policy sees at a decision: the perception, the persons it may act on, the map, the car."""
@@ -368,11 +361,7 @@ class Episode:
         policy's stop line, the obstacle the lateral plan cannot clear, the wait behind the parked vehicle for a
         gap in the oncoming traffic, and, wherever the ego is, before any person
         it sees in its path (the car's own last line of defence; in the sandbox, optionally the first crosswalk)."""
-        cws, front = self.map.crosswalks, x.s_m + self.body.cg_to_front_m
-        # A crosswalk's near edge is a stop until the front bumper is past it; a car that came to rest just past it
-        # (braking late) holds there. A moving car already on it clears it (the path check below still applies).
-        stops = sorted({cw.near_s_m for cw in (cws[sensed.on_crosswalk[pid]] for pid in known)
-                        if front <= cw.near_s_m or (front <= cw.near_s_m + 0.5 and x.ux_mps < 0.5)})
+        stops = self.safety.crosswalk_stops(x, known, sensed.on_crosswalk)
         if self.stop_at_crosswalk and self.world is None:
             stops.append(self.map.crosswalk.near_s_m)
         if decision.stop_s_m is not None:
@@ -382,53 +371,12 @@ class Episode:
         if gap_s_m is not None:  # an oncoming car would meet it going round the parked vehicle: wait for a gap
             stops.append(gap_s_m)
         last = steering.last if steering.last is not None and not steering.last.fallback else None
-        for person in sensed.seen.values():
-            s_stop = self._in_path(x, person, last)
-            if s_stop is not None:
-                stops.append(s_stop)
-        return stops
-
-    def _in_path(self, x: VehicleState, person: PersonSeen, plan: MpcResult | None) -> float | None:
-        """A stop ``IN_PATH_CLEARANCE_M`` short of a person's footprint if it is in the ego's corridor ahead, or
-        walks (at its estimated velocity) into it before the car has passed it and the car can still stop short of
-        it; None otherwise. The corridor is the ego's width plus a margin about its planned lateral offset at the
-        person's station. A car that can no longer stop short of a person about to step into its way drives on:
-        stopping in the person's way would only have the person walk into it."""
-        body = self.body
-        front = x.s_m + body.cg_to_front_m
-        s_near = person.s_m - 0.5 * person.length_m - IN_PATH_CLEARANCE_M
-        if person.s_m + 0.5 * person.length_m < front or s_near - front > IN_PATH_RANGE_M:
-            return None  # behind the front bumper (beside the car or passed) or too far ahead to matter yet
-        e = x.lat_m if plan is None else self._plan_e_at(plan, person.s_m - body.cg_to_front_m)
-        half = 0.5 * (body.width_m + person.width_m) + IN_PATH_MARGIN_M
-        if abs(person.l_m - e) <= half:
-            return s_near  # in the way now: brake whatever is left
-        gap = s_near - front
-        v = max(x.ux_mps, 0.0)
-        if gap < v * IN_PATH_LATENCY_S + v * v / (2.0 * self.speed.p.a_brake_mps2):
-            return None  # too late to stop short of it: clear its way instead
-        # In the way at any time until the car's rear has passed it.
-        rear = front - body.length_m
-        t_pass = min((person.s_m + 0.5 * person.length_m - rear) / max(v, 1.0), IN_PATH_HORIZON_S)
-        l_then = person.l_m + person.v_l_mps * t_pass
-        if max(person.l_m, l_then) < e - half or min(person.l_m, l_then) > e + half:
-            return None
-        return s_near
-
-    def _plan_e_at(self, plan: MpcResult, s_m: float) -> float:
-        """The plan's lateral offset at station s, remembered until the plan or the station changes (both change
-        at most every SUMO step or MPC solve; the path check asks at every control step)."""
-        key = (id(plan), s_m)
-        memo = self._plan_e_memo
-        if key not in memo:
-            if len(memo) > 64:
-                memo.clear()
-            memo[key] = (plan, float(np.interp(s_m, plan.s_nodes_m, plan.e_plan_m)))  # the plan kept: ids stay unique
-        return memo[key][1]
+        return stops + self.safety.path_stops(x, sensed.seen, last)
 
     def control(self, k: int, t: float, x: VehicleState, decision: Decision, stops: list[float],
-                obstacles: tuple[PathBox, ...], steering: Steering) -> Command:
-        """One speed command from what is known at the start of the step; the MPC, when due, predicts with it."""
+                obstacles: tuple[PathBox, ...], steering: Steering) -> tuple[Command, Steering]:
+        """One speed command from what is known at the start of the step; the MPC, when due, predicts with it.
+        Returns the command and the lateral controller's state after the step."""
         body, last = self.body, steering.last
         horizon_m = body.cg_to_front_m + (float(last.s_nodes_m[-1] - last.s_nodes_m[0]) if last else 0.0)
         fallback = last is not None and last.fallback and not steering.paused
@@ -439,14 +387,14 @@ class Episode:
         if k % self.cfg.every(self.cfg.mpc_period_s) == 0:
             # Held at rest with nothing to drive to: the MPC pauses and the steer is held (Pigeon.jl pauses the X1's
             # MPC while stopped); a stop the MPC itself asked for keeps it solving, so that it can clear it.
-            steering.paused = (x.ux_mps < self.cfg.pause_mpc_below_mps and v_ref <= 0.0
-                               and steering.blocked_s_m is None)
-            if not steering.paused:
+            paused = x.ux_mps < self.cfg.pause_mpc_below_mps and v_ref <= 0.0 and steering.blocked_s_m is None
+            steering = replace(steering, paused=paused)
+            if not paused:
                 ux_nodes = self.speed.predict(x.ux_mps, v_ref, self.mpc.time_steps(t))
                 c0 = time.perf_counter()
-                steering.last = last = self.mpc.solve(t, x, self.vehicle.delta_rad, ux_nodes, obstacles)
+                last = self.mpc.solve(t, x, self.vehicle.delta_rad, ux_nodes, obstacles)
                 self.timing["mpc"] += time.perf_counter() - c0
-                steering.blocked_s_m = last.blocked_s_m
+                steering = Steering(last, False, last.blocked_s_m)
                 solved = True
                 if last.fallback:  # the plan it predicted with failed: brake now, not one step later
                     ax = self.speed.fallback_brake(ax)
@@ -456,7 +404,7 @@ class Episode:
             delta = last.delta_rad
         else:
             delta = self.mpc.planned_delta(t)
-        return Command(delta, ax, v_ref, solved, last is not None and last.fallback and not steering.paused)
+        return Command(delta, ax, v_ref, solved, last is not None and last.fallback and not steering.paused), steering
 
     # -- obstacles ----------------------------------------------------------------------------------------------------
     def _scenario_obstacles(self) -> tuple[PathBox, ...]:
@@ -471,26 +419,6 @@ class Episode:
         if not idx.size:
             return ()
         return path_boxes(self.map.frame, fp.corners()[idx], fp.speed_along_mps(self.map.frame.heading_rad)[idx])
-
-    def _persons(self, fp: Footprints, idx: np.ndarray, before: dict[str, PersonSeen],
-                 dt_s: float) -> dict[str, PersonSeen]:
-        """Persons in the path frame, each with its velocity from its previous position in ``before`` (0 when it
-        has none there)."""
-        if idx.size == 0:
-            return {}
-        s, l = self.map.frame.to_path(fp.center_e_m[idx], fp.center_n_m[idx])
-        s, l = np.atleast_1d(s), np.atleast_1d(l)
-        out = {}
-        for j, i in enumerate(idx):
-            pid, prev = fp.ids[i], before.get(fp.ids[i])
-            vs = (s[j] - prev.s_m) / dt_s if prev is not None else 0.0
-            vl = (l[j] - prev.l_m) / dt_s if prev is not None else 0.0
-            # SUMO reports a person's footprint aligned with its heading; in the path frame its extent along s
-            # is its width when it walks across the road. The larger side bounds both ways.
-            size = float(max(fp.length_m[i], fp.width_m[i]))
-            out[pid] = PersonSeen(pid, float(s[j]), float(l[j]), size, size, float(vs), float(vl),
-                                  bool(fp.crosswalk_idx[i] >= 0))
-        return out
 
 
 class EpisodeRecorder:
