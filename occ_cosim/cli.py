@@ -23,6 +23,7 @@ from collections.abc import Callable
 
 from occ_cosim import __version__
 from occ_cosim.world.scenario import OccludedParams, RandomFlowParams
+from occ_cosim.world.site import DEFAULT_SITE
 from occ_cosim.evaluation.workers import Interrupted
 
 RANDOM_DEFAULTS = RandomFlowParams()
@@ -122,13 +123,15 @@ def _check_on_road(roadmap, s_m: float, l_m: float) -> None:
 
 
 def _grid_cmd(args: argparse.Namespace) -> Work:
-    from occ_cosim.perception.occupancy import OcclusionGrid, site_grid
+    from dataclasses import replace
+
+    from occ_cosim.perception.occupancy import OcclusionGrid
     from occ_cosim.world.scenario import RandomFlowParams, make_scenario
     from occ_cosim.world.sumo_world import start_pose
 
     site = _site(args)
     _check_on_road(site.map, args.s, args.l)
-    grid = OcclusionGrid(site_grid(site, align=args.align), site.map)
+    grid = OcclusionGrid(replace(site.grid, align=args.align), site.map)
     scenario = make_scenario(args.scenario, seed=args.seed, flow_params=RandomFlowParams(), roadmap=site.map)
     pose = start_pose(grid.frame, args.s, args.l)
 
@@ -304,8 +307,19 @@ def _times_s(text: str | None, flag: str) -> tuple[float, ...]:
         raise UsageError(f"{flag} must be times in seconds separated by commas, e.g. 5,7.5 (got {text!r})") from None
 
 
+def _run_site(run_dir):
+    """The site a run directory records, loaded now: a run whose site cannot be loaded is bad input."""
+    from occ_cosim.viz.replay import run_site
+
+    try:
+        return run_site(run_dir)
+    except ValueError as exc:
+        raise UsageError(f"RUN_DIR: {run_dir}: its site cannot be loaded ({_one_line(exc)})") from None
+
+
 def _replay_cmd(args: argparse.Namespace) -> Work:
-    run_dir = _run_dir(args.run_dir, ("fcd.xml", "log.csv"))
+    run_dir = _run_dir(args.run_dir, ("fcd.xml", "log.csv", "summary.json"))
+    _run_site(run_dir)
     screenshot_at_s = _times_s(args.screenshot_at, "--screenshot-at")
     if args.headless and (args.speed is not None or args.quit_on_end or screenshot_at_s or args.track_ego):
         raise UsageError("--speed, --screenshot-at, --track-ego and --quit-on-end are for sumo-gui, not --headless "
@@ -333,6 +347,7 @@ def _replay_cmd(args: argparse.Namespace) -> Work:
 
 def _animate_cmd(args: argparse.Namespace) -> Work:
     run_dir = _run_dir(args.run_dir, ("log.csv", "summary.json", "frames.npz"))
+    _run_site(run_dir)
 
     def work() -> int:
         from occ_cosim.viz.animate import animate_run
@@ -379,7 +394,7 @@ SCENARIO_HELP = "empty, hidden, exposed, random, occluded or oncoming"
 
 
 def _site_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--site", default="fremont",
+    p.add_argument("--site", default=DEFAULT_SITE,
                    help="a shipped site (fremont), a network PATH.net.xml or a PATH.site.json (default fremont)")
     p.add_argument("--route", help="FROM_EDGE,TO_EDGE: the ego's route through a network file (default: the "
                                    "network's first through-route)")

@@ -76,11 +76,6 @@ def seen_at_crosswalk(persons, crosswalk_box, road_box, near_m: float = NEAR_M) 
     return seen
 
 
-def next_crosswalk(roadmap, front_s_m: float, length_m: float):
-    """The next crosswalk on the map that the ego has not cleared (its rear bumper not past the far edge), or None."""
-    return next((cw for cw in roadmap.crosswalks if cw.far_s_m >= front_s_m - length_m), None)
-
-
 def distance_bin(x_edges_m: np.ndarray, x_m):
     """The distance bin(s) of stations x (front bumper to the near edge) between the edges; outside, the first or
     last."""

@@ -23,7 +23,7 @@ import numpy as np
 from occ_cosim.core.params import EgoBody
 from policies.belief import DiscreteBeliefFilter
 from policies.crossing_pomdp import (N_C, STOP, CrossingPomdp, CrossingPomdpParams, ObservationModel, StaleModelError,
-                                     next_crosswalk, seen_at_crosswalk)
+                                     seen_at_crosswalk)
 from policies.fib import solve_fib_observed
 from policies.qmdp import solve_qmdp
 from policies.cache import QMDP_TOL, cached_alpha
@@ -133,7 +133,7 @@ class PomdpPolicy(SpeedPolicy):
             raise ValueError(f"pomdp: its model is for a car {self.model.params.body_length_m:g} m long; this car is "
                              f"{body.length_m:g} m")
         front = obs.s_m + body.cg_to_front_m
-        cw = None if obs.roadmap is None else next_crosswalk(obs.roadmap, front, body.length_m)
+        cw = None if obs.roadmap is None else obs.roadmap.next_crosswalk(front, body.length_m)
         x = None if cw is None else front - cw.near_s_m
         if x is None or x >= self.model.params.x_goal_m:  # no crosswalk ahead: the last belief is what it holds
             self.last_action = None

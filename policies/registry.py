@@ -14,6 +14,7 @@ policy named by module or entry point runs wherever its module imports.
 
 from __future__ import annotations
 
+import functools
 import importlib
 from importlib.metadata import entry_points
 
@@ -34,12 +35,14 @@ REGISTERED: dict[str, str | type] = {}
 
 def register(name: str, target: str | type) -> None:
     """Name a policy in this process (``target``: a ``SpeedPolicy`` subclass or ``"module:Class"``)."""
-    if not name.isidentifier():
-        raise ValueError(f"policy name must be an identifier (got {name!r})")
+    if not name.isidentifier() or name in BUILTIN:
+        raise ValueError(f"policy name must be an identifier and not a built-in name (got {name!r})")
     REGISTERED[name] = target
 
 
+@functools.lru_cache(maxsize=1)
 def _entry_points() -> dict[str, str]:
+    """The installed packages' policy names, read once per process (a batch worker asks at every episode)."""
     return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 
@@ -63,9 +66,11 @@ def _import_class(ref: str) -> type:
     except ImportError as exc:
         raise ValueError(f"policy {ref!r}: cannot import module {module_name!r} ({type(exc).__name__}: {exc}; "
                          "is it installed or on PYTHONPATH?)") from None
-    cls = getattr(module, class_name, None)
-    if cls is None:
-        raise ValueError(f"policy {ref!r}: module {module_name!r} has no {class_name!r}")
+    cls = module
+    for part in class_name.split("."):  # Class, or Outer.Inner
+        cls = getattr(cls, part, None)
+        if cls is None:
+            raise ValueError(f"policy {ref!r}: module {module_name!r} has no {class_name!r}")
     return cls
 
 
@@ -78,8 +83,8 @@ def policy_class(name: str) -> type[SpeedPolicy]:
         raise ValueError(f"policy must be one of {', '.join(policy_names())}, or package.module:Class "
                          f"(got {name!r})")
     cls = _import_class(target) if isinstance(target, str) else target
-    if not (isinstance(cls, type) and issubclass(cls, SpeedPolicy)):
-        raise ValueError(f"policy {name!r}: {cls!r} is not a subclass of policies.base.SpeedPolicy")
+    if not (isinstance(cls, type) and issubclass(cls, SpeedPolicy)) or cls is SpeedPolicy:
+        raise ValueError(f"policy {name!r}: {cls!r} is not a policy (name a subclass of policies.base.SpeedPolicy)")
     return cls
 
 
@@ -87,7 +92,7 @@ def split_spec(spec: str) -> tuple[str, list[str]]:
     """``NAME[:key=value...]`` -> (NAME, the key=value parts). NAME is one token, or two (``module:Class``) when the
     first is no known name and the second is an identifier rather than a setting."""
     tokens = spec.strip().split(":")
-    if _target(tokens[0]) is None and len(tokens) >= 2 and tokens[1].isidentifier():
+    if _target(tokens[0]) is None and len(tokens) >= 2 and all(p.isidentifier() for p in tokens[1].split(".")):
         return f"{tokens[0]}:{tokens[1]}", tokens[2:]
     return tokens[0], tokens[1:]
 

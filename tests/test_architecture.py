@@ -24,7 +24,7 @@ def test_the_import_contracts_hold():
     pytest.importorskip("importlinter")
     proc = lint(ROOT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "2 kept, 0 broken" in proc.stdout
+    assert "2 kept, 0 broken" in proc.stdout and " BROKEN" not in proc.stdout
 
 
 @pytest.mark.parametrize("module, line, broken", [
@@ -33,6 +33,7 @@ def test_the_import_contracts_hold():
     ("policies/pomdp.py", "from occ_cosim.evaluation import batch", "layers"),          # a policy reaching up
     ("occ_cosim/vehicle/speed.py", "from occ_cosim.perception import occupancy", "layers"),  # siblings apart
     ("policies/reach.py", "import libsumo", "only the SUMO bridge"),                    # a policy talking to SUMO
+    ("occ_cosim/world/families.py", "import traci", "only the SUMO bridge"),            # the world's other modules
 ])
 def test_an_upward_or_sumo_import_breaks_a_contract(tmp_path, module, line, broken):
     pytest.importorskip("importlinter")
@@ -44,7 +45,7 @@ def test_an_upward_or_sumo_import_breaks_a_contract(tmp_path, module, line, brok
     proc = lint(tmp_path)
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "1 broken" in proc.stdout
-    assert any(ln.startswith(broken) and ln.endswith("BROKEN") for ln in proc.stdout.splitlines()), proc.stdout
+    assert any(ln.startswith(broken) and " BROKEN" in ln for ln in proc.stdout.splitlines()), proc.stdout
 
 
 def test_ruff_finds_no_unused_or_undefined_names():

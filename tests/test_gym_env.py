@@ -38,8 +38,9 @@ def _drive_as_the_baseline(scenario: str, seed: int):
         rewards.append(reward)
         steps += 1
         if terminated or truncated:
+            log = env.unwrapped.episode_result().log
             env.close()
-            return info["metrics"], rewards, terminated, truncated, steps
+            return info["metrics"], rewards, terminated, truncated, steps, log
 
 
 def _same(a: dict, b: dict) -> list[str]:
@@ -50,14 +51,18 @@ def _same(a: dict, b: dict) -> list[str]:
 
 def test_an_agent_acting_as_the_baseline_gets_the_baselines_episode():
     # The exposed scene: the baseline stops at the crosswalk for the pedestrian it sees and stays: truncated at 15 s.
-    metrics, rewards, terminated, truncated, steps = _drive_as_the_baseline("exposed", 0)
-    _, expected = simulate(make_scenario("exposed"), "baseline")
+    metrics, rewards, terminated, truncated, steps, log = _drive_as_the_baseline("exposed", 0)
+    res, expected = simulate(make_scenario("exposed"), "baseline")
     assert truncated and not terminated and steps == 30  # 15 s of 0.5 s decisions
     assert not _same(expected, metrics), _same(expected, metrics)
+    for col in res.log:  # the same episode, control step by control step
+        assert np.array_equal(res.log[col], log[col], equal_nan=True), col
     assert sum(rewards) == 0.0  # never on the crosswalk, never fast while a pedestrian is unseen
     # The empty scene: it reaches the goal, where the episode ends (terminated), with the reward for it.
-    metrics, rewards, terminated, truncated, _ = _drive_as_the_baseline("empty", 0)
-    _, expected = simulate(make_scenario("empty"), "baseline")
+    metrics, rewards, terminated, truncated, _, log = _drive_as_the_baseline("empty", 0)
+    res, expected = simulate(make_scenario("empty"), "baseline")
+    n = len(log["t_s"])  # up to the goal, where the environment's episode ends
+    assert n < len(res.log["t_s"]) and np.array_equal(res.log["Ux_mps"][:n], log["Ux_mps"])
     assert terminated and not truncated and rewards[-1] == 100.0
     assert metrics["reached_goal"] and metrics["time_to_goal_s"] == expected["time_to_goal_s"]
     assert metrics["min_parked_clearance_m"] == expected["min_parked_clearance_m"]

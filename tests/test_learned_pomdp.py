@@ -225,3 +225,16 @@ def test_bad_pomdp_settings_are_one_line_errors():
         parse_policy_spec("pomdp:model=/nonexistent/obs.npz")
     with pytest.raises(ValueError, match="gamma must be in"):
         parse_policy_spec("pomdp:gamma=1.5")
+
+
+def test_the_learned_pomdp_refuses_a_car_its_model_was_not_built_for():
+    from occ_cosim.core.params import EgoBody
+    from policies.base import CarLimits, PolicyInput
+    from policies.learned import PomdpPolicy
+
+    policy = PomdpPolicy()
+    own = PolicyInput(0.0, 0.0, 100, False, car=CarLimits(EgoBody(), 10.0, 2.0, 7.0))
+    assert policy.command(own).scale == 1.0  # no map: nothing ahead to decide on
+    longer = PolicyInput(0.0, 0.0, 100, False, car=CarLimits(EgoBody(length_m=5.5, cg_to_front_m=2.6), 10.0, 2.0, 7.0))
+    with pytest.raises(ValueError, match="model is for a car 4.6 m long; this car is 5.5 m"):
+        policy.command(longer)

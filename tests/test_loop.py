@@ -10,8 +10,10 @@ from occ_cosim.sim.metrics import episode_metrics
 from occ_cosim.perception.occupancy import Observation
 from occ_cosim.world.scenario import HIDDEN_PED_SL, STUDY_PARKED, Scenario
 from occ_cosim.world.scripted_world import ScriptedActor, ScriptedWorld
+from occ_cosim.core.params import EgoBody
+from occ_cosim.vehicle.speed import SpeedParams
+from policies.base import CarLimits, SpeedCommand, SpeedPolicy
 from policies.oracle import OraclePolicy
-from policies.base import SpeedPolicy
 
 PARKED = ScriptedActor("parked", False, *STUDY_PARKED.center, STUDY_PARKED.length_m, STUDY_PARKED.width_m)
 
@@ -100,3 +102,63 @@ def test_an_obstacle_the_plan_cannot_clear_becomes_a_stop_before_it():
     assert log["Ux_mps"][-1] < 0.05
     m = episode_metrics(res)
     assert not m["reached_goal"] and m["mpc_failures"] == 0
+
+
+# -- the steppable episode ----------------------------------------------------------------------------------------
+def test_stepping_an_episode_decision_by_decision_gives_runs_log_bit_for_bit():
+    walker = ScriptedActor("w", True, 21.0, 3.0, 0.5, 0.5, v_l_mps=0.5)
+    whole = _episode([PARKED, walker], FixedScalePolicy(0.8), duration_s=6.0).run()
+    ep = _episode([PARKED, walker], FixedScalePolicy(0.8), duration_s=6.0)
+    seen, decisions = ep.reset(), 0
+    while not ep.done:
+        assert seen is not None and seen.t_s == pytest.approx(ep.t_s)  # what it sees, at the decision it is for
+        seen = ep.step()
+        decisions += 1
+    stepped = ep.result()
+    assert decisions == 12 and seen is None  # 6 s of the study's 0.5 s decisions
+    for col in whole.log:
+        assert np.array_equal(whole.log[col], stepped.log[col], equal_nan=True), col
+    assert len(whole.person_tracks) == len(stepped.person_tracks) and len(whole.plans) == len(stepped.plans)
+
+
+def test_a_command_given_from_outside_decides_and_a_result_midway_is_the_episode_so_far():
+    ep = _episode([PARKED], FixedScalePolicy(1.0), duration_s=3.0)
+    with pytest.raises(RuntimeError, match="call reset"):
+        ep.step()
+    ep.reset()
+    ep.step(SpeedCommand(0.5))
+    ep.step(SpeedCommand(0.25, stop_s_m=5.0))
+    midway = ep.result()
+    assert len(midway.log["t_s"]) == ep.k == 100  # two 0.5 s decisions of 0.01 s steps
+    assert np.all(midway.log["scale"][:50] == 0.5) and np.all(midway.log["scale"][50:] == 0.25)
+    assert all(tr["k"] < ep.k for tr in midway.vehicle_tracks) and all(p["t_s"] < 1.0 for p in midway.plans)
+    rows, plans = midway.log["t_s"].copy(), len(midway.plans)
+    while not ep.done:
+        ep.step()
+    assert np.array_equal(midway.log["t_s"], rows) and len(midway.plans) == plans  # a copy: the episode went on
+    assert np.all(ep.result().log["scale"][100:] == 1.0)  # the policy's own decisions after the given ones
+    with pytest.raises(RuntimeError, match="over"):
+        ep.step()
+    with pytest.raises(RuntimeError, match="runs once"):
+        ep.reset()
+
+
+class _Recorder(SpeedPolicy):
+    """Keeps the car each decision tells it of."""
+
+    name = "recorder"
+
+    def __init__(self) -> None:
+        self.cars = []
+
+    def scale(self, obs) -> float:
+        self.cars.append(obs.car)
+        return 1.0
+
+
+def test_a_policy_is_told_the_loops_own_body_and_limits():
+    body = EgoBody(length_m=5.2, width_m=2.0, cg_to_front_m=2.6)
+    policy = _Recorder()
+    Episode(Scenario("scripted", parked=None), policy, ScriptedWorld([]), LoopConfig(duration_s=1.0), body=body,
+            speed=SpeedParams(v_max_mps=8.0, a_accel_mps2=1.5, a_brake_mps2=6.0)).run()
+    assert policy.cars and all(c == CarLimits(body, 8.0, 1.5, 6.0) for c in policy.cars)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
 
 from occ_cosim.world import network
@@ -96,9 +97,16 @@ def test_reach_drives_the_moved_copy_as_it_drives_fremont(fremont_elsewhere, tmp
             assert a["reached_goal"] and abs(a["time_to_goal_s"] - b["time_to_goal_s"]) < 0.05
         else:
             assert not a["reached_goal"] and a["final_front_s_m"] < 19.5  # stopped for the hidden pedestrian
-    # the replay of the copy's run uses the copy's network, recorded in the run
-    proc = cli("replay", tmp_path / "hidden_elsewhere", "--headless", "--quiet")
-    assert proc.returncode == 0, proc.stderr
+    # the replay of the copy's run uses the copy's network, recorded in the run: the ego is replayed where the
+    # copy's road is, 500 m and 40 degrees from Fremont's
+    from occ_cosim.viz.replay import replay, run_site
+
+    assert run_site(tmp_path / "hidden_elsewhere").net_file == fremont_elsewhere
+    record = replay(tmp_path / "hidden_elsewhere", headless=True)
+    there = load_site(str(fremont_elsewhere), "wb_approach,wb_exit").map
+    ego = [pos["ego"] for pos in record.positions.values() if "ego" in pos]
+    s, l = there.frame.to_path(*np.array(ego).T)
+    assert len(ego) > 100 and np.all(np.abs(l) < 3.0) and s.min() > -5.0  # on the copy's road
 
 
 def test_a_network_the_model_cannot_take_is_one_line_naming_it(tmp_path):
@@ -115,3 +123,34 @@ def test_a_network_the_model_cannot_take_is_one_line_naming_it(tmp_path):
     with pytest.raises((MapError, SiteError), match="curved routes are not supported"):
         bent = write_fremont_copy(tmp_path / "bent", lambda x, y: (x, y + (3.0 if x < -150 else 0.0)), name="bent")
         load_site(str(bent), "wb_approach,wb_exit")
+
+
+def test_a_site_file_is_checked_field_by_field(tmp_path):
+    net = network.net_file("fremont")
+    good = {"net_file": str(net), "route": ["wb_approach", "wb_exit"]}
+    site = load_site(str(_site_file(tmp_path / "good.site.json", good)))
+    assert site.map.crosswalk.box.s_min == pytest.approx(19.5, abs=0.02) and site.grid.n_ahead == 210
+    cases = [([1, 2], "one JSON object"),
+             ({**good, "colour": "red"}, "unknown key 'colour'"),
+             ({"route": good["route"]}, "net_file must be"),
+             ({**good, "route": ["wb_approach"]}, "route must be [FROM_EDGE, TO_EDGE]"),
+             ({**good, "frame": {"origin_en_m": [0, 0]}}, "frame must be"),
+             ({**good, "goal_s_m": "far"}, "goal_s_m must be a station"),
+             ({**good, "grid": {"n_ahed": 3}}, "grid must be an object of GridSpec fields"),
+             ({**good, "grid": {"n_ahead": 0}}, "grid: GridSpec.n_ahead must be")]
+    for k, (data, says) in enumerate(cases):
+        path = _site_file(tmp_path / f"bad{k}.site.json", data)
+        proc = cli("run", "--scenario", "empty", "--policy", "oracle", "--site", path, "--out", tmp_path / "r")
+        assert proc.returncode == 2 and says in proc.stderr, (data, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+def _site_file(path, data):
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_a_run_from_before_sites_is_fremonts():
+    from occ_cosim.world.site import recorded_site
+
+    assert recorded_site({"scenario": "hidden", "policy": "oracle"}) is load_site("fremont")

@@ -3,6 +3,7 @@ settings), runs in a single run, in a batch's worker processes and in Ray tasks;
 names one too. Real libsumo, OSQP and Ray; the module is written by the test into a directory of its own."""
 
 import csv
+import functools
 import json
 import os
 import subprocess
@@ -84,6 +85,7 @@ def test_a_policy_in_a_users_module_runs_in_a_run_and_in_batch_workers_and_ray_t
 
 def test_a_policy_that_cannot_be_resolved_is_one_line_naming_it(user_env, tmp_path):
     for spec, says in [("user_pkg.missing:Fraction", "cannot import module 'user_pkg.missing'"),
+                       ("policies.base:SpeedPolicy", "is not a policy"),
                        ("user_pkg.fraction:Nope", "has no 'Nope'"),
                        ("user_pkg.fraction:Fraction:fraction=2", "fraction must be in [0, 1]"),
                        ("user_pkg.fraction:Fraction:speed=2", "unknown setting 'speed' (allowed: count, fraction)")]:
@@ -100,6 +102,9 @@ def test_an_installed_packages_entry_point_names_a_policy(user_env, tmp_path, mo
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: user-pkg\nVersion: 1.0\n")
     (dist / "entry_points.txt").write_text("[occ_cosim.policies]\nfraction = user_pkg.fraction:Fraction\n")
     monkeypatch.syspath_prepend(str(tmp_path / "src"))
+    # Entry points are read once per process; this process has just "installed" the package: a fresh reading, for
+    # this test only (monkeypatch puts the process's own back).
+    monkeypatch.setattr(registry, "_entry_points", functools.lru_cache(maxsize=1)(registry._entry_points.__wrapped__))
     assert "fraction" in registry.policy_names()
     name, settings, _ = registry.parse_policy_spec("fraction:fraction=0.25")
     policy = registry.make_policy(name, **settings)

@@ -57,3 +57,30 @@ class EgoBody:
         cg_e_m, cg_n_m, psi_rad = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (cg_e_m, cg_n_m, psi_rad)))
         corners = box_corners(*self.center(cg_e_m, cg_n_m, psi_rad), psi_rad, self.length_m, self.width_m)
         return corners.reshape(cg_e_m.shape + (4, 2))  # box_corners makes a scalar a batch of one
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """The occlusion grid's layout (docs/perception.md): tiles ahead and across, tiles per metre, the alignment and
+    the detection test's samples. A site's data (its extent), used by perception."""
+
+    n_ahead: int = 210
+    n_lateral: int = 48
+    tiles_per_m: float = 3.0
+    align: str = "road"          # "road": the study's road-aligned grid; "car": aligned with the ego's heading
+    detection_samples: int = 16  # points per footprint edge for the detection test
+
+    def __post_init__(self) -> None:
+        if self.align not in ("road", "car"):
+            raise ValueError(f"GridSpec.align must be one of road, car (got {self.align!r})")
+        check_ranges(self, (("n_ahead", 1, 10000), ("n_lateral", 2, 10000), ("detection_samples", 2, 10000)),
+                     integer=True)
+        check_ranges(self, (("tiles_per_m", 0.1, 100.0),))
+
+    @property
+    def ahead_m(self) -> float:
+        return self.n_ahead / self.tiles_per_m
+
+    @property
+    def half_width_m(self) -> float:
+        return 0.5 * self.n_lateral / self.tiles_per_m

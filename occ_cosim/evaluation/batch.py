@@ -36,7 +36,7 @@ from occ_cosim.core.atomic import write_text
 from occ_cosim.core.stats import wilson
 from occ_cosim.sim.episode import LoopConfig
 from occ_cosim.world.scenario import SCENARIO_NAMES, OccludedParams, RandomFlowParams, default_duration_s, make_scenario
-from occ_cosim.world.site import DEFAULT_SITE, check_site_arg, load_site
+from occ_cosim.world.site import DEFAULT_SITE, load_site, site_ref, without_default_site
 from occ_cosim.evaluation.workers import (SINGLE_THREAD_ENV, Interrupted, process_pool, signals_held, stop_on_signals,
                               take_stop_signals)
 
@@ -78,10 +78,7 @@ class BatchSpec:
     def __post_init__(self) -> None:
         from policies.registry import parse_policy_spec
 
-        try:  # recorded as the site's ref (a file's absolute path), so that every worker finds the same network
-            object.__setattr__(self, "site", check_site_arg(self.site, self.route).ref)
-        except ValueError as exc:
-            raise BatchError(str(exc).replace("--site: ", "site: ", 1)) from None
+        object.__setattr__(self, "site", site_ref(self.site, self.route, BatchError))
 
         if self.scenario not in SCENARIO_NAMES:
             raise BatchError(f"scenario must be one of {', '.join(SCENARIO_NAMES)} (got {self.scenario!r})")
@@ -108,10 +105,7 @@ class BatchSpec:
         d["policies"] = list(self.policies)
         if self.scenario != "occluded":  # only the occluded family's manifest holds its parameters
             del d["occluded"]
-        for key, default in (("site", DEFAULT_SITE), ("route", None)):  # as before sites: Fremont's batches
-            if d[key] == default:
-                del d[key]
-        return {"format": 1, **d}
+        return {"format": 1, **without_default_site(d)}
 
     @classmethod
     def from_manifest(cls, d: dict) -> "BatchSpec":

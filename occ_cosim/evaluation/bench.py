@@ -76,13 +76,13 @@ def _random_footprints(roadmap, rng, n):
 
 def bench_grid(site) -> dict:
     """Per-grid time (tiles, counts and detection) along the study's drive and for crowded scenes."""
-    from occ_cosim.perception.occupancy import OcclusionGrid, site_grid
+    from occ_cosim.perception.occupancy import OcclusionGrid
     from occ_cosim.world.scenario import study_scene
     from occ_cosim.world.sumo_world import start_pose
 
     roadmap = site.map
     frame, scene = roadmap.frame, study_scene(roadmap)
-    grid = OcclusionGrid(site_grid(site), roadmap)
+    grid = OcclusionGrid(site.grid, roadmap)
     poses = [start_pose(frame, s, 0.0 if s < 8 else 2.6) for s in np.linspace(0.0, 20.0, 41)]
 
     def timed(footprints_list, repeats):
@@ -185,11 +185,15 @@ def bench_batch(site, n_episodes: int = 40) -> dict:
     from policies.study_qmdp import load_or_solve
 
     load_or_solve()
-    spec = BatchSpec("random", n_episodes, ("qmdp",), seed=100, duration_s=15.0, site=site.ref)
+    spec = BatchSpec("random", n_episodes, ("qmdp",), seed=100, duration_s=15.0, **site.record())
     whole, steady = {}, {}
     for workers in (1, 2):
         t0 = time.perf_counter()
-        arrivals = [time.perf_counter() - t0 for _ in pool_results(spec.manifest(), spec.tasks(), workers)]
+        arrivals = []
+        for row, _ in pool_results(spec.manifest(), spec.tasks(), workers):
+            if row["status"] != "ok":  # a failed episode is no throughput
+                raise RuntimeError(f"bench batch: episode {row['episode']} failed: {row['error']}")
+            arrivals.append(time.perf_counter() - t0)
         whole[workers] = n_episodes / arrivals[-1]
         steady[workers] = (n_episodes - workers) / (arrivals[-1] - arrivals[workers - 1])
     return {

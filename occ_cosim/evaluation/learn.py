@@ -38,9 +38,9 @@ import numpy as np
 from occ_cosim.core.atomic import write_text
 from occ_cosim.sim.episode import COUNT_FIELDS
 from occ_cosim.world.scenario import OccludedParams, default_duration_s
-from occ_cosim.world.site import DEFAULT_SITE, check_site_arg, load_site
+from occ_cosim.world.site import DEFAULT_SITE, load_site, site_ref, without_default_site
 from policies.crossing_pomdp import (N_C, N_SEEN, NEAR_M, CrossingPomdpParams, ObservationModel, count_bin,
-                                     distance_bin, next_crosswalk, seen_at_crosswalk)
+                                     distance_bin, seen_at_crosswalk)
 from policies.baseline import REFERENCE_COUNTS
 
 COUNTS = tuple(COUNT_FIELDS)  # whole, road, ego_lane
@@ -72,10 +72,7 @@ class LearnSpec:
     def __post_init__(self) -> None:
         from policies.registry import parse_policy_spec
 
-        try:
-            object.__setattr__(self, "site", check_site_arg(self.site, self.route).ref)
-        except ValueError as exc:
-            raise LearnError(str(exc).replace("--site: ", "site: ", 1)) from None
+        object.__setattr__(self, "site", site_ref(self.site, self.route, LearnError))
 
         if not (isinstance(self.episodes, int) and 1 <= self.episodes <= 10_000_000):
             raise LearnError(f"episodes must be an integer in [1, 10000000] (got {self.episodes!r})")
@@ -103,11 +100,8 @@ class LearnSpec:
         samples = {"counts": list(COUNTS), "count_max": COUNT_MAX, "n_count_bins": N_COUNT_BINS, "x_min_m": X_MIN_M,
                    "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
                    "decision_period_s": DECISION_PERIOD_S}
-        d = asdict(self)
-        for key, default in (("site", DEFAULT_SITE), ("route", None)):  # as before sites: Fremont's samples
-            if d[key] == default:
-                del d[key]
-        return {"format": 1, "kind": "learn", "scenario": "occluded", **d, "samples": samples}
+        return {"format": 1, "kind": "learn", "scenario": "occluded", **without_default_site(asdict(self)),
+                "samples": samples}
 
     @classmethod
     def from_manifest(cls, d: dict) -> "LearnSpec":
@@ -137,7 +131,7 @@ class _Recording:
         k = obs.t_s / DECISION_PERIOD_S
         if obs.roadmap is not None and obs.counts is not None and obs.car is not None and abs(k - round(k)) < 1e-6:
             front = obs.s_m + obs.car.body.cg_to_front_m
-            cw = next_crosswalk(obs.roadmap, front, obs.car.body.length_m)
+            cw = obs.roadmap.next_crosswalk(front, obs.car.body.length_m)
             if cw is not None:
                 self.samples.append((obs.t_s, front - cw.near_s_m, dict(obs.counts),
                                      seen_at_crosswalk(obs.persons, cw.box, obs.roadmap.road, self.near_m)))

@@ -11,7 +11,6 @@ import uuid
 from dataclasses import replace
 from pathlib import Path
 
-from occ_cosim.perception.occupancy import site_grid
 from occ_cosim.sim.episode import Episode, EpisodeResult, FixedScalePolicy, LoopConfig
 from occ_cosim.sim.metrics import episode_metrics
 from occ_cosim.world.scenario import SCENARIO_NAMES, Scenario, default_duration_s, make_scenario
@@ -47,7 +46,7 @@ def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = N
     roadmap = site.map
     pose = start_pose(roadmap.frame, scenario.ego_start_s_m, 0.0, scenario.ego_start_speed_mps)
     with SumoWorld(scenario, pose, wcfg, roadmap=roadmap) as world:
-        res = Episode(scenario, policy, world, config, grid=site_grid(site), roadmap=roadmap).run()
+        res = Episode(scenario, policy, world, config, grid=site.grid, roadmap=roadmap).run()
     res.policy = policy_name
     return res, {**episode_metrics(res), **site.record()}
 

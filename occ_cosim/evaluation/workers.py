@@ -116,7 +116,7 @@ def process_pool(workers: int):
         yield pool
     except BaseException:
         # ProcessPoolExecutor has no public way to end running tasks (Python 3.14 adds kill_workers()).
-        for p in list((pool._processes or {}).values()):
+        for p in list((getattr(pool, "_processes", None) or {}).values()):
             p.kill()
         raise
     finally:

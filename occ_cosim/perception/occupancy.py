@@ -31,7 +31,7 @@ import numpy as np
 
 from occ_cosim.core import compiled
 from occ_cosim.world.footprints import KIND_PERSON, Footprints
-from occ_cosim.core.params import check_ranges
+from occ_cosim.core.params import GridSpec, check_ranges  # noqa: F401  (GridSpec: the grid's layout, site data)
 from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
 
@@ -39,35 +39,6 @@ FREE, OCCUPIED, UNOBSERVABLE = compiled.FREE, compiled.OCCUPIED, compiled.UNOBSE
 # Corner order of geometry.box_corners (counter-clockwise): front-left, rear-left, rear-right, front-right.
 _CORNER_A = np.array([1.0, -1.0, -1.0, 1.0])
 _CORNER_B = np.array([1.0, 1.0, -1.0, -1.0])
-
-
-@dataclass(frozen=True)
-class GridSpec:
-    n_ahead: int = 210
-    n_lateral: int = 48
-    tiles_per_m: float = 3.0
-    align: str = "road"          # "road": the study's road-aligned grid; "car": aligned with the ego's heading
-    detection_samples: int = 16  # points per footprint edge for the detection test
-
-    def __post_init__(self) -> None:
-        if self.align not in ("road", "car"):
-            raise ValueError(f"GridSpec.align must be one of road, car (got {self.align!r})")
-        check_ranges(self, (("n_ahead", 1, 10000), ("n_lateral", 2, 10000), ("detection_samples", 2, 10000)),
-                     integer=True)
-        check_ranges(self, (("tiles_per_m", 0.1, 100.0),))
-
-    @property
-    def ahead_m(self) -> float:
-        return self.n_ahead / self.tiles_per_m
-
-    @property
-    def half_width_m(self) -> float:
-        return 0.5 * self.n_lateral / self.tiles_per_m
-
-
-def site_grid(site, **overrides) -> GridSpec:
-    """A site's grid: the study's 210 x 48 tiles unless the site's file sets other ``GridSpec`` fields."""
-    return GridSpec(**{**site.grid, **overrides})
 
 
 @dataclass(frozen=True)

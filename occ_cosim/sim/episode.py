@@ -204,6 +204,7 @@ class Episode:
         self.stop_at_crosswalk = stop_at_crosswalk
         self.decision_period_s = decision_period(policy, self.cfg)
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
+        self._rec: EpisodeRecorder | None = None  # set by reset(): the episode has started
         self.tracker = PersonTracker(self.map.frame, self.cfg.sumo_step_s, policy.knows_ground_truth)
         self.safety = SafetyLayer(self.map, self.body, self.speed.p.a_brake_mps2)
 
@@ -220,10 +221,12 @@ class Episode:
 
     def reset(self) -> PolicyInput:
         """Start the episode (the car at the scenario's start, the policy reset) and perceive; returns what the policy
-        sees at the first decision."""
+        sees at the first decision. An Episode runs once: its world, its MPC's warm start and its tracks are the
+        episode's, so another episode is another Episode on a freshly started world."""
+        if self._rec is not None:
+            raise RuntimeError("Episode.reset: an Episode runs once; build a new one (on a freshly started world)")
         cfg, sc = self.cfg, self.scenario
         self._wall0 = time.perf_counter()
-        self.timing = dict.fromkeys(self.timing, 0.0)
         self.vehicle.reset(sc.ego_start_s_m if sc else 0.0, 0.0, sc.ego_start_speed_mps if sc else 0.0)
         self.policy.reset()
         self._rec = EpisodeRecorder(cfg.n_steps, cfg.every(cfg.plan_record_period_s))
@@ -237,7 +240,12 @@ class Episode:
 
     @property
     def done(self) -> bool:
+        self._started()
         return self.k >= self.cfg.n_steps
+
+    def _started(self) -> None:
+        if self._rec is None:
+            raise RuntimeError("Episode: call reset() first")
 
     @property
     def t_s(self) -> float:
@@ -250,6 +258,7 @@ class Episode:
 
     def current_input(self) -> PolicyInput:
         """What a policy would see now: the next decision's input, or, once the episode is over, the last state's."""
+        self._started()
         if self._input is not None:
             return self._input
         return self.policy_input(self.t_s, self.vehicle.state, self._sensed, self._steering)
@@ -258,7 +267,7 @@ class Episode:
         """One decision period: the decision (``command``, or the policy's on what it sees), then the control steps to
         the next decision; returns what the policy sees there (None once the episode is over)."""
         if self.done:
-            raise RuntimeError("Episode.step: the episode is over (reset() starts another)")
+            raise RuntimeError("Episode.step: the episode is over")
         self._decision = self.decide(self._input, command)
         while True:
             self._act()
@@ -273,6 +282,7 @@ class Episode:
 
     def result(self) -> EpisodeResult:
         """The episode so far (the whole of it once ``done``): its log, tracks and bookkeeping."""
+        self._started()
         wall = time.perf_counter() - self._wall0
         timing = {**self.timing, "rest": wall - sum(self.timing.values())}  # the loop itself: bookkeeping
         return self._rec.result(self, wall, timing)
@@ -432,11 +442,13 @@ class EpisodeRecorder:
         self.vehicle_tracks: list[dict] = []  # other vehicles (parked and moving)
         self.grid_frames: list[dict] = []     # the grid's unobservable tiles at each perception step
         self.collisions: list = []
+        self.collision_ks: list[int] = []     # the SUMO step each collision report came with
         self.solve_ms: list[float] = []
         self.plan_every = plan_every
 
     def track(self, k: int, t: float, fp: Footprints, collisions, grid: GridResult) -> None:
         self.collisions.extend(collisions)
+        self.collision_ks.extend([k] * len(collisions))
         self.grid_frames.append({"k": k, "sensor": (grid.sensor_e_m, grid.sensor_n_m, grid.heading_rad),
                                  "unobservable": np.packbits(grid.tiles == UNOBSERVABLE)})
         persons = fp.kind == KIND_PERSON
@@ -482,11 +494,15 @@ class EpisodeRecorder:
         """The episode's record up to control step ``ep.k`` (all of it once it is done): the log's rows before it and
         what was sensed at them."""
         cols, tracks, vehicles, grids = self.cols, self.tracks, self.vehicle_tracks, self.grid_frames
-        if not ep.done:
-            k = ep.k
-            cols = {c: v[:k] for c, v in cols.items()}
+        plans, collisions, solve_ms = self.plans, self.collisions, self.solve_ms
+        if not ep.done:  # a copy of what the log's rows so far saw: the recorder goes on
+            k, t_s = ep.k, ep.t_s
+            cols = {c: v[:k].copy() for c, v in cols.items()}
             tracks, vehicles, grids = ([r for r in rows if r["k"] < k] for rows in (tracks, vehicles, grids))
-        return EpisodeResult(cols, self.plans, self.collisions,
+            plans = [pl for pl in plans if pl["t_s"] < t_s - 1e-9]
+            collisions = [c for c, ck in zip(collisions, self.collision_ks) if ck < k]
+            solve_ms = list(solve_ms)
+        return EpisodeResult(cols, plans, collisions,
                              ep.scenario.parked if ep.scenario is not None else None, ep.scenario, ep.policy.name,
-                             wall_s, ep.map, tracks, timing, np.asarray(self.solve_ms), vehicles,
+                             wall_s, ep.map, tracks, timing, np.asarray(solve_ms), vehicles,
                              grids, ep.grid.spec if ep.grid is not None else None)

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from occ_cosim.perception.occupancy import site_grid
+from occ_cosim.world.site import DEFAULT_SITE
 from policies.base import SpeedPolicy
 
 ENV_ID = "occ_cosim/Crosswalk-v0"  # registered by occ_cosim/__init__.py
@@ -28,9 +28,10 @@ NO_CROSSWALK_M = 1000.0    # the distance to the next crosswalk when none is ahe
 @dataclass(frozen=True)
 class RewardParams:
     """The study's reward, per decision period (docs/gym.md): ``goal`` once on reaching the goal; ``not_yielding``
-    for each period in which the car moves with its footprint on a crosswalk a person is on; ``fast_unseen`` for
-    each period in which it drives faster than ``fast_unseen_speed_mps`` while a person is on a crosswalk the car
-    does not see; ``collision`` (ours; the study has none) once, on touching a person, which ends the episode."""
+    for each period with a SUMO step at which the car moves with its footprint on a crosswalk a person is on;
+    ``fast_unseen`` for each period with a control step faster than ``fast_unseen_speed_mps`` while somebody is on a
+    crosswalk and the car sees nobody on one; ``collision`` (ours; the study has none) once, on touching a person,
+    which ends the episode."""
 
     goal: float = 100.0
     not_yielding: float = -50.0
@@ -41,7 +42,7 @@ class RewardParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
                 raise ValueError(f"RewardParams.{f.name} must be a finite number (got {v!r})")
         if self.fast_unseen_speed_mps < 0:
             raise ValueError(f"RewardParams.fast_unseen_speed_mps must be >= 0 (got {self.fast_unseen_speed_mps!r})")
@@ -62,7 +63,7 @@ class CrosswalkEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, site: str = "fremont", scenario: str = "occluded", seed: int | None = None,
+    def __init__(self, site: str = DEFAULT_SITE, scenario: str = "occluded", seed: int | None = None,
                  duration_s: float | None = None, decision_period_s: float | None = None,
                  reward: RewardParams | None = None, observe_grid: bool = False, stop_line_action: bool = False,
                  route: str | None = None) -> None:
@@ -74,12 +75,13 @@ class CrosswalkEnv(gym.Env):
             raise ValueError(f"scenario must be one of {', '.join(SCENARIO_NAMES)} (got {scenario!r})")
         self.site = check_site_arg(site, route)
         self.scenario_name = scenario
-        self.config = LoopConfig(duration_s=duration_s or default_duration_s(scenario),
-                                 decision_period_s=decision_period_s or DEFAULT_DECISION_PERIOD_S)
+        self.config = LoopConfig(
+            duration_s=default_duration_s(scenario) if duration_s is None else duration_s,
+            decision_period_s=DEFAULT_DECISION_PERIOD_S if decision_period_s is None else decision_period_s)
         self.reward_params = reward or RewardParams()
         self.observe_grid, self.stop_line_action = observe_grid, stop_line_action
         self._next_seed = 0 if seed is None else int(seed)
-        grid = site_grid(self.site)
+        grid = self.site.grid
         n_tiles = grid.n_ahead * grid.n_lateral
         inf = np.inf
         obs = {"speed_mps": spaces.Box(0.0, inf, (1,), np.float64), "s_m": spaces.Box(-inf, inf, (1,), np.float64),
@@ -93,6 +95,7 @@ class CrosswalkEnv(gym.Env):
         self.action_space = spaces.Dict({"scale": scale, "stop": spaces.Discrete(2)}) if stop_line_action else scale
         self._world = self._episode = None
         self._ended = False
+        self._tracks_seen = self._rows_seen = 0
 
     # -- Gymnasium ----------------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -111,10 +114,10 @@ class CrosswalkEnv(gym.Env):
         pose = start_pose(roadmap.frame, scenario.ego_start_s_m, 0.0, scenario.ego_start_speed_mps)
         self._world = SumoWorld(scenario, pose, roadmap=roadmap)
         self._world.start()
-        self._episode = Episode(scenario, AgentPolicy(), self._world, self.config, grid=site_grid(self.site),
+        self._episode = Episode(scenario, AgentPolicy(), self._world, self.config, grid=self.site.grid,
                                 roadmap=roadmap)
         pin = self._episode.reset()
-        self._tracks_seen, self._ended = 0, False
+        self._tracks_seen, self._rows_seen, self._ended = 0, 0, False
         return self._observation(pin), {"t_s": 0.0, "seed": self.scenario_seed}
 
     def step(self, action):
@@ -126,7 +129,8 @@ class CrosswalkEnv(gym.Env):
         scale, stop = self._action(action)
         stop_s_m = None
         if stop:
-            cw = self._next_crosswalk(ep.current_input())
+            pin = ep.current_input()
+            cw = self.site.map.next_crosswalk(pin.s_m + pin.car.body.cg_to_front_m, pin.car.body.length_m)
             stop_s_m = cw.near_s_m if cw is not None else None
         ep.step(SpeedCommand(scale, stop_s_m=stop_s_m))
         reward, hit = self._reward(ep)
@@ -145,18 +149,24 @@ class CrosswalkEnv(gym.Env):
         self._close_world()
 
     # -- what the agent gets ------------------------------------------------------------------------------------------
+    def episode_result(self):
+        """The episode so far (``Episode.result``: its log, tracks and bookkeeping), all of it once it has ended."""
+        if self._episode is None:
+            raise RuntimeError("CrosswalkEnv: call reset() first")
+        res = self._episode.result()
+        res.policy = "gym"
+        return res
+
     def metrics(self) -> dict:
         """The episode's metrics so far (all of it once it has ended), as ``summary.json`` has them."""
         from occ_cosim.sim.metrics import episode_metrics
 
-        res = self._episode.result()
-        res.policy = "gym"
-        return {**episode_metrics(res), **self.site.record(), "seed": self.scenario_seed}
+        return {**episode_metrics(self.episode_result()), **self.site.record(), "seed": self.scenario_seed}
 
     def _observation(self, pin) -> dict:
         counts = pin.counts or {"whole": pin.n_unobservable, "road": 0, "ego_lane": 0}
-        cw = self._next_crosswalk(pin)
         front = pin.s_m + pin.car.body.cg_to_front_m
+        cw = self.site.map.next_crosswalk(front, pin.car.body.length_m)
         persons = np.zeros((MAX_PERSONS, len(PERSON_FIELDS)), np.float64)
         near = sorted(pin.persons, key=lambda q: math.hypot(q.s_m - pin.s_m, q.l_m))[:MAX_PERSONS]
         for i, q in enumerate(near):
@@ -180,34 +190,37 @@ class CrosswalkEnv(gym.Env):
             raise ValueError(f"action: the scale must be a finite number in [0, 1] (got {scale!r})")
         return float(min(max(scale, 0.0), 1.0)), stop
 
-    def _next_crosswalk(self, pin):
-        rear = pin.s_m + pin.car.body.cg_to_front_m - pin.car.body.length_m
-        ahead = [cw for cw in self.site.map.crosswalks if cw.far_s_m >= rear]
-        return min(ahead, key=lambda c: c.near_s_m) if ahead else None
-
     def _reward(self, ep) -> tuple[float, bool]:
-        """This decision period's penalties, judged on SUMO's truth at its last perception step, and whether the
-        car touched a person in it."""
+        """This decision period's reward but the goal's, judged on SUMO's truth over the period's log rows and the
+        persons at its SUMO steps, and whether the car touched a person in it."""
         from occ_cosim.sim.metrics import ego_distances
 
-        p, sensed, x, body = self.reward_params, ep.sensed, ep.vehicle.state, ep.body
-        reward = 0.0
-        front = x.s_m + body.cg_to_front_m
-        on = set(sensed.on_crosswalk.values())
-        cws = self.site.map.crosswalks
-        if x.ux_mps > 0.1 and any(cws[i].near_s_m <= front and front - body.length_m <= cws[i].far_s_m for i in on):
-            reward += p.not_yielding
-        detected = set(sensed.obs.detected_ids) if sensed.obs is not None else set()
-        if x.ux_mps > p.fast_unseen_speed_mps and set(sensed.on_crosswalk) - detected:
-            reward += p.fast_unseen
+        p, body, cws = self.reward_params, ep.body, self.site.map.crosswalks
         res = ep.result()
+        log, n_rows = res.log, len(res.log["t_s"])
+        rows = slice(self._rows_seen, n_rows)
+        self._rows_seen = n_rows
         # The persons at every SUMO step of this period whose log row exists (the next decision's is the next's).
-        new_tracks = [tr for tr in res.person_tracks[self._tracks_seen:] if tr["k"] < len(res.log["t_s"])]
-        self._tracks_seen += len(new_tracks)
-        hit = bool(new_tracks) and bool(np.any(ego_distances(res, body, new_tracks) <= 0.0))
+        tracks = [tr for tr in res.person_tracks[self._tracks_seen:] if tr["k"] < n_rows]
+        self._tracks_seen += len(tracks)
+        reward = 0.0
+        if any(self._moving_on(log, tr["k"], cws[i], body) for tr in tracks for i in tr["crosswalk_idx"] if i >= 0):
+            reward += p.not_yielding
+        fast = log["Ux_mps"][rows] > p.fast_unseen_speed_mps
+        on = np.nan_to_num(log["ped_on_crosswalk"][rows]) > 0.5
+        unseen = on & ~(np.nan_to_num(log["ped_detected"][rows]) > 0.5)
+        if np.any(fast & unseen):
+            reward += p.fast_unseen
+        hit = bool(tracks) and bool(np.any(ego_distances(res, body, tracks) <= 0.0))
         if hit:
             reward += p.collision
         return reward, hit
+
+    @staticmethod
+    def _moving_on(log, k: int, cw, body) -> bool:
+        """Whether the car, at log row k, moves with its footprint on crosswalk ``cw``."""
+        front = log["front_s_m"][k]
+        return log["Ux_mps"][k] > 0.1 and cw.near_s_m <= front and front - body.length_m <= cw.far_s_m
 
     def _close_world(self) -> None:
         if self._world is not None:

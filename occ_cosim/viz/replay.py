@@ -90,15 +90,18 @@ def footprint_sizes(run_dir: Path) -> dict[str, tuple[float, float]]:
 
 
 def run_site(run_dir: Path):
-    """The site a run directory was run on (its summary's ``site``; runs from before sites were Fremont's)."""
+    """The site a run directory was run on (its summary's ``site``; runs from before sites were Fremont's). An
+    unreadable summary is a ReplayError: the replay would not know its network."""
     import json
 
     from occ_cosim.world.site import recorded_site
 
     try:
         summary = json.loads((Path(run_dir) / "summary.json").read_text())
-    except (OSError, ValueError):
-        summary = {}
+    except (OSError, ValueError) as exc:
+        raise ReplayError(f"RUN_DIR: {run_dir}/summary.json cannot be read ({type(exc).__name__}: {exc})") from None
+    if not isinstance(summary, dict):
+        raise ReplayError(f"RUN_DIR: {run_dir}/summary.json is not a run's summary")
     return recorded_site(summary)
 
 

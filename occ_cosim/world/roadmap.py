@@ -113,6 +113,11 @@ class RoadMap:
     def opposing_route(self) -> tuple[str, ...]:
         return tuple(ln.edge for ln in self.car_lanes("opposing"))
 
+    def next_crosswalk(self, front_s_m: float, length_m: float) -> Crosswalk | None:
+        """The first crosswalk a car with its front bumper at ``front_s_m`` has not cleared (its rear not past the
+        far edge), or None."""
+        return next((cw for cw in self.crosswalks if cw.far_s_m >= front_s_m - length_m), None)
+
     @property
     def crosswalk(self) -> Crosswalk:
         """The first crosswalk on the path (the study's scene has one)."""

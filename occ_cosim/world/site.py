@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import dataclass, field
+import math
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
 from occ_cosim.core.geometry import PathFrame
+from occ_cosim.core.params import GridSpec
 from occ_cosim.world.roadmap import MapError, RoadMap, load_map
 
 DEFAULT_SITE = "fremont"
@@ -53,7 +55,7 @@ class Site:
     goal_s_m: float
     route: tuple[str, ...]
     sumocfg_file: Path | None = None
-    grid: dict = field(default_factory=dict)  # GridSpec fields where the site's differ from the study's grid
+    grid: GridSpec = field(default_factory=GridSpec)  # the occlusion grid's extent (the study's unless the file says)
     description: str = ""
     route_spec: str | None = None  # the --route it was loaded with, if any
 
@@ -82,7 +84,7 @@ class Site:
             "lanes": [{"id": ln.id, "kind": ln.kind, "side": ln.side, "width_m": ln.width_m, **box(ln.box)}
                       for ln in m.lanes],
             "crosswalks": [{"id": c.id, **box(c.box)} for c in m.crosswalks],
-            "grid": dict(self.grid),  # GridSpec fields that differ from the study's grid (docs/perception.md)
+            "grid": asdict(self.grid),
         }
 
 
@@ -105,10 +107,13 @@ def parse_route(route: str | None) -> tuple[str, str] | None:
     return parts[0], parts[1]
 
 
-@functools.lru_cache(maxsize=16)
 def load_site(ref: str = DEFAULT_SITE, route: str | None = None) -> Site:
     """The site a name or a file means (module docstring); read once per process."""
-    ref = str(ref)
+    return _load_site(str(ref), route)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_site(ref: str, route: str | None) -> Site:
     if ref in site_names():
         return _from_site_file(_sites_dir() / f"{ref}{SITE_SUFFIX}", ref, route)
     path = Path(ref)
@@ -130,34 +135,65 @@ def default_site() -> Site:
     return load_site(DEFAULT_SITE)
 
 
+SITE_KEYS = ("description", "net_file", "sumocfg_file", "route", "frame", "goal_s_m", "grid")
+
+
 def _from_site_file(path: Path, ref: str, route: str | None) -> Site:
+    """A site file (docs/sites.md, "A site file"), every field checked: a one-line SiteError names the file and the
+    field."""
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise SiteError(f"site: cannot read {path} ({type(exc).__name__}: {exc})") from None
-    known = {"net_file", "route", "frame", "goal_s_m", "sumocfg_file", "grid", "description"}
-    if unknown := sorted(set(data) - known):
-        raise SiteError(f"site {path.name}: unknown key {unknown[0]!r} (allowed: {', '.join(sorted(known))})")
-    if "net_file" not in data:
-        raise SiteError(f"site {path.name}: net_file is required")
+    name = path.name
+
+    def bad(field_name: str, what: str):
+        return SiteError(f"site {name}: {field_name} must be {what} (got {data.get(field_name)!r})")
+
+    if not isinstance(data, dict):
+        raise SiteError(f"site {name}: the file must hold one JSON object with the keys {', '.join(SITE_KEYS)}")
+    if unknown := sorted(set(data) - set(SITE_KEYS)):
+        raise SiteError(f"site {name}: unknown key {unknown[0]!r} (allowed: {', '.join(SITE_KEYS)})")
+    if not isinstance(data.get("net_file"), str):
+        raise bad("net_file", "the network file's path, relative to the site file")
     net = (path.parent / data["net_file"]).resolve()
     if not net.is_file():
-        raise SiteError(f"site {path.name}: no network file {net}")
-    pair = parse_route(route) or (tuple(data["route"]) if "route" in data else None)
-    if pair is not None and len(pair) != 2:
-        raise SiteError(f"site {path.name}: route must be [FROM_EDGE, TO_EDGE] (got {data['route']!r})")
+        raise SiteError(f"site {name}: no network file {net}")
+    pair = parse_route(route)
+    if pair is None and "route" in data:
+        if not (isinstance(data["route"], list) and len(data["route"]) == 2
+                and all(isinstance(e, str) and e for e in data["route"])):
+            raise bad("route", "[FROM_EDGE, TO_EDGE]")
+        pair = tuple(data["route"])
     derived, goal, edges = derive_frame(net, pair)
+    frame = derived
     if "frame" in data:  # the site's own frame (Fremont's: the study's numbers), checked against the route's lane
         f = data["frame"]
-        frame = PathFrame(*map(float, f["origin_en_m"]), *map(float, f["dir_en"]))
+        pairs = [f.get(k) if isinstance(f, dict) else None for k in ("origin_en_m", "dir_en")]
+        if not all(isinstance(v, list) and len(v) == 2 and all(_finite(x) for x in v) for v in pairs):
+            raise bad("frame", '{"origin_en_m": [E, N], "dir_en": [dE, dN]} (metres; a direction)')
+        frame = PathFrame(*map(float, pairs[0]), *map(float, pairs[1]))
         if abs(frame.dir_e * derived.dir_e + frame.dir_n * derived.dir_n - 1.0) > 1e-4:
-            raise SiteError(f"site {path.name}: frame.dir_en does not run along the route {edges[0]}..{edges[-1]}")
-    else:
-        frame = derived
+            raise SiteError(f"site {name}: frame.dir_en does not run along the route {edges[0]}..{edges[-1]}")
+    if "goal_s_m" in data and not _finite(data["goal_s_m"]):
+        raise bad("goal_s_m", "a station in metres")
+    grid = data.get("grid", {})
+    allowed = [f.name for f in fields(GridSpec)]
+    if not isinstance(grid, dict) or set(grid) - set(allowed):
+        raise bad("grid", f"an object of GridSpec fields ({', '.join(allowed)})")
+    try:
+        grid = GridSpec(**grid)
+    except (TypeError, ValueError) as exc:
+        raise SiteError(f"site {name}: grid: {exc}") from None
     cfg = data.get("sumocfg_file")
+    if cfg is not None and not isinstance(cfg, str):
+        raise bad("sumocfg_file", "the SUMO configuration's path, relative to the site file")
     return Site(ref, net, frame, float(data.get("goal_s_m", goal)), edges,
-                (path.parent / cfg).resolve() if cfg else None, dict(data.get("grid", {})),
-                str(data.get("description", "")), route)
+                (path.parent / cfg).resolve() if cfg else None, grid, str(data.get("description", "")), route)
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def derive_frame(net_file: Path, route: tuple[str, str] | None) -> tuple[PathFrame, float, tuple[str, ...]]:
@@ -241,3 +277,18 @@ def default_map() -> RoadMap:
 def recorded_site(summary: dict) -> Site:
     """The site a run's summary records (``Site.record``); a run from before sites ran on Fremont Road."""
     return load_site(summary.get("site", DEFAULT_SITE), summary.get("route"))
+
+
+def site_ref(ref: str, route: str | None, error: type[ValueError]) -> str:
+    """A batch's or learn run's site as it is recorded: the loaded site's ref (a file's absolute path, so that every
+    worker finds the same network), or a one-line ``error`` naming what is wrong."""
+    try:
+        return check_site_arg(ref, route).ref
+    except ValueError as exc:
+        raise error(str(exc).replace("--site: ", "site: ", 1)) from None
+
+
+def without_default_site(manifest: dict) -> dict:
+    """A manifest without the site fields where they are the default (Fremont's runs read as before sites)."""
+    return {k: v for k, v in manifest.items()
+            if not ((k == "site" and v == DEFAULT_SITE) or (k == "route" and v is None))}

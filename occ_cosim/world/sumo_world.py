@@ -1,7 +1,7 @@
 """The libsumo bridge: the only module that talks to SUMO.
 
-``SumoWorld`` starts SUMO headless on the Fremont Road network, loads a ``Scenario`` into it, pushes the ego's pose
-each step and hands back plain data: the other actors' footprints as arrays, and SUMO's collision reports.
+``SumoWorld`` starts SUMO headless on its map's network (the site's: ``occ_cosim.world.site``), loads a
+``Scenario`` into it, pushes the ego's pose each step and hands back plain data: the other actors' footprints as arrays, and SUMO's collision reports.
 
 Conventions at the boundary (docs/frames.md): SUMO places a vehicle by its front-bumper centre and a walking
 person by its front in the direction it faces, with navigational angles (degrees from North, clockwise). Inside the
