@@ -140,17 +140,6 @@ class Sensed:
 
 
 @dataclass(frozen=True)
-class Decision:
-    scale: float = 1.0
-    stop_s_m: float | None = None
-    v_cap_mps: float | None = None
-    cap_s_m: float | None = None
-    cap_decel_mps2: float | None = None
-    cap_end_s_m: float | None = None
-    p_crossing: float = math.nan
-
-
-@dataclass(frozen=True)
 class Command:
     delta_rad: float
     ax_mps2: float
@@ -232,7 +221,7 @@ class Episode:
         self._rec = EpisodeRecorder(cfg.n_steps, cfg.every(cfg.plan_record_period_s))
         self._sensed = Sensed(None, self._scenario_obstacles(), {})
         self._known: frozenset[str] = frozenset()
-        self._decision, self._steering, self._gap_s = Decision(), Steering(), None
+        self._decision, self._steering, self._gap_s = SpeedCommand(), Steering(), None
         self._every_sumo, self._every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
         self.k = 0
         self._input = self._perceive()
@@ -349,23 +338,22 @@ class Episode:
             pin = PolicyInput(x.ux_mps, x.s_m, 0, False, **common)
         return pin
 
-    def decide(self, pin: PolicyInput, command: SpeedCommand | None = None) -> Decision:
-        """The policy's command on what it sees (or ``command``, given from outside), as the loop holds it."""
+    def decide(self, pin: PolicyInput, command: SpeedCommand | None = None) -> SpeedCommand:
+        """The policy's command on what it sees (or ``command``, given from outside), which the loop holds until the
+        next decision."""
         if command is None:
             c0 = time.perf_counter()
             command = self.policy.command(pin)
             self.timing["policy"] += time.perf_counter() - c0
-        cmd = command
-        return Decision(cmd.scale, cmd.stop_s_m, cmd.v_cap_mps, cmd.cap_s_m, cmd.cap_decel_mps2, cmd.cap_end_s_m,
-                        cmd.p_crossing)
+        return command
 
-    def wait_for_gap(self, x: VehicleState, sensed: Sensed, decision: Decision) -> float | None:
+    def wait_for_gap(self, x: VehicleState, sensed: Sensed, decision: SpeedCommand) -> float | None:
         """The stop line behind the parked vehicle while an oncoming car would meet the ego going round it
         (``occ_cosim.vehicle.gap``), judged at every SUMO step under the policy's speed cap."""
         return gap_stop(x.s_m + self.body.cg_to_front_m, x.lat_m, x.ux_mps, self.body.length_m, sensed.obstacles,
                         self.map.ego_lane, self.map.opposing_lane, decision, self.gap)
 
-    def stops(self, x: VehicleState, known: frozenset[str], sensed: Sensed, decision: Decision,
+    def stops(self, x: VehicleState, known: frozenset[str], sensed: Sensed, decision: SpeedCommand,
               steering: Steering, gap_s_m: float | None = None) -> list[float]:
         """Where the speed profile must stop: the near edge of each crosswalk a known pedestrian is on, the
         policy's stop line, the obstacle the lateral plan cannot clear, the wait behind the parked vehicle for a
@@ -383,7 +371,7 @@ class Episode:
         last = steering.last if steering.last is not None and not steering.last.fallback else None
         return stops + self.safety.path_stops(x, sensed.seen, last)
 
-    def control(self, k: int, t: float, x: VehicleState, decision: Decision, stops: list[float],
+    def control(self, k: int, t: float, x: VehicleState, decision: SpeedCommand, stops: list[float],
                 obstacles: tuple[PathBox, ...], steering: Steering) -> tuple[Command, Steering]:
         """One speed command from what is known at the start of the step; the MPC, when due, predicts with it.
         Returns the command and the lateral controller's state after the step."""
@@ -460,7 +448,7 @@ class EpisodeRecorder:
             self.vehicle_tracks.append({"k": k, "t_s": t, "ids": tuple(fp.ids[i] for i in np.flatnonzero(~persons)),
                                         "corners": corners[~persons]})
 
-    def record(self, k: int, t: float, x: VehicleState, body: EgoBody, sensed: Sensed, known, decision: Decision,
+    def record(self, k: int, t: float, x: VehicleState, body: EgoBody, sensed: Sensed, known, decision: SpeedCommand,
                command: Command, steering: Steering) -> None:
         row = self.cols
         row["t_s"][k], row["E_m"][k], row["N_m"][k], row["psi_rad"][k] = t, x.east_m, x.north_m, x.psi_rad
