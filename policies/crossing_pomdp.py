@@ -145,8 +145,8 @@ class ObservationModel:
         """As ``.npz`` without pickles, complete or absent, with the digest that ``load`` checks."""
         from occ_cosim.core.atomic import atomic_path
 
-        with atomic_path(path) as tmp:
-            np.savez(tmp, p_obs=self.p_obs, x_edges_m=self.x_edges_m, count=np.array(self.count),
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:  # a file, not a name: numpy would append .npz to it
+            np.savez(fh, p_obs=self.p_obs, x_edges_m=self.x_edges_m, count=np.array(self.count),
                      count_max=np.float64(self.count_max), n_count_bins=np.int64(self.n_count_bins),
                      p_c=np.asarray(self.p_c, dtype=float), decision_period_s=np.float64(self.decision_period_s),
                      near_m=np.float64(self.near_m), provenance=np.array(self.provenance),

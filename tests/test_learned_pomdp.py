@@ -181,6 +181,20 @@ def test_learn_refuses_another_runs_samples_a_second_run_without_resume_and_a_gr
         learn(LearnSpec(episodes=1, seed=4200), tmp_path / "m.npz", workers=1, progress=False, resume=True)
     with pytest.raises(LearnError, match="only what the car sees"):
         LearnSpec(episodes=1, policy="oracle")
+    # A model file not named .npz is refused before any episode runs (numpy used to append .npz to the temporary
+    # file's name, so the run failed after its last episode), and nothing is written.
+    with pytest.raises(LearnError, match=r"out must be a \.npz file"):
+        learn(LearnSpec(episodes=1, seed=4200), tmp_path / "model", workers=1, progress=False)
+    assert not (tmp_path / "model").exists() and not samples_dir(tmp_path / "model").exists()
+
+
+def test_an_observation_model_is_written_where_it_is_asked_whatever_its_name(tmp_path):
+    from policies.learned import load_observation
+
+    m = load_observation()
+    m.save(tmp_path / "model.bin")  # np.savez would have written model.bin.npz
+    assert (tmp_path / "model.bin").is_file() and not (tmp_path / "model.bin.npz").exists()
+    assert load_observation(tmp_path / "model.bin").digest() == m.digest()
 
 
 def test_the_shipped_model_is_learned_and_differs_from_uniform_where_it_should():

@@ -327,3 +327,12 @@ def test_run_and_batch_accept_the_occluded_family(tmp_path):
     assert manifest["scenario"] == "occluded" and manifest["occluded"]["flow_ped_rate_per_s"] == 0.01
     rows = (tmp_path / "batch" / "episodes.csv").read_text().splitlines()
     assert len(rows) == 3 and all(",ok," in r for r in rows[1:])
+
+
+def test_fast_walkers_draw_valid_scenarios():
+    """Runners (mean 2.2 m/s, up to 3 m/s) once drew a kerb-waiter at its mark before the episode's start (seed 211:
+    planned_step_on_s -0.0024, a ScenarioError for every policy); such a walker now starts farther back."""
+    params = OccludedParams(walk_speed_mean_mps=2.2, walk_speed_sd_mps=0.4, walk_speed_clip_mps=(0.5, 3.0))
+    plans = [e for seed in range(300) for e in make_scenario("occluded", seed=seed, occluded_params=params).emerging]
+    assert plans and min(e.planned_step_on_s for e in plans) >= 0.0
+    assert any(e.planned_step_on_s < 0.05 for e in plans)  # the case that failed is among them

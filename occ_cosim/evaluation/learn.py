@@ -267,6 +267,8 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
     from occ_cosim.evaluation.batch import Appender, check_executor, csv_text, read_rows, run_tasks, running
 
     out = Path(out)
+    if out.suffix != ".npz":  # before any episode runs: the model's file is an .npz archive
+        raise LearnError(f"out must be a .npz file, the model's (got {str(out)!r})")
     if count is not None and count not in COUNTS:
         raise LearnError(f"count must be one of {', '.join(COUNTS)} (got {count!r})")
     workers = check_executor(executor, workers, LearnError)

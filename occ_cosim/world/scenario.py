@@ -607,6 +607,12 @@ def sample_occluded(seed: int, params: OccludedParams, roadmap: RoadMap | None =
         start = float(np.clip(start + v_eff * (depart - (t_plan + lead - walk_s)), lo, hi))
         walk_s = right_walk_to_crosswalk_m(roadmap, start, behaviour, p) / v_eff
         t_plan = depart - lead + walk_s
+        if t_plan < 0.0:
+            # A fast walker departing at once from the latest start would be at its mark before the episode starts
+            # (a kerb-waiter 0.3 m from the kerb at 3 m/s): it starts farther back, to get there at time 0.
+            start = max(lo, start - v_eff * -t_plan)
+            walk_s = right_walk_to_crosswalk_m(roadmap, start, behaviour, p) / v_eff
+            t_plan = max(depart - lead + walk_s, 0.0)
 
         wid = f"emerge.{k}"
         if behaviour == "wait":
