@@ -270,3 +270,15 @@ def test_bench_qmdp_writes_its_report(tmp_path):
     report = json.loads(out.read_text())["qmdp"]
     assert report["qmdp_solve_s"] > 0 and report["belief_update_ms"]["median"] > 0
     assert report["policy_action_ms"]["n"] == 2000
+
+
+def test_the_startup_bench_sums_a_processs_imports_by_package():
+    from occ_cosim.evaluation.bench import _imports_by_package_ms
+
+    log = ("import time: self [us] | cumulative | imported package\n"
+           "import time:      1200 |       1200 |   numpy._core\n"
+           "import time:       300 |       1500 | numpy\n"
+           "import time:      2500 |       2500 |     matplotlib.pyplot\n"
+           "import time:        40 |         40 | occ_cosim\n"
+           "unrelated line\n")
+    assert _imports_by_package_ms(log) == {"matplotlib": 2.5, "numpy": 1.5, "occ_cosim": 0.0}

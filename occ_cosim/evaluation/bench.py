@@ -230,8 +230,69 @@ def bench_pomdp(site) -> dict:
             "goals": {"qmdp_solve_s": "< 0.5", "fib_solve_s": "< 0.5"}}
 
 
+def _timed_process(cmd: list[str], env: dict | None = None) -> tuple[float, str]:
+    """A whole process's wall time (start to exit) and its standard error."""
+    import subprocess
+
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench startup: {' '.join(cmd[:4])} ... failed: {proc.stderr.strip()[-300:]}")
+    return wall, proc.stderr
+
+
+def _imports_by_package_ms(importtime_log: str) -> dict[str, float]:
+    """``python -X importtime``'s self times summed by top-level package, largest first (the first eight)."""
+    totals: dict[str, float] = {}
+    for line in importtime_log.splitlines():
+        if not line.startswith("import time:") or "|" not in line:
+            continue
+        fields = [f.strip() for f in line[len("import time:"):].split("|")]
+        if not fields[0].isdigit():
+            continue  # the header
+        top = fields[2].split(".")[0]
+        totals[top] = totals.get(top, 0.0) + int(fields[0]) / 1000.0
+    return {k: round(v, 1) for k, v in sorted(totals.items(), key=lambda kv: -kv[1])[:8]}
+
+
+def bench_startup(site, repeats: int = 3) -> dict:
+    """Whole processes timed from outside: ``occ-cosim run`` of the hidden scene with QMDP (imports, compiled kernels
+    from their cache, SUMO start, the 15 s episode, the figure, the files) against a bare libsumo process stepping
+    the same network for 15 s; medians of ``repeats`` with their ranges, and where a run's imports go."""
+    import sys
+    import tempfile
+
+    from occ_cosim.world.network import VTYPES_FILE, sumo_binary
+
+    bare = [sys.executable, "-c", "import libsumo; libsumo.start([%r, '-n', %r, '-a', %r, '--no-step-log', 'true', "
+            "'--step-length', '0.1']); [libsumo.simulationStep() for _ in range(150)]; libsumo.close()"
+            % (sumo_binary("sumo"), str(site.net_file), str(VTYPES_FILE))]
+    runs, bares, imports = [], [], {}
+    with tempfile.TemporaryDirectory() as tmp:
+        route = ["--route", site.route_spec] if site.route_spec else []
+        for k in range(repeats + 1):  # the first run warms the compiled kernels' cache and the solved-model cache
+            cmd = [sys.executable, "-X", "importtime", "-m", "occ_cosim.cli", "run", "--scenario", "hidden",
+                   "--policy", "qmdp", "--quiet", "--site", site.ref, *route, "--out", f"{tmp}/run{k}"]
+            wall, err = _timed_process(cmd)
+            if k:
+                runs.append(wall)
+                imports = _imports_by_package_ms(err)
+            bares.append(_timed_process(bare)[0])
+    run_s, bare_s = float(np.median(runs)), float(np.median(bares[1:]))
+    return {
+        "run_process_s": round(run_s, 3), "run_process_s_range": [round(min(runs), 3), round(max(runs), 3)],
+        "bare_libsumo_process_s": round(bare_s, 3),
+        "bare_libsumo_process_s_range": [round(min(bares[1:]), 3), round(max(bares[1:]), 3)],
+        "run_over_bare": round(run_s / bare_s, 2),
+        "run_imports_ms_by_package": imports,
+        "note": "imports are timed with python -X importtime in the same runs (their own overhead included)",
+        "goals": {"run_over_bare": "<= 3"},
+    }
+
+
 SECTIONS = {"qmdp": bench_qmdp, "pomdp": bench_pomdp, "grid": bench_grid, "mpc": bench_mpc,
-            "episode": bench_episode, "batch": bench_batch}
+            "episode": bench_episode, "batch": bench_batch, "startup": bench_startup}
 
 
 def run(out: Path, only: list[str] | None = None, progress: bool = False, site=None) -> dict:
