@@ -388,7 +388,32 @@ class LateralMpc:
         steps = discretise(v, x, delta_applied_rad, ux_nodes, dts, n_short=p.n_short, dt_long_s=p.dt_long_s,
                            ux_min_mps=p.ux_min_mps)
         ux_model = np.maximum(ux_nodes, p.ux_min_mps)  # each node's speed in the linear model
+        self._write_costs_and_dynamics(steps, ux_model, dts)
+        t_rel = t_nodes - t_nodes[0]
+        e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles), t_rel)
+        self._write_bounds(x, delta_applied_rad, steps, ux_model, dts, e_min, e_max)
+        info, z, y = self._solve_qp(t_nodes)
+        ok = _usable(info, p.eps_abs) and bool(np.isfinite(z).all())
+        solve_ms = 1e3 * (time.perf_counter() - t0)
+        if ok:
+            delta_plan = lay.delta.of(z).copy()
+            e_plan = lay.q.of(z)[:, Q_E].copy()
+            senv = lay.s_env.of(z)
+            self._plan = _Plan(t_nodes, delta_plan, z.copy(), y.copy())
+            slack_max = float(senv.max())
+            blocked = self._blocked(s_nodes, senv, obstacles, t_rel)
+        else:
+            delta_plan, e_plan = _shifted_plan(self._plan, t_nodes, delta_applied_rad), np.full(n_nodes, np.nan)
+            slack_max, blocked = float("nan"), None
+            if self._plan is not None:  # restart from the last good iterate, not from a diverged one
+                self._ext.warm_start(self._plan.z, self._plan.y)
+        delta_now = float(min(max(float(delta_plan[0]), lay.steer.lo[0]), lay.steer.hi[0]))
+        return MpcResult(delta_now, not ok, info.status, solve_ms, t_nodes, s_nodes, e_plan, delta_plan,
+                         e_min, e_max, slack_max, blocked)
 
+    def _write_costs_and_dynamics(self, steps, ux_model: np.ndarray, dts: np.ndarray) -> None:
+        """The QP's matrices for this solve (in their fixed sparsity pattern) and its linear cost."""
+        p, v, lay, n_nodes = self.p, self.vehicle, self.layout, self.n_steps + 1
         # A: the dynamics and the rear slip's dependence on the speed.
         lay.dyn.phi[...] = steps.phi
         lay.dyn.g0[...] = steps.g0
@@ -412,9 +437,11 @@ class LateralMpc:
         lay.s_env.lin_cost[:] = p.w_env * np.maximum(w_node, p.dt_short_s)
         lay.s_beta.lin_cost[:] = p.w_beta * w_node
         lay.s_r.lin_cost[:] = p.w_r * w_node
-        # The bounds.
-        t_rel = t_nodes - t_nodes[0]
-        e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles), t_rel)
+
+    def _write_bounds(self, x: VehicleState, delta_applied_rad: float, steps, ux_model: np.ndarray, dts: np.ndarray,
+                      e_min: np.ndarray, e_max: np.ndarray) -> None:
+        """The QP's bounds: the measured state, the dynamics' offsets, steering and slew, the envelopes."""
+        p, v, lay = self.p, self.vehicle, self.layout
         dpsi = wrap_angle(x.psi_rad - self._path_heading)
         lay.init.lo[:] = lay.init.hi[:] = (x.uy_mps, x.yaw_rate_radps, dpsi, x.lat_m)
         lay.dyn.lo[:] = lay.dyn.hi[:] = -steps.gamma.ravel()
@@ -429,6 +456,10 @@ class LateralMpc:
         lay.yaw_low.lo[1:] = -r_max
         lay.yaw_high.hi[1:] = r_max
 
+    def _solve_qp(self, t_nodes: np.ndarray):
+        """Set OSQP up on the first solve, afterwards update it and warm-start it from the last plan moved to the
+        new node times; solve. Returns OSQP's info, its primal and its dual."""
+        p, lay = self.p, self.layout
         if self._solver is None:
             self._solver = osqp.OSQP()
             self._solver.setup(lay.P.copy(), lay.lin_cost, lay.A.copy(), lay.l, lay.u, warm_starting=True,
@@ -444,25 +475,8 @@ class LateralMpc:
             if self._plan is not None and p.shift_warm_start:
                 self._ext.warm_start(_shifted_primal(lay, self._plan, t_nodes), self._plan.y)
         self._ext.solve()
-        info, sol = self._ext.info, self._ext.solution
-        z, y = sol.x, sol.y
-        ok = _usable(info, p.eps_abs) and bool(np.isfinite(z).all())
-        solve_ms = 1e3 * (time.perf_counter() - t0)
-        if ok:
-            delta_plan = lay.delta.of(z).copy()
-            e_plan = lay.q.of(z)[:, Q_E].copy()
-            senv = lay.s_env.of(z)
-            self._plan = _Plan(t_nodes, delta_plan, z.copy(), y.copy())
-            slack_max = float(senv.max())
-            blocked = self._blocked(s_nodes, senv, obstacles, t_rel)
-        else:
-            delta_plan, e_plan = _shifted_plan(self._plan, t_nodes, delta_applied_rad), np.full(n_nodes, np.nan)
-            slack_max, blocked = float("nan"), None
-            if self._plan is not None:  # restart from the last good iterate, not from a diverged one
-                self._ext.warm_start(self._plan.z, self._plan.y)
-        delta_now = float(min(max(float(delta_plan[0]), lay.steer.lo[0]), lay.steer.hi[0]))
-        return MpcResult(delta_now, not ok, info.status, solve_ms, t_nodes, s_nodes, e_plan, delta_plan,
-                         e_min, e_max, slack_max, blocked)
+        sol = self._ext.solution
+        return self._ext.info, sol.x, sol.y
 
     def _update(self, lay: QpLayout) -> None:
         """The new QP data, written straight to the compiled solver: what ``osqp.OSQP.update`` does for these

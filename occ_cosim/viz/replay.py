@@ -168,16 +168,7 @@ def replay(run_dir: Path, headless: bool = False, speed_factor: float = 1.0, scr
     sizes = footprint_sizes(run_dir)
     last_seen = {o["id"]: t for t, objs in data.items() for o in objs}
     site = run_site(run_dir)
-    cmd = [network.sumo_binary("sumo" if headless else "sumo-gui"), "-n", str(site.net_file),
-           "-a", str(network.VTYPES_FILE), "--step-length", f"{step_s:g}", "--begin", f"{times[0]:g}",
-           "--end", f"{played[-1]:g}", "--no-step-log", "true", "--no-warnings", "true",
-           "--duration-log.disable", "true", "--time-to-teleport", "-1",
-           # the recorded run had its collisions already: none acted on again; the striping model moves persons
-           # by moveToXY (nonInteracting ignores it)
-           "--collision.action", "none", "--collision.check-junctions", "false", "--pedestrian.model", "striping"]
-    if not headless:  # our loop keeps the pace: no delay of sumo-gui's own
-        cmd += ["--start", "true", "--delay", "0", "--quit-on-end", str(bool(quit_on_end)).lower(),
-                "--window-size", ",".join(map(str, WINDOW_SIZE))]
+    cmd = _replay_command(site.net_file, step_s, times[0], played[-1], headless, quit_on_end)
     record = ReplayRecord(step_s)
     route = "replay_route"
     with contextlib.redirect_stdout(sys.stderr):  # traci's "Retrying in 1 seconds": a message, not a result
@@ -189,18 +180,7 @@ def replay(run_dir: Path, headless: bool = False, speed_factor: float = 1.0, scr
         shown: dict[str, str] = {}  # id -> kind
         wall0 = time.monotonic()
         for i, t in enumerate(tqdm(played, unit="step", desc="replay", disable=not progress, leave=False)):
-            for oid in [o for o in shown if last_seen[o] < t - 1e-6]:  # gone after its last time, as fcdReplay
-                domain = traci.vehicle if shown.pop(oid) == "vehicle" else traci.person
-                if oid in domain.getIDList():
-                    domain.remove(oid)
-            for obj in data[t]:
-                if obj["id"] not in shown:
-                    _add(traci, obj, sizes, route, edge)
-                    shown[obj["id"]] = obj["kind"]
-                if obj["kind"] == "vehicle":
-                    traci.vehicle.moveToXY(obj["id"], "", -1, obj["x"], obj["y"], angle=obj["angle"], keepRoute=2)
-                else:
-                    traci.person.moveToXY(obj["id"], "", obj["x"], obj["y"], angle=obj["angle"], keepRoute=2)
+            _place(traci, data[t], t, shown, last_seen, sizes, route, edge)
             if not headless:  # real time x speed_factor: step i shown at wall0 + i x step / speed_factor
                 time.sleep(max(0.0, wall0 + i * step_s / speed_factor - time.monotonic()))
             if t in shots:
@@ -228,6 +208,39 @@ def replay(run_dir: Path, headless: bool = False, speed_factor: float = 1.0, scr
     finally:
         traci.close(wait=finished)  # after a failure: do not wait for a window left open
     return record
+
+
+def _replay_command(net_file: Path, step_s: float, begin_s: float, end_s: float, headless: bool,
+                    quit_on_end: bool) -> list[str]:
+    """The sumo (headless) or sumo-gui command line of a replay on a run's network."""
+    cmd = [network.sumo_binary("sumo" if headless else "sumo-gui"), "-n", str(net_file),
+           "-a", str(network.VTYPES_FILE), "--step-length", f"{step_s:g}", "--begin", f"{begin_s:g}",
+           "--end", f"{end_s:g}", "--no-step-log", "true", "--no-warnings", "true",
+           "--duration-log.disable", "true", "--time-to-teleport", "-1",
+           # the recorded run had its collisions already: none acted on again; the striping model moves persons
+           # by moveToXY (nonInteracting ignores it)
+           "--collision.action", "none", "--collision.check-junctions", "false", "--pedestrian.model", "striping"]
+    if not headless:  # our loop keeps the pace: no delay of sumo-gui's own
+        cmd += ["--start", "true", "--delay", "0", "--quit-on-end", str(bool(quit_on_end)).lower(),
+                "--window-size", ",".join(map(str, WINDOW_SIZE))]
+    return cmd
+
+
+def _place(traci, objs: list[dict], t: float, shown: dict[str, str], last_seen: dict[str, float],
+           sizes: dict[str, tuple[float, float]], route: str, edge: str) -> None:
+    """One recorded time's objects where the FCD has them: those gone since removed (as fcdReplay), new ones added."""
+    for oid in [o for o in shown if last_seen[o] < t - 1e-6]:  # gone after its last time, as fcdReplay
+        domain = traci.vehicle if shown.pop(oid) == "vehicle" else traci.person
+        if oid in domain.getIDList():
+            domain.remove(oid)
+    for obj in objs:
+        if obj["id"] not in shown:
+            _add(traci, obj, sizes, route, edge)
+            shown[obj["id"]] = obj["kind"]
+        if obj["kind"] == "vehicle":
+            traci.vehicle.moveToXY(obj["id"], "", -1, obj["x"], obj["y"], angle=obj["angle"], keepRoute=2)
+        else:
+            traci.person.moveToXY(obj["id"], "", obj["x"], obj["y"], angle=obj["angle"], keepRoute=2)
 
 
 def _add(traci, obj: dict, sizes: dict[str, tuple[float, float]], route: str, edge: str) -> None:

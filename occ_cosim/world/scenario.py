@@ -570,67 +570,73 @@ def sample_occluded(seed: int, params: OccludedParams, roadmap: RoadMap | None =
 
     nobody = rng.random() < p.nobody_probability
     count = int(rng.integers(p.n_emerging[0], p.n_emerging[1] + 1))
-    walkers, plan = [], []
-    lead = SUMO_CLOCK_OFFSET_S - PERSON_START_DELAY_S  # SUMO departure = episode time of the walk's start + lead
-    for k in range(0 if nobody else count):
-        u = rng.random()
-        behaviour = ("cross" if u < p.cross_probability else
-                     "stand" if u < p.cross_probability + p.stand_probability else "wait")
-        speed = float(np.clip(rng.normal(p.walk_speed_mean_mps, p.walk_speed_sd_mps), *p.walk_speed_clip_mps))
-        u_time = rng.random()
-        u_start = rng.random()
-        leave = float(rng.uniform(*p.leave_distance_m))
-        leave_before = rng.random() < 0.5
-        hold = float(rng.uniform(*(p.wait_s if behaviour == "wait" else p.stand_pause_s)))
-        stand_l = float(rng.uniform(*p.stand_front_l_m))
-
-        # When: the nominal ego's time from the crosswalk ~ U[emerge_time_to_ego_s], within what a walker can do:
-        # departing at SUMO time >= 0 from the latest start, it cannot step on before t_earliest. When even that
-        # is too late (the ego arrives too soon), it steps on as early as it can.
-        v_eff = speed * (1.0 - 0.5 * SUMO_DAWDLING)
-        hi = cw.s_min - p.start_before_crosswalk_min_m
-        if behaviour == "wait":
-            hi = min(hi, kerb_stop_s_m(roadmap, p) - 0.3)
-        lo = parked.s_min
-        t_earliest = right_walk_to_crosswalk_m(roadmap, hi, behaviour, p) / v_eff - lead
-        tau_lo, tau_hi = p.emerge_time_to_ego_s[0], min(p.emerge_time_to_ego_s[1], t_reach - t_earliest)
-        tau = tau_lo + u_time * (tau_hi - tau_lo) if tau_hi >= tau_lo else t_reach - t_earliest
-        # Where: a start between the occluder's rear and the crosswalk from which, departing at SUMO time >= 0, it
-        # reaches the crosswalk at the planned time ~ U.
-        t_plan = t_reach - tau
-        d_max = v_eff * (t_plan + lead)
-        lo_feasible = max(lo, hi - (d_max - right_walk_to_crosswalk_m(roadmap, hi, behaviour, p)))
-        start = lo_feasible + u_start * (hi - lo_feasible) if lo_feasible <= hi else hi
-        walk_s = right_walk_to_crosswalk_m(roadmap, start, behaviour, p) / v_eff
-        depart = max(0.0, round(t_plan + lead - walk_s, 1))  # on the 0.1 s SUMO step
-        # The departure on the step grid moves the start by up to 0.05 s of walking, to keep the planned time.
-        start = float(np.clip(start + v_eff * (depart - (t_plan + lead - walk_s)), lo, hi))
-        walk_s = right_walk_to_crosswalk_m(roadmap, start, behaviour, p) / v_eff
-        t_plan = depart - lead + walk_s
-        if t_plan < 0.0:
-            # A fast walker departing at once from the latest start would be at its mark before the episode starts
-            # (a kerb-waiter 0.3 m from the kerb at 3 m/s): it starts farther back, to get there at time 0.
-            start = max(lo, start - v_eff * -t_plan)
-            walk_s = right_walk_to_crosswalk_m(roadmap, start, behaviour, p) / v_eff
-            t_plan = max(depart - lead + walk_s, 0.0)
-
-        wid = f"emerge.{k}"
-        if behaviour == "wait":
-            kerb = kerb_stop_s_m(roadmap, p)  # it waits there, then turns and walks back along the sidewalk
-            w = WalkingPedestrian(wid, depart, "right", start, kerb - leave, speed, pause_s=hold, crosses=False,
-                                  pause_at_s_m=kerb)
-        else:
-            end = cw.s_min - leave if leave_before else cw.s_max + leave
-            w = WalkingPedestrian(wid, depart, "right", start, end, speed,
-                                  pause_s=hold if behaviour == "stand" else 0.0, pause_l_m=stand_l)
-        walkers.append(w)
-        plan.append(EmergingPedestrian(wid, behaviour, round(t_plan, 4), round(t_reach - t_plan, 4)))
+    emerging = [_emerging_walker(rng, k, p, roadmap, parked, t_reach) for k in range(0 if nobody else count)]
+    walkers, plan = [w for w, _ in emerging], [e for _, e in emerging]
 
     flow = p.flow_params()
     walkers = tuple(walkers) + _flow_walkers(rng, flow, cw)
     oncoming = _oncoming_cars(rng, flow)
     return Scenario("occluded", seed, parked=parked, walkers=walkers, traffic=oncoming, flow_params=flow,
                     ego_start_s_m=ego_s, ego_start_speed_mps=ego_speed, emerging=tuple(plan), occluded_params=p)
+
+
+def _emerging_walker(rng: np.random.Generator, k: int, p: OccludedParams, roadmap: RoadMap, parked: PathBox,
+                     t_reach: float) -> tuple[WalkingPedestrian, EmergingPedestrian]:
+    """The k-th pedestrian from behind the parked vehicle: its draws (behaviour, speed, time, start, where it
+    leaves, pause or wait, pause point, in this order), and the walk that steps it on at the planned time."""
+    cw = roadmap.crosswalk.box
+    lead = SUMO_CLOCK_OFFSET_S - PERSON_START_DELAY_S  # SUMO departure = episode time of the walk's start + lead
+    u = rng.random()
+    behaviour = ("cross" if u < p.cross_probability else
+                 "stand" if u < p.cross_probability + p.stand_probability else "wait")
+    speed = float(np.clip(rng.normal(p.walk_speed_mean_mps, p.walk_speed_sd_mps), *p.walk_speed_clip_mps))
+    u_time = rng.random()
+    u_start = rng.random()
+    leave = float(rng.uniform(*p.leave_distance_m))
+    leave_before = rng.random() < 0.5
+    hold = float(rng.uniform(*(p.wait_s if behaviour == "wait" else p.stand_pause_s)))
+    stand_l = float(rng.uniform(*p.stand_front_l_m))
+
+    # When: the nominal ego's time from the crosswalk ~ U[emerge_time_to_ego_s], within what a walker can do:
+    # departing at SUMO time >= 0 from the latest start, it cannot step on before t_earliest. When even that
+    # is too late (the ego arrives too soon), it steps on as early as it can.
+    v_eff = speed * (1.0 - 0.5 * SUMO_DAWDLING)
+    hi = cw.s_min - p.start_before_crosswalk_min_m
+    if behaviour == "wait":
+        hi = min(hi, kerb_stop_s_m(roadmap, p) - 0.3)
+    lo = parked.s_min
+    t_earliest = right_walk_to_crosswalk_m(roadmap, hi, behaviour, p) / v_eff - lead
+    tau_lo, tau_hi = p.emerge_time_to_ego_s[0], min(p.emerge_time_to_ego_s[1], t_reach - t_earliest)
+    tau = tau_lo + u_time * (tau_hi - tau_lo) if tau_hi >= tau_lo else t_reach - t_earliest
+    # Where: a start between the occluder's rear and the crosswalk from which, departing at SUMO time >= 0, it
+    # reaches the crosswalk at the planned time ~ U.
+    t_plan = t_reach - tau
+    d_max = v_eff * (t_plan + lead)
+    lo_feasible = max(lo, hi - (d_max - right_walk_to_crosswalk_m(roadmap, hi, behaviour, p)))
+    start = lo_feasible + u_start * (hi - lo_feasible) if lo_feasible <= hi else hi
+    walk_s = right_walk_to_crosswalk_m(roadmap, start, behaviour, p) / v_eff
+    depart = max(0.0, round(t_plan + lead - walk_s, 1))  # on the 0.1 s SUMO step
+    # The departure on the step grid moves the start by up to 0.05 s of walking, to keep the planned time.
+    start = float(np.clip(start + v_eff * (depart - (t_plan + lead - walk_s)), lo, hi))
+    walk_s = right_walk_to_crosswalk_m(roadmap, start, behaviour, p) / v_eff
+    t_plan = depart - lead + walk_s
+    if t_plan < 0.0:
+        # A fast walker departing at once from the latest start would be at its mark before the episode starts
+        # (a kerb-waiter 0.3 m from the kerb at 3 m/s): it starts farther back, to get there at time 0.
+        start = max(lo, start - v_eff * -t_plan)
+        walk_s = right_walk_to_crosswalk_m(roadmap, start, behaviour, p) / v_eff
+        t_plan = max(depart - lead + walk_s, 0.0)
+
+    wid = f"emerge.{k}"
+    if behaviour == "wait":
+        kerb = kerb_stop_s_m(roadmap, p)  # it waits there, then turns and walks back along the sidewalk
+        w = WalkingPedestrian(wid, depart, "right", start, kerb - leave, speed, pause_s=hold, crosses=False,
+                              pause_at_s_m=kerb)
+    else:
+        end = cw.s_min - leave if leave_before else cw.s_max + leave
+        w = WalkingPedestrian(wid, depart, "right", start, end, speed,
+                              pause_s=hold if behaviour == "stand" else 0.0, pause_l_m=stand_l)
+    return w, EmergingPedestrian(wid, behaviour, round(t_plan, 4), round(t_reach - t_plan, 4))
 
 
 def _poisson_times(rng: np.random.Generator, rate_per_s: float, horizon_s: float) -> list[float]:
