@@ -79,7 +79,7 @@ def _site(args: argparse.Namespace):
     try:
         return check_site_arg(args.site, args.route)
     except ValueError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(f"--site: {exc}") from None
 
 
 def _site_cmd(args: argparse.Namespace) -> Work:

@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     try:
         site = check_site_arg(args.site, args.route)
     except ValueError as exc:
-        ap.error(str(exc))
+        ap.error(f"--site: {exc}")
     roadmap = site.map
     CROSSWALK, parked = roadmap.crosswalk.box, study_scene(roadmap).parked
     import matplotlib

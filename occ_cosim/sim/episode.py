@@ -223,14 +223,14 @@ class Episode:
         self._known: frozenset[str] = frozenset()
         self._decision, self._steering, self._gap_s = SpeedCommand(), Steering(), None
         self._every_sumo, self._every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
-        self.k = 0
+        self.k, self._n_steps = 0, cfg.n_steps
         self._input = self._perceive()
         return self._input
 
     @property
     def done(self) -> bool:
         self._started()
-        return self.k >= self.cfg.n_steps
+        return self.k >= self._n_steps
 
     def _started(self) -> None:
         if self._rec is None:
@@ -239,11 +239,6 @@ class Episode:
     @property
     def t_s(self) -> float:
         return self.k * self.cfg.control_dt_s
-
-    @property
-    def sensed(self) -> Sensed:
-        """The last perception step's result (the Gymnasium environment reads its truth for the reward only)."""
-        return self._sensed
 
     def current_input(self) -> PolicyInput:
         """What a policy would see now: the next decision's input, or, once the episode is over, the last state's."""
@@ -258,10 +253,10 @@ class Episode:
         if self.done:
             raise RuntimeError("Episode.step: the episode is over")
         self._decision = self.decide(self._input, command)
-        while True:
+        while True:  # the control steps: k and the end compared directly (thousands of times an episode)
             self._act()
             self.k += 1
-            if self.done:
+            if self.k >= self._n_steps:
                 self._input = None
                 return None
             pin = self._perceive()

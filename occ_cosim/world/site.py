@@ -29,6 +29,7 @@ import numpy as np
 
 from occ_cosim.core.geometry import PathFrame
 from occ_cosim.core.params import GridSpec
+from occ_cosim.world.network import SUMO_NET_DIR
 from occ_cosim.world.roadmap import MapError, RoadMap, load_map
 
 DEFAULT_SITE = "fremont"
@@ -36,12 +37,6 @@ SITE_SUFFIX = ".site.json"
 STRAIGHT_TOLERANCE_M = 0.1  # how far the ego lane's shape may wander off its straight line (netconvert writes 0.01)
 DERIVED_START_M = 40.0      # a bare network's s = 0 this far along the route
 DERIVED_END_M = 40.0        # and its goal this far before the route's end
-
-
-def _sites_dir() -> Path:
-    import sumo_net
-
-    return Path(sumo_net.__file__).resolve().parent
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,7 +89,7 @@ class SiteError(ValueError):
 
 def site_names() -> list[str]:
     """The shipped sites: one ``NAME.site.json`` each beside the networks."""
-    return sorted(p.name[: -len(SITE_SUFFIX)] for p in _sites_dir().glob(f"*{SITE_SUFFIX}"))
+    return sorted(p.name[: -len(SITE_SUFFIX)] for p in SUMO_NET_DIR.glob(f"*{SITE_SUFFIX}"))
 
 
 def parse_route(route: str | None) -> tuple[str, str] | None:
@@ -115,7 +110,7 @@ def load_site(ref: str = DEFAULT_SITE, route: str | None = None) -> Site:
 @functools.lru_cache(maxsize=16)
 def _load_site(ref: str, route: str | None) -> Site:
     if ref in site_names():
-        return _from_site_file(_sites_dir() / f"{ref}{SITE_SUFFIX}", ref, route)
+        return _from_site_file(SUMO_NET_DIR / f"{ref}{SITE_SUFFIX}", ref, route)
     path = Path(ref)
     if ref.endswith(SITE_SUFFIX):
         if not path.is_file():
@@ -259,14 +254,13 @@ def _route_edges(net, route, net_file: Path) -> list:
 
 
 def check_site_arg(ref: str, route: str | None = None) -> Site:
-    """``load_site`` for the command line: every failure is a ValueError naming the site."""
+    """``load_site`` with its map read at once: a network the model cannot take is a SiteError, before any work."""
     try:
         site = load_site(ref, route)
-        site.map  # noqa: B018 (read the map now: a network the model cannot take is bad input)
-    except (MapError, SiteError) as exc:
-        raise SiteError(f"--site: {exc}") from None
+        site.map  # noqa: B018
+    except MapError as exc:
+        raise SiteError(str(exc)) from None
     return site
-
 
 
 def default_map() -> RoadMap:
@@ -284,8 +278,8 @@ def site_ref(ref: str, route: str | None, error: type[ValueError]) -> str:
     worker finds the same network), or a one-line ``error`` naming what is wrong."""
     try:
         return check_site_arg(ref, route).ref
-    except ValueError as exc:
-        raise error(str(exc).replace("--site: ", "site: ", 1)) from None
+    except SiteError as exc:
+        raise error(f"site: {exc}") from None
 
 
 def without_default_site(manifest: dict) -> dict:
