@@ -101,10 +101,10 @@ def test_the_mpc_writes_to_osqp_what_its_public_update_would():
     osqp.OSQP.update with the same data and warm start gives the same solution bit for bit."""
     import osqp
 
-    from occ_cosim.vehicle.mpc import LateralMpc, _shifted_primal
+    from occ_cosim.vehicle.mpc import LateralMpc, MpcParams, _shifted_primal
     from occ_cosim.vehicle.plant import VehicleState
 
-    mpc = LateralMpc()
+    mpc = LateralMpc(MpcParams(solver="osqp"))
     lay = mpc.layout
     public = None
     x = VehicleState(0.0, 0.0, 6.0, mpc._path_heading, 0.0, 0.0, 0.0, 0.3)

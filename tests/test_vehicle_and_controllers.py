@@ -240,6 +240,39 @@ def test_a_low_speed_cap_makes_the_horizon_too_short_to_plan_round_the_parked_ve
     assert faster["final_s_m"] > STUDY_PARKED.s_max + 5.0
 
 
+def test_daqp_plans_match_osqp_run_to_a_tight_tolerance_on_qps_recorded_round_the_parked_vehicle():
+    """The condensed QP solved by DAQP (the default) against the sparse QP solved by OSQP at eps 1e-8, on the
+    inputs of every 10th solve of a drive round the study's parked vehicle (obstacles, speed changes, envelope
+    rows active): the same steer plan and lateral plan."""
+    import dataclasses
+
+    from occ_cosim.vehicle import mpc as mpc_module
+
+    calls = []
+    solve = mpc_module.LateralMpc.solve
+
+    def record(self, t, x, delta, ux_nodes=None, obstacles=()):
+        calls.append((t, x, delta, None if ux_nodes is None else np.array(ux_nodes), tuple(obstacles)))
+        return solve(self, t, x, delta, ux_nodes, obstacles)
+
+    mpc_module.LateralMpc.solve = record
+    try:
+        drive(1.0, False, LoopConfig(mpc_period_s=0.01, duration_s=6.0))
+    finally:
+        mpc_module.LateralMpc.solve = solve
+    tight = MpcParams(solver="osqp", eps_abs=1e-8, eps_rel=1e-8, max_iter=100000)
+    checked = active = 0
+    for t, x, delta, ux_nodes, obstacles in calls[::10]:
+        a = LateralMpc(dataclasses.replace(tight, solver="daqp")).solve(t, x, delta, ux_nodes, obstacles)
+        b = LateralMpc(tight).solve(t, x, delta, ux_nodes, obstacles)
+        assert not a.fallback and not b.fallback, (t, a.status, b.status)
+        assert np.max(np.abs(a.delta_plan_rad - b.delta_plan_rad)) < 1e-5, t
+        assert np.max(np.abs(a.e_plan_m - b.e_plan_m)) < 1e-5, t
+        checked += 1
+        active += bool(obstacles) and np.isfinite(a.e_min_m).any() and a.e_min_m[1:].max() > -0.6
+    assert checked >= 50 and active >= 10  # the parked vehicle bound the envelope in many of them
+
+
 def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():
     """max_iter=10: OSQP stops before convergence on most steps. Nothing crashes, no unsolved solution is applied
     (each step is a fallback) and the speed controller brakes while in fallback."""
@@ -247,7 +280,7 @@ def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():
     from occ_cosim.world.scenario import make_scenario
 
     ep = Episode(make_scenario("empty"), FixedScalePolicy(1.0), None, LoopConfig(mpc_period_s=0.01, duration_s=3.0),
-                 mpc=MpcParams(max_iter=10))
+                 mpc=MpcParams(solver="osqp", max_iter=10))
     res = ep.run()
     fb = res.log["mpc_fallback"] > 0.5
     assert fb.sum() > 0

@@ -370,3 +370,139 @@ def shifted_primal(plan_t, plan_z, t_nodes, node_of_var, col_of_var, var_at):
         i0, wv, c = idx[node_of_var[v]], w[node_of_var[v]], col_of_var[v]
         out[v] = (1.0 - wv) * plan_z[var_at[i0, c]] + wv * plan_z[var_at[i0 + 1, c]]
     return out
+
+
+@numba.njit(cache=True)
+def condense(phi, g0, g1, gamma, q0):
+    """``mpc_condensed.condense``: S_{k+1} = phi_k S_k + g0_k e_k' + g1_k e_{k+1}', c_{k+1} = phi_k c_k + gamma_k,
+    from S_0 = 0, c_0 = q0."""
+    n_steps, nq = phi.shape[0], phi.shape[1]
+    n = n_steps + 1
+    S = np.zeros((n, nq, n))
+    c = np.zeros((n, nq))
+    c[0] = q0
+    for k in range(n_steps):
+        for i in range(nq):
+            acc = gamma[k, i]
+            for j in range(nq):
+                acc += phi[k, i, j] * c[k, j]
+            c[k + 1, i] = acc
+            for col in range(k + 1):  # S_k is zero beyond column k
+                acc = 0.0
+                for j in range(nq):
+                    acc += phi[k, i, j] * S[k, j, col]
+                S[k + 1, i, col] = acc
+            S[k + 1, i, k] += g0[k, i]
+            S[k + 1, i, k + 1] += g1[k, i]
+    return S, c
+
+
+@numba.njit(cache=True)
+def condensed_qp(S, c, dts, ux_model, e_min, e_max, cost, limits, H, f, A, lower, upper, weights):
+    """``LateralMpc._solve_condensed``'s QP from the condensed states (S, c): the cost H, f, the rows A (slew, then
+    per node 1..n env, rear slip, yaw rate) with their bounds after the simple bounds on the steer, and the soft
+    rows' linear weights. ``cost`` = (q_dpsi, q_e, r_ddelta, w_env, w_beta, w_r, dt_short_s); ``limits`` =
+    (delta_max, delta_rate_max, steer-now low, steer-now high, b_m, rear sliding slip, mu_rear g). An empty
+    envelope (e_min > e_max) is bounded on both sides by its midpoint."""
+    n_steps, n = dts.shape[0], dts.shape[0] + 1
+    q_dpsi, q_e, r_ddelta, w_env, w_beta, w_r, dt_short = cost
+    dmax, rate_max, lo0, hi0, b, alpha_sl, mu_g = limits
+    H[:, :] = 0.0
+    f[:] = 0.0
+    for k in range(1, n):  # S_k is zero beyond column k
+        w_dpsi, w_e = 2.0 * q_dpsi * dts[k - 1], 2.0 * q_e * dts[k - 1]
+        for i in range(k + 1):
+            si_d, si_e = S[k, 2, i], S[k, 3, i]
+            f[i] += w_dpsi * si_d * c[k, 2] + w_e * si_e * c[k, 3]
+            for j in range(i, k + 1):
+                H[i, j] += w_dpsi * si_d * S[k, 2, j] + w_e * si_e * S[k, 3, j]
+    for i in range(n):
+        H[i, i] += 1e-9
+    for k in range(n_steps):
+        rd = 2.0 * r_ddelta / dts[k]
+        H[k, k] += rd
+        H[k + 1, k + 1] += rd
+        H[k, k + 1] -= rd
+    for i in range(n):
+        for j in range(i):
+            H[i, j] = H[j, i]
+    # The simple bounds on the steer, then the slew rows (hard).
+    for i in range(n):
+        lower[i], upper[i] = -dmax, dmax
+    lower[0], upper[0] = lo0, hi0
+    for k in range(n_steps):
+        lower[n + k], upper[n + k] = -rate_max * dts[k], rate_max * dts[k]
+    # The soft rows, per node 1..n_steps.
+    for k in range(1, n):
+        r_env, r_slip, r_yaw = n_steps + k - 1, 2 * n_steps + k - 1, 3 * n_steps + k - 1
+        inv_u = 1.0 / ux_model[k]
+        for j in range(n):
+            A[r_env, j] = S[k, 3, j]
+            A[r_slip, j] = (S[k, 0, j] - b * S[k, 1, j]) * inv_u
+            A[r_yaw, j] = S[k, 1, j]
+        lo, hi = e_min[k], e_max[k]
+        if lo > hi:
+            lo = hi = 0.5 * (lo + hi)
+        lower[n + r_env], upper[n + r_env] = lo - c[k, 3], hi - c[k, 3]
+        slip0 = (c[k, 0] - b * c[k, 1]) * inv_u
+        lower[n + r_slip], upper[n + r_slip] = -alpha_sl - slip0, alpha_sl - slip0
+        r_max = mu_g * inv_u
+        lower[n + r_yaw], upper[n + r_yaw] = -r_max - c[k, 1], r_max - c[k, 1]
+        weights[n + r_env] = w_env * max(dts[k - 1], dt_short)
+        weights[n + r_slip] = w_beta * dts[k - 1]
+        weights[n + r_yaw] = w_r * dts[k - 1]
+
+
+@numba.njit(cache=True)
+def expm_stack(M, order):
+    """``mpc_model.expm_batch``: scaling and squaring with a Taylor polynomial in Horner form, one common scaling."""
+    n, k = M.shape[0], M.shape[1]
+    norm = 0.0
+    for s in range(n):
+        for j in range(k):
+            col = 0.0
+            for i in range(k):
+                col += abs(M[s, i, j])
+            norm = max(norm, col)
+    squarings = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    scale = 1.0 / 2.0 ** squarings
+    out = np.empty_like(M)
+    E = np.empty((k, k))
+    XE = np.empty((k, k))
+    for s in range(n):
+        X = M[s] * scale
+        for i in range(k):
+            for j in range(k):
+                E[i, j] = X[i, j] / order + (1.0 if i == j else 0.0)
+        for d in range(order - 1, 0, -1):
+            for i in range(k):
+                for j in range(k):
+                    acc = 0.0
+                    for m in range(k):
+                        acc += X[i, m] * E[m, j]
+                    XE[i, j] = acc
+            for i in range(k):
+                for j in range(k):
+                    E[i, j] = XE[i, j] / d + (1.0 if i == j else 0.0)
+        for _ in range(squarings):
+            for i in range(k):
+                for j in range(k):
+                    acc = 0.0
+                    for m in range(k):
+                        acc += E[i, m] * E[m, j]
+                    XE[i, j] = acc
+            E[:, :] = XE
+        out[s] = E
+    return out
+
+
+@numba.njit(cache=True)
+def predict_speeds(ux, v_ref, dts, kp, a_brake, a_accel):
+    """``SpeedController.predict``: the P law towards a constant reference, the speed floored at 0."""
+    out = np.empty(dts.shape[0] + 1)
+    v = out[0] = ux
+    for k in range(dts.shape[0]):
+        a = min(max(kp * (v_ref - v), -a_brake), a_accel)
+        v = max(v + a * dts[k], 0.0)
+        out[k + 1] = v
+    return out

@@ -106,15 +106,17 @@ def bench_grid(site) -> dict:
 
 def bench_mpc(site) -> dict:
     """The lateral MPC at the X1's 100 Hz on a realistic drive: from rest round the study's parked vehicle at the
-    full desired speed and on along the road (15 s, 1500 steps). Timed per control step: matrix update plus solve."""
+    full desired speed and on along the road (15 s, 1500 steps). Timed per control step: the QP's data plus its
+    solve, with the default solver (DAQP on the condensed QP) and with OSQP on the sparse one."""
     from occ_cosim.sim.episode import LoopConfig
     from occ_cosim.evaluation.runner import drive
+    from occ_cosim.vehicle.mpc import MpcParams
     from occ_cosim.vehicle.plant import Vehicle
 
-    res, summary = drive(1.0, False, LoopConfig(mpc_period_s=0.01), site=site)
-    solve = res.mpc_solve_ms / 1e3
-    res_stop, summary_stop = drive(1.0, True, LoopConfig(mpc_period_s=0.01), site=site)
-    solve_stop = res_stop.mpc_solve_ms / 1e3
+    config = LoopConfig(mpc_period_s=0.01)
+    res, summary = drive(1.0, False, config, site=site)
+    res_stop, summary_stop = drive(1.0, True, config, site=site)
+    res_osqp, summary_osqp = drive(1.0, False, config, site=site, mpc=MpcParams(solver="osqp"))
     veh = Vehicle(frame=site.map.frame)
     veh.reset(ux_mps=8.0)
     samples = []
@@ -123,12 +125,14 @@ def bench_mpc(site) -> dict:
         veh.step(0.02 * np.sin(0.01 * k), 0.5, 0.01)
         samples.append(time.perf_counter() - t0)
     return {
-        "mpc_step_ms": _stats_ms(solve),
-        "mpc_step_ms_stop_at_crosswalk": _stats_ms(solve_stop),
+        "mpc_step_ms": _stats_ms(res.mpc_solve_ms / 1e3),
+        "mpc_step_ms_stop_at_crosswalk": _stats_ms(res_stop.mpc_solve_ms / 1e3),
+        "mpc_step_ms_osqp": _stats_ms(res_osqp.mpc_solve_ms / 1e3),
         "mpc_failures": summary["mpc_failures"] + summary_stop["mpc_failures"],
+        "mpc_failures_osqp": summary_osqp["mpc_failures"],
         "vehicle_step_us": {k: (round(v * 1e3, 2) if k != "n" else v) for k, v in _stats_ms(samples).items()},
         "drive_wall_s_100hz_mpc": round(summary["wall_s"], 3),
-        "goals": {"mpc_step_ms.median": "< 0.4", "mpc_step_ms.p99": "< 2"},
+        "goals": {"mpc_step_ms.median": "< 0.2", "mpc_step_ms.p99": "< 1"},
     }
 
 
@@ -174,7 +178,7 @@ def bench_episode(site) -> dict:
                                 "(grid and detection), policy, lateral MPC (update and solve), vehicle; rest is "
                                 "the loop (speed control, logging); episode_wall_s adds SUMO start and close",
         "sumo_step_ms": _stats_ms(steps),
-        "goals": {"episode_wall_s": "< 0.15", "realtime_factor": ">= 100", "episode_wall_s_hidden_oracle": "< 0.25"},
+        "goals": {"episode_wall_s": "< 0.08", "episode_wall_s_hidden_oracle": "< 0.12"},
     }
 
 
@@ -186,7 +190,7 @@ def bench_batch(site, n_episodes: int = 40) -> dict:
 
     load_or_solve()
     spec = BatchSpec("random", n_episodes, ("qmdp",), seed=100, duration_s=15.0, **site.record())
-    whole, steady = {}, {}
+    whole, steady, first = {}, {}, {}
     for workers in (1, 2):
         t0 = time.perf_counter()
         arrivals = []
@@ -195,12 +199,15 @@ def bench_batch(site, n_episodes: int = 40) -> dict:
                 raise RuntimeError(f"bench batch: episode {row['episode']} failed: {row['error']}")
             arrivals.append(time.perf_counter() - t0)
         whole[workers] = n_episodes / arrivals[-1]
+        first[workers] = arrivals[0]
         steady[workers] = (n_episodes - workers) / (arrivals[-1] - arrivals[workers - 1])
     return {
         "batch_episodes_per_s": {"1_worker": round(whole[1], 3), "2_workers": round(whole[2], 3)},
         "batch_episodes_per_s_steady": {"1_worker": round(steady[1], 3), "2_workers": round(steady[2], 3)},
         "speedup_2_workers": round(whole[2] / whole[1], 3),
         "speedup_2_workers_steady": round(steady[2] / steady[1], 3),
+        # A worker's first episode: the pool's process start, imports, compiled kernels from their cache, SUMO start.
+        "first_episode_s": {"1_worker": round(first[1], 3), "2_workers": round(first[2], 3)},
         "episodes": n_episodes,
         "goals": {"speedup_2_workers": ">= 1.9"},
     }

@@ -12,6 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from occ_cosim.sim.episode import Episode, EpisodeResult, FixedScalePolicy, LoopConfig
+from occ_cosim.vehicle.mpc import MpcParams
 from occ_cosim.sim.metrics import episode_metrics
 from occ_cosim.world.scenario import SCENARIO_NAMES, Scenario, default_duration_s, make_scenario
 from occ_cosim.world.site import Site, default_site
@@ -52,14 +53,15 @@ def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = N
 
 
 def drive(scale: float, stop_at_crosswalk: bool, config: LoopConfig | None = None,
-          scenario: Scenario | None = None, site: Site | None = None) -> tuple[EpisodeResult, dict]:
+          scenario: Scenario | None = None, site: Site | None = None,
+          mpc: MpcParams | None = None) -> tuple[EpisodeResult, dict]:
     """The vehicle and controllers alone on a site's path, round the study's parked vehicle (no SUMO, no
-    perception)."""
+    perception); ``mpc``: the lateral MPC's parameters (default: its defaults)."""
     config = config or LoopConfig()
     site = site or default_site()
     scenario = scenario or make_scenario("empty", roadmap=site.map)
     res = Episode(scenario, FixedScalePolicy(scale), None, config, roadmap=site.map,
-                  stop_at_crosswalk=stop_at_crosswalk).run()
+                  stop_at_crosswalk=stop_at_crosswalk, mpc=mpc).run()
     res.policy = f"fixed {scale:g}"
     return res, {**episode_metrics(res), **site.record()}
 

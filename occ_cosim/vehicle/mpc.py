@@ -37,6 +37,7 @@ import scipy.sparse as sp
 
 from occ_cosim.core import compiled
 from occ_cosim.core.geometry import PathBox, PathFrame, wrap_angle
+from occ_cosim.vehicle.mpc_condensed import CondensedQp, condense
 from occ_cosim.vehicle.mpc_model import NQ, Q_DPSI, Q_E, Q_UY, Q_YAW_RATE, discretise, expm_batch
 from occ_cosim.core.params import EgoBody, check_ranges
 from occ_cosim.world.site import default_map
@@ -44,6 +45,7 @@ from occ_cosim.vehicle.plant import G_MPS2, VehicleParams, VehicleState
 
 __all__ = ["LateralMpc", "MpcParams", "MpcResult", "QpLayout", "expm_batch"]
 
+SOLVERS = ("daqp", "osqp")
 _DEG10 = math.radians(10.0)
 _OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))
 
@@ -74,8 +76,13 @@ class MpcParams:
     # OSQP's default (0) picks the rho-update interval from the measured setup time, which would make the
     # solution, and so the log, depend on the machine's load: a fixed interval keeps runs reproducible.
     adaptive_rho_interval: int = 25
+    # "daqp": the QP condensed onto the steer plan, DAQP's active set (occ_cosim.vehicle.mpc_condensed; the default,
+    # about 0.1 ms a solve); "osqp": the sparse QP, OSQP's ADMM (about 0.5 ms). docs/model.md has the measurements.
+    solver: str = "daqp"
 
     def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise ValueError(f"MpcParams.solver must be one of {', '.join(SOLVERS)} (got {self.solver!r})")
         check_ranges(self, (("n_short", 1, 100), ("n_long", 1, 100), ("max_iter", 10, 100000)), integer=True)
         check_ranges(self, (("dt_short_s", 1e-3, 0.1), ("dt_long_s", 0.01, 1.0), ("obstacle_buffer_m", 0.0, 3.0),
                             ("edge_buffer_m", 0.0, 3.0), ("obstacle_s_buffer_m", 0.0, 10.0),
@@ -107,6 +114,8 @@ class MpcResult:
     blocked_s_m: float | None = None  # near edge of an obstacle the plan cannot clear (None: the plan is clear)
 
 
+_DAQP_STATUS = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
+                -4: "iteration limit", -5: "nonconvex", -6: "initial working set overdetermined"}
 _STOPPED_EARLY = (osqp.SolverStatus.OSQP_MAX_ITER_REACHED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
@@ -339,8 +348,10 @@ class LateralMpc:
         lay.slip_low.lo[1:] = -alpha_sl
         lay.slip_high.hi[1:] = alpha_sl
         lay.slack_nonneg.lo[:] = 0.0
+        self._alpha_sl = alpha_sl
         self._solver: osqp.OSQP | None = None
         self._ext = None  # its compiled solver object
+        self._condensed: CondensedQp | None = None
         self._plan: _Plan | None = None
 
     # -- the time grid ----------------------------------------------------------------------------------------------
@@ -388,28 +399,66 @@ class LateralMpc:
         steps = discretise(v, x, delta_applied_rad, ux_nodes, dts, n_short=p.n_short, dt_long_s=p.dt_long_s,
                            ux_min_mps=p.ux_min_mps)
         ux_model = np.maximum(ux_nodes, p.ux_min_mps)  # each node's speed in the linear model
-        self._write_costs_and_dynamics(steps, ux_model, dts)
         t_rel = t_nodes - t_nodes[0]
         e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles), t_rel)
-        self._write_bounds(x, delta_applied_rad, steps, ux_model, dts, e_min, e_max)
-        info, z, y = self._solve_qp(t_nodes)
-        ok = _usable(info, p.eps_abs) and bool(np.isfinite(z).all())
+        if p.solver == "daqp":
+            ok, status, z, delta_plan, e_plan, senv = self._solve_condensed(x, delta_applied_rad, steps, ux_model,
+                                                                            dts, e_min, e_max)
+            y = np.zeros(0)
+        else:
+            ok, status, z, y = self._solve_sparse(x, delta_applied_rad, steps, ux_model, dts, e_min, e_max, t_nodes)
+            if ok:
+                delta_plan, e_plan, senv = lay.delta.of(z).copy(), lay.q.of(z)[:, Q_E].copy(), lay.s_env.of(z)
         solve_ms = 1e3 * (time.perf_counter() - t0)
         if ok:
-            delta_plan = lay.delta.of(z).copy()
-            e_plan = lay.q.of(z)[:, Q_E].copy()
-            senv = lay.s_env.of(z)
             self._plan = _Plan(t_nodes, delta_plan, z.copy(), y.copy())
             slack_max = float(senv.max())
             blocked = self._blocked(s_nodes, senv, obstacles, t_rel)
         else:
             delta_plan, e_plan = _shifted_plan(self._plan, t_nodes, delta_applied_rad), np.full(n_nodes, np.nan)
             slack_max, blocked = float("nan"), None
-            if self._plan is not None:  # restart from the last good iterate, not from a diverged one
-                self._ext.warm_start(self._plan.z, self._plan.y)
-        delta_now = float(min(max(float(delta_plan[0]), lay.steer.lo[0]), lay.steer.hi[0]))
-        return MpcResult(delta_now, not ok, info.status, solve_ms, t_nodes, s_nodes, e_plan, delta_plan,
+        lo0, hi0 = self._steer_now_limits(delta_applied_rad)
+        delta_now = float(min(max(float(delta_plan[0]), lo0), hi0))
+        return MpcResult(delta_now, not ok, status, solve_ms, t_nodes, s_nodes, e_plan, delta_plan,
                          e_min, e_max, slack_max, blocked)
+
+    def _solve_sparse(self, x, delta_applied_rad, steps, ux_model, dts, e_min, e_max, t_nodes):
+        """The sparse QP by OSQP: (usable, status, primal, dual)."""
+        self._write_costs_and_dynamics(steps, ux_model, dts)
+        self._write_bounds(x, delta_applied_rad, steps, ux_model, dts, e_min, e_max)
+        info, z, y = self._solve_qp(t_nodes)
+        ok = _usable(info, self.p.eps_abs) and bool(np.isfinite(z).all())
+        if not ok and self._plan is not None:  # restart from the last good iterate, not from a diverged one
+            self._ext.warm_start(self._plan.z, self._plan.y)
+        return ok, info.status, z, y
+
+    def _solve_condensed(self, x, delta_applied_rad, steps, ux_model, dts, e_min, e_max):
+        """The condensed QP by DAQP (``occ_cosim.vehicle.mpc_condensed``), the same costs and rows as the sparse
+        one: (usable, status, steer plan, steer plan, e plan, env slack per node)."""
+        p, v = self.p, self.vehicle
+        qp = self._condensed = self._condensed or CondensedQp(self.n_steps)
+        dpsi = wrap_angle(x.psi_rad - self._path_heading)
+        S, c = condense(steps.phi, steps.g0, steps.g1, steps.gamma, np.array((x.uy_mps, x.yaw_rate_radps, dpsi,
+                                                                               x.lat_m)))
+        compiled.condensed_qp(S, c, dts, ux_model, e_min, e_max,
+                              (p.q_dpsi, p.q_e, p.r_ddelta, p.w_env, p.w_beta, p.w_r, p.dt_short_s),
+                              (v.delta_max_rad, v.delta_rate_max_radps, *self._steer_now_limits(delta_applied_rad),
+                               v.b_m, self._alpha_sl, v.mu_rear * G_MPS2),
+                              qp.H, qp.f, qp.A, qp.lower, qp.upper, qp.weights)
+        delta_plan, flag = qp.solve()
+        ok = flag > 0 and bool(np.isfinite(delta_plan).all())
+        if not ok:
+            self._condensed = None  # a failed solve leaves DAQP's working set unknown: set up afresh next time
+            return False, _DAQP_STATUS.get(flag, f"daqp exit {flag}"), delta_plan, delta_plan, None, None
+        e_plan = c[:, Q_E] + S[:, Q_E] @ delta_plan
+        senv = np.zeros(self.n_steps + 1)
+        senv[1:] = np.maximum(0.0, np.maximum(e_min[1:] - e_plan[1:], e_plan[1:] - e_max[1:]))
+        return True, _DAQP_STATUS[flag], delta_plan, delta_plan, e_plan, senv
+
+    def _steer_now_limits(self, delta_applied_rad: float) -> tuple[float, float]:
+        """Node 0's steer: within the limit and one short step's slew from the steer applied."""
+        dmax, slew0 = self.vehicle.delta_max_rad, self.vehicle.delta_rate_max_radps * self.p.dt_short_s
+        return max(-dmax, delta_applied_rad - slew0), min(dmax, delta_applied_rad + slew0)
 
     def _write_costs_and_dynamics(self, steps, ux_model: np.ndarray, dts: np.ndarray) -> None:
         """The QP's matrices for this solve (in their fixed sparsity pattern) and its linear cost."""
@@ -441,13 +490,11 @@ class LateralMpc:
     def _write_bounds(self, x: VehicleState, delta_applied_rad: float, steps, ux_model: np.ndarray, dts: np.ndarray,
                       e_min: np.ndarray, e_max: np.ndarray) -> None:
         """The QP's bounds: the measured state, the dynamics' offsets, steering and slew, the envelopes."""
-        p, v, lay = self.p, self.vehicle, self.layout
+        v, lay = self.vehicle, self.layout
         dpsi = wrap_angle(x.psi_rad - self._path_heading)
         lay.init.lo[:] = lay.init.hi[:] = (x.uy_mps, x.yaw_rate_radps, dpsi, x.lat_m)
         lay.dyn.lo[:] = lay.dyn.hi[:] = -steps.gamma.ravel()
-        dmax, slew0 = v.delta_max_rad, v.delta_rate_max_radps * p.dt_short_s
-        lay.steer.lo[0] = max(-dmax, delta_applied_rad - slew0)
-        lay.steer.hi[0] = min(dmax, delta_applied_rad + slew0)
+        lay.steer.lo[0], lay.steer.hi[0] = self._steer_now_limits(delta_applied_rad)
         np.multiply(dts, -v.delta_rate_max_radps, out=lay.slew.lo)
         np.multiply(dts, v.delta_rate_max_radps, out=lay.slew.hi)
         lay.env_low.lo[1:] = e_min[1:]

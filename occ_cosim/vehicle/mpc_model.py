@@ -67,21 +67,9 @@ def long_step_table(v: VehicleParams, dt_long_s: float, ux_min_mps: float) -> tu
 
 def expm_batch(M: np.ndarray, order: int = 10) -> np.ndarray:
     """Matrix exponentials of a stack (n, k, k): scaling and squaring with a Taylor polynomial in Horner form,
-    one common scaling for the stack. scipy.linalg.expm loops over a stack in Python, which costs more here than
-    the QP solve."""
-    norm = float(np.abs(M).sum(axis=-2).max()) if M.size else 0.0  # the largest 1-norm in the stack
-    squarings = max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
-    X = M / (2.0 ** squarings)
-    eye = np.eye(M.shape[-1])
-    E = eye + X / order
-    XE = np.empty_like(E)
-    for j in range(order - 1, 0, -1):  # E = eye + (X @ E) / j, in place
-        np.matmul(X, E, out=XE)
-        np.divide(XE, j, out=E)
-        E += eye
-    for _ in range(squarings):
-        E = E @ E
-    return E
+    one common scaling for the stack (compiled: scipy.linalg.expm loops over a stack in Python, and numpy's
+    per-call overhead on 7 x 7 matrices costs more here than the QP solve)."""
+    return compiled.expm_stack(np.ascontiguousarray(M, dtype=float), order)
 
 
 def affine_tyres(v: VehicleParams, x: VehicleState, delta_applied_rad: float,

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occ_cosim.core import compiled
 from occ_cosim.core.params import check_ranges
 
 
@@ -165,10 +166,5 @@ class SpeedController:
     def predict(self, ux_mps: float, v_ref_mps: float, dts_s: np.ndarray) -> np.ndarray:
         """Speeds at the MPC's nodes under the P law towards a constant reference (for the lateral model)."""
         p = self.p
-        out = np.empty(len(dts_s) + 1)
-        v = out[0] = ux_mps
-        for k, dt in enumerate(dts_s):
-            a = min(max(p.kp_per_s * (v_ref_mps - v), -p.a_brake_mps2), p.a_accel_mps2)
-            v = max(v + a * dt, 0.0)
-            out[k + 1] = v
-        return out
+        return compiled.predict_speeds(float(ux_mps), float(v_ref_mps), np.asarray(dts_s, dtype=float), p.kp_per_s,
+                                       p.a_brake_mps2, p.a_accel_mps2)
