@@ -192,6 +192,8 @@ def _loop_config(args: argparse.Namespace, **overrides):
         v = getattr(args, name, None)
         if v is not None:
             kw[name + ("_s" if name.endswith("period") else "")] = v
+    if getattr(args, "run_on", False):
+        kw["end_at_goal"] = False
     kw.update(overrides)
     return LoopConfig(**kw)
 
@@ -254,7 +256,7 @@ def _batch_cmd(args: argparse.Namespace) -> Work:
     flow, occluded = _family_params(args, args.scenario)
     policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
     spec = BatchSpec(args.scenario, args.episodes, policies, args.seed, args.duration, flow, occluded,
-                     site=_site(args).ref, route=args.route)
+                     site=_site(args).ref, route=args.route, run_on=args.run_on)
 
     def work() -> int:
         from occ_cosim.evaluation.batch import run_batch
@@ -408,11 +410,17 @@ def _flow_args(p: argparse.ArgumentParser, families: str = "random and occluded 
 def _loop_args(p: argparse.ArgumentParser, duration_help: str) -> None:
     p.add_argument("--duration", type=float, help=f"simulated seconds ({duration_help})")
     p.add_argument("--mpc-period", type=float, dest="mpc_period", help="lateral MPC period (s, default 0.1)")
+    _run_on_arg(p)
     p.add_argument("--overview-at", type=float, dest="overview_at",
                    help="the instant (s) the overview's overhead view shows (default: when the car reaches "
                         "the parked vehicle)")
     p.add_argument("--out", required=True, help="run directory (written complete or not at all)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+
+
+def _run_on_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run-on", action="store_true", dest="run_on",
+                   help="run to the duration (default: end at the goal once nobody is on a crosswalk)")
 
 
 def _executor_args(p: argparse.ArgumentParser, resume_help: str) -> None:
@@ -511,6 +519,7 @@ def _add_batch(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode i uses scenario seed SEED + i")
     p.add_argument("--duration", type=float,
                    help="simulated seconds per episode (default: the scenario family's, 15; occluded 30)")
+    _run_on_arg(p)
     _flow_args(p)
     p.add_argument("--out", required=True, help="batch directory")
     _executor_args(p, "continue a batch in --out")

@@ -203,6 +203,8 @@ def main(argv=None) -> int:
     ap.add_argument("--oncoming-rate", type=float, default=ONCOMING_RATE,
                     help=f"oncoming cars per second in both families (default {ONCOMING_RATE:g}; 0: none; the "
                          "traffic-heavy variant: 0.3)")
+    ap.add_argument("--run-on", action="store_true",
+                    help="run every episode to its duration (default: end at the goal once nobody is on a crosswalk)")
     ap.add_argument("--policies", default="", help="policies to add to oracle, baseline, qmdp, reach")
     ap.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
@@ -218,7 +220,7 @@ def main(argv=None) -> int:
         traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate),
                        occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate))
         specs = {f: BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration, **traffic,
-                              site=args.site, route=args.route)
+                              site=args.site, route=args.route, run_on=args.run_on)
                  for f in families}
     except ValueError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)

@@ -64,6 +64,28 @@ def test_the_same_seed_gives_the_same_log_bit_for_bit(tmp_path):
     assert (tmp_path / "r1" / "log.csv").read_bytes() == (tmp_path / "r2" / "log.csv").read_bytes()
 
 
+def test_an_episode_ends_at_the_goal_with_the_log_a_longer_run_records_up_to_there():
+    """The default ends at the first SUMO step after the goal with nobody on the crosswalk; --run-on goes on to
+    the duration and stops before the road's end. Up to the goal both logs and person tracks are the same, bit
+    for bit, and so are the metrics measured there."""
+    from occ_cosim.sim.episode import LoopConfig
+
+    scenario = make_scenario("occluded", seed=3)
+    short, m_short = simulate(scenario, "reach")
+    long, m_long = simulate(scenario, "reach", LoopConfig(duration_s=30.0, end_at_goal=False))
+    n = len(short.log["t_s"])
+    assert m_short["reached_goal"] and n < len(long.log["t_s"]) == 3000
+    assert long.log["s_m"][n - 11] < default_map().goal_s_m <= short.log["s_m"][-1]  # within one SUMO step
+    for col in short.log:
+        assert np.array_equal(short.log[col], long.log[col][:n], equal_nan=True), col
+    assert [t["ids"] for t in short.person_tracks] == [t["ids"] for t in long.person_tracks if t["k"] < n]
+    for key in ("time_to_goal_s", "failed_to_yield", "collision", "min_person_distance_m", "peak_decel_mps2"):
+        assert m_short[key] == m_long[key], key
+    # Run on, the car stops before the road's end (it used to drive off the network's end).
+    road_end = default_map().road.s_max
+    assert m_long["final_front_s_m"] <= road_end and m_long["final_speed_mps"] < 0.05
+
+
 def test_the_studys_qmdp_is_too_conservative_within_the_studys_15_s():
     """The README's measured QMDP: hidden pedestrian, it waits about 11 s (drives off at 11.2 s) while its belief in
     a crossing decays, then drives off and is still short of the crosswalk at 15 s; exposed, it never moves."""
@@ -322,3 +344,15 @@ def test_footprint_distances_match_hand_computations():
     others = box_corners([4.0, 1.5, 4.0], [0.0, 0.0, 5.0], 0.0, 2.0, 2.0)
     d = box_distance_to_polygons(0.0, 0.0, 0.0, 4.0, 2.0, others)
     assert d == pytest.approx([2.0, 0.0, np.hypot(2.0, 2.0)])
+
+
+def test_a_batch_records_whether_its_episodes_run_on_past_the_goal(tmp_path):
+    spec = BatchSpec("random", 2, ("oracle",), seed=5, run_on=True)
+    assert spec.manifest()["run_on"] is True and not spec.loop_config().end_at_goal
+    assert BatchSpec.from_manifest(json.loads(json.dumps(spec.manifest()))).run_on
+    assert BatchSpec("random", 2, ("oracle",), seed=5).loop_config().end_at_goal
+    run_batch(BatchSpec("random", 1, ("oracle",), seed=5, duration_s=20.0), tmp_path / "b", workers=1,
+              progress=False)
+    proc = cli("batch", "--episodes", 1, "--policies", "oracle", "--seed", 5, "--duration", 20, "--run-on",
+               "--quiet", "--resume", "--out", tmp_path / "b")
+    assert proc.returncode == 2 and "it differs in run_on" in proc.stderr  # not mixed with ended episodes

@@ -12,14 +12,10 @@ from occ_cosim.world.scenario import HIDDEN_PED_SL, STUDY_PARKED, Scenario
 from occ_cosim.world.scripted_world import ScriptedActor, ScriptedWorld
 from occ_cosim.core.params import EgoBody
 from occ_cosim.vehicle.speed import SpeedParams
-from policies.base import CarLimits, SpeedCommand, SpeedPolicy
+from policies.base import CarLimits, PersonSeen, SpeedCommand, SpeedPolicy
 from policies.oracle import OraclePolicy
 
 PARKED = ScriptedActor("parked", False, *STUDY_PARKED.center, STUDY_PARKED.length_m, STUDY_PARKED.width_m)
-
-
-def _obs(*detected):
-    return Observation(0, 0, 0, 0, 0, bool(detected), tuple(detected))
 
 
 def _episode(actors, policy, duration_s=15.0, **cfg):
@@ -27,19 +23,44 @@ def _episode(actors, policy, duration_s=15.0, **cfg):
                    LoopConfig(duration_s=duration_s, **cfg))
 
 
-def test_a_detected_pedestrian_stays_known_while_on_the_crosswalk_even_when_hidden_again():
+def _obs(*detected, visible=None):
+    visible = tuple(detected) if visible is None else tuple(visible)
+    return Observation(0, 0, 0, 0, 0, bool(detected), tuple(detected), visible)
+
+
+def _seen(pid, s_m, l_m, v_l_mps=0.0):
+    return PersonSeen(pid, s_m, l_m, 0.5, 0.5, 0.0, v_l_mps, True)
+
+
+def test_a_detected_pedestrian_stays_known_until_seen_off_the_crosswalk_whatever_sumo_says():
     ep = _episode([], FixedScalePolicy(1.0))
-    known = ep.know(frozenset(), Sensed(_obs(), (), {"p": 0}))
-    assert known == frozenset()                                   # on the crosswalk but never seen: unknown
-    known = ep.know(known, Sensed(_obs("p"), (), {"p": 0, "q": 0}))
-    assert known == {"p"}                                         # seen: known
-    known = ep.know(known, Sensed(_obs(), (), {"p": 0, "q": 0}))
-    assert known == {"p"}                                         # hidden again, still on it: still known
-    known = ep.know(known, Sensed(_obs(), (), {"q": 0}))
-    assert known == frozenset()                                   # left the crosswalk: forgotten
+    box = ep.map.crosswalks[0].box
+    s_mid, l_mid = 0.5 * (box.s_min + box.s_max), 0.5 * (box.l_min + box.l_max)
+    p = _seen("p", s_mid, l_mid)
+    known = ep.know({}, Sensed(_obs(), (), {"p": 0}), 0.0)
+    assert known == {}                                             # on the crosswalk but never seen: unknown
+    known = ep.know(known, Sensed(_obs("p"), (), {"p": 0, "q": 0}, seen={"p": p}), 0.1)
+    assert set(known) == {"p"} and known["p"].crosswalk == 0        # seen on it: known
+    known = ep.know(known, Sensed(_obs(), (), {"p": 0, "q": 0}), 0.2)
+    assert set(known) == {"p"}                                     # hidden again, standing: still known
+    known = ep.know(known, Sensed(_obs(), (), {"q": 0}), 5.0)
+    assert set(known) == {"p"}                                     # SUMO says it left, the car cannot tell: known
+    known = ep.know(known, Sensed(_obs(visible=("p",)), (), {"q": 0}, seen={"p": _seen("p", s_mid, 9.0)}), 5.1)
+    assert known == {}                                             # seen off the crosswalk: forgotten
     # A ground-truth policy knows everyone on the crosswalk, seen or not.
     oracle = _episode([], OraclePolicy())
-    assert oracle.know(frozenset(), Sensed(_obs(), (), {"p": 0, "q": 0})) == {"p", "q"}
+    assert set(oracle.know({}, Sensed(_obs(), (), {"p": 0, "q": 0}), 0.0)) == {"p", "q"}
+
+
+def test_a_hidden_pedestrian_is_forgotten_once_its_last_sighting_carried_on_has_left_the_crosswalk():
+    ep = _episode([], FixedScalePolicy(1.0))
+    box = ep.map.crosswalks[0].box
+    s_mid = 0.5 * (box.s_min + box.s_max)
+    walker = _seen("w", s_mid, box.l_max - 1.0, v_l_mps=1.0)       # 1 m from the far side, walking out at 1 m/s
+    known = ep.know({}, Sensed(_obs("w"), (), {"w": 0}, seen={"w": walker}), 1.0)
+    # Hidden from then on; its footprint (0.5 m) is predicted off the box 1.25 s after the sighting.
+    assert set(ep.know(known, Sensed(_obs(), (), {"w": 0}), 2.2)) == {"w"}
+    assert ep.know(known, Sensed(_obs(), (), {"w": 0}), 2.3) == {}
 
 
 def test_the_car_stops_for_a_pedestrian_it_sees_and_goes_once_the_pedestrian_has_crossed():
@@ -162,3 +183,23 @@ def test_a_policy_is_told_the_loops_own_body_and_limits():
     Episode(Scenario("scripted", parked=None), policy, ScriptedWorld([]), LoopConfig(duration_s=1.0), body=body,
             speed=SpeedParams(v_max_mps=8.0, a_accel_mps2=1.5, a_brake_mps2=6.0)).run()
     assert policy.cars and all(c == CarLimits(body, 8.0, 1.5, 6.0) for c in policy.cars)
+
+
+def test_a_hidden_pedestrian_is_forgotten_where_the_car_sees_the_tile_it_would_stand_on_free():
+    from occ_cosim.perception.occupancy import FREE, UNOBSERVABLE, GridResult
+
+    ep = _episode([], FixedScalePolicy(1.0))
+    box, frame = ep.map.crosswalks[0].box, ep.map.frame
+    stander = _seen("p", 0.5 * (box.s_min + box.s_max), 0.5 * (box.l_min + box.l_max))  # standing: predicted there
+    known = ep.know({}, Sensed(_obs("p"), (), {"p": 0}, seen={"p": stander}), 0.0)
+    e, n = frame.to_world(stander.s_m - 10.0, 0.0)
+    spec = ep.grid.spec
+
+    def grid(state):
+        tiles = np.full((spec.n_ahead, spec.n_lateral), state, dtype=np.int8)
+        return GridResult(tiles, _obs(), float(e), float(n), ep.grid.grid_heading(frame.heading_rad))
+
+    assert ep.grid.state_at(grid(FREE), stander.s_m, stander.l_m) == FREE
+    assert ep.grid.state_at(grid(FREE), stander.s_m + 500.0, stander.l_m) is None   # beyond the grid
+    assert set(ep.know(known, Sensed(_obs(), (), {}, grid=grid(UNOBSERVABLE)), 3.0)) == {"p"}  # out of view: kept
+    assert ep.know(known, Sensed(_obs(), (), {}, grid=grid(FREE)), 3.0) == {}     # its tile in view and free: gone

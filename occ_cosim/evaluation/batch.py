@@ -74,6 +74,7 @@ class BatchSpec:
     occluded: OccludedParams = field(default_factory=OccludedParams)  # the occluded family's parameters
     site: str = DEFAULT_SITE       # a shipped site's name or a network or site file (occ_cosim.world.site)
     route: str | None = None       # FROM_EDGE,TO_EDGE for a network file whose route is not the default one
+    run_on: bool = False           # run every episode to its duration, not only to the goal (LoopConfig.end_at_goal)
 
     def __post_init__(self) -> None:
         from policies.registry import parse_policy_spec
@@ -100,6 +101,9 @@ class BatchSpec:
             object.__setattr__(self, "duration_s", default_duration_s(self.scenario))
         LoopConfig(duration_s=self.duration_s)  # validates the duration
 
+    def loop_config(self) -> LoopConfig:
+        return LoopConfig(duration_s=self.duration_s, end_at_goal=not self.run_on)
+
     def manifest(self) -> dict:
         d = asdict(self)
         d["policies"] = list(self.policies)
@@ -114,7 +118,7 @@ class BatchSpec:
         return cls(scenario=d["scenario"], episodes=d["episodes"], policies=tuple(d["policies"]), seed=d["seed"],
                    duration_s=d["duration_s"], flow=RandomFlowParams(**d["flow"]),
                    occluded=OccludedParams(**d.get("occluded", {})), site=d.get("site", DEFAULT_SITE),
-                   route=d.get("route"))
+                   route=d.get("route"), run_on=bool(d.get("run_on", False)))
 
     def tasks(self) -> list[tuple[int, str]]:
         return [(i, p) for i in range(self.episodes) for p in self.policies]
@@ -155,7 +159,7 @@ def run_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, float]
         site = load_site(spec.site, spec.route)
         scenario = make_scenario(spec.scenario, seed=seed, flow_params=spec.flow, occluded_params=spec.occluded,
                                  roadmap=site.map)
-        _, m = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s), site=site)
+        _, m = simulate(scenario, policy, spec.loop_config(), site=site)
         m["n_persons"] = len(scenario.persons)
         m["parked_s_min_m"] = scenario.parked.s_min if scenario.parked else None
         m["parked_length_m"] = scenario.parked.length_m if scenario.parked else None

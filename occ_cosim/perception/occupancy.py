@@ -118,6 +118,16 @@ class OcclusionGrid:
         """Tile centres in the path frame, each (n_ahead, n_lateral)."""
         return self.frame.to_path(*self.tile_world_coords(sensor_e_m, sensor_n_m, heading_rad))
 
+    def state_at(self, result: GridResult, s_m: float, l_m: float) -> int | None:
+        """The state of the tile of ``result`` under the path point (s, l); None outside the grid."""
+        e, n = self.frame.to_world(s_m, l_m)
+        x, y = self.to_grid(result.sensor_e_m, result.sensor_n_m, result.heading_rad, np.array([float(e), float(n)]))
+        i = math.floor(x * self.spec.tiles_per_m)
+        j = round(y * self.spec.tiles_per_m + 0.5 * (self.spec.n_lateral - 1))
+        if 0 <= i < self.spec.n_ahead and 0 <= j < self.spec.n_lateral:
+            return int(result.tiles[i, j])
+        return None
+
     # -- the grid ---------------------------------------------------------------------------------------------------
     def tiles(self, polygons_grid: np.ndarray, regions: "_Regions | None" = None) -> np.ndarray:
         """Tile states for footprints already in the grid frame, shape (n, 4, 2), counter-clockwise."""

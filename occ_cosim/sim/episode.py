@@ -5,7 +5,8 @@ Each control step (``LoopConfig.control_dt_s``, 0.01 s):
 - **sense** on each SUMO step (``sumo_step_s``, 0.1 s): the ego's pose goes to the world, the world steps and hands
   back footprints; the occlusion grid gives the observation; the vehicles become the MPC's obstacles;
 - **know**: which pedestrians the speed controller knows of (every person on a crosswalk for a ground-truth policy,
-  otherwise those detected, kept while they stay on the crosswalk), and, wherever the car is, anyone it sees in its
+  otherwise those detected on one, kept until the car sees them off it or a prediction from their last sighting
+  says they have left: ``occ_cosim.sim.tracking``), and, wherever the car is, anyone it sees in its
   path (the last line of defence, ``occ_cosim.sim.safety``);
 - **decide** every decision period (the policy's own: the study's 0.5 s for its policies, the POMDP's decision
   period; 0.1 s, every perception step, for ``reach``): the policy's speed command (a scale, optionally a stop line
@@ -14,6 +15,9 @@ Each control step (``LoopConfig.control_dt_s``, 0.01 s):
   the lateral MPC every ``mpc_period_s`` (0.1 s; between solves its plan's steer is followed in time; paused while
   the car is held at rest);
 - **record** the log row; then the vehicle integrates over the step.
+
+The episode ends at ``duration_s``, or before, at a SUMO step, once the car has reached the map's goal and nobody is
+on a crosswalk (``LoopConfig.end_at_goal``): the log and the tracks up to there are what a longer run records.
 
 Metrics are computed after the run (``occ_cosim.sim.metrics``) from the log and the person tracks recorded here.
 
@@ -43,7 +47,7 @@ from occ_cosim.vehicle.speed import SpeedController, SpeedParams
 from occ_cosim.world.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
 from occ_cosim.vehicle.plant import Vehicle, VehicleParams, VehicleState
 from occ_cosim.sim.safety import SafetyLayer
-from occ_cosim.sim.tracking import PersonTracker
+from occ_cosim.sim.tracking import KnownPedestrian, PersonTracker
 from policies.base import CarLimits, PersonSeen, PolicyInput, SpeedCommand, SpeedPolicy
 
 DEFAULT_DECISION_PERIOD_S = 0.5  # the POMDP's decision period: the study's, for every policy without its own
@@ -64,6 +68,9 @@ class LoopConfig:
     count: str = "whole"              # which unobservable count the policy sees: whole, road, ego_lane
     plan_record_period_s: float = 0.1  # MPC plans kept for the overview figure
     pause_mpc_below_mps: float = 0.05  # the MPC pauses while the car is held at rest below this speed
+    # The episode ends at the first SUMO step at which the car has reached the goal and nobody is on a crosswalk
+    # (nothing is left to measure: every crosswalk is behind it); False runs on to ``duration_s`` (--run-on).
+    end_at_goal: bool = True
 
     def __post_init__(self) -> None:
         if self.count not in COUNT_FIELDS:
@@ -194,7 +201,7 @@ class Episode:
         self.decision_period_s = decision_period(policy, self.cfg)
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
         self._rec: EpisodeRecorder | None = None  # set by reset(): the episode has started
-        self.tracker = PersonTracker(self.map.frame, self.cfg.sumo_step_s, policy.knows_ground_truth)
+        self.tracker = PersonTracker(self.map, self.cfg.sumo_step_s, policy.knows_ground_truth, self.grid)
         self.safety = SafetyLayer(self.map, self.body, self.speed.p.a_brake_mps2)
 
     # -- the loop, steppable -------------------------------------------------------------------------------------------
@@ -220,7 +227,7 @@ class Episode:
         self.policy.reset()
         self._rec = EpisodeRecorder(cfg.n_steps, cfg.every(cfg.plan_record_period_s))
         self._sensed = Sensed(None, self._scenario_obstacles(), {})
-        self._known: frozenset[str] = frozenset()
+        self._known: dict[str, KnownPedestrian] = {}
         self._decision, self._steering, self._gap_s = SpeedCommand(), Steering(), None
         self._every_sumo, self._every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
         self.k, self._n_steps = 0, cfg.n_steps
@@ -256,7 +263,8 @@ class Episode:
         while True:  # the control steps: k and the end compared directly (thousands of times an episode)
             self._act()
             self.k += 1
-            if self.k >= self._n_steps:
+            if self.k >= self._n_steps or self._at_goal():
+                self._n_steps = self.k
                 self._input = None
                 return None
             pin = self._perceive()
@@ -271,13 +279,19 @@ class Episode:
         timing = {**self.timing, "rest": wall - sum(self.timing.values())}  # the loop itself: bookkeeping
         return self._rec.result(self, wall, timing)
 
+    def _at_goal(self) -> bool:
+        """At a SUMO step, before it is taken: the log's last row has reached the goal and the last perception step
+        saw nobody on a crosswalk (with a world; the sandbox runs to its duration)."""
+        return (self.cfg.end_at_goal and self.world is not None and self.k % self._every_sumo == 0
+                and self._rec.cols["s_m"][self.k - 1] >= self.map.goal_s_m and not self._sensed.on_crosswalk)
+
     def _perceive(self) -> PolicyInput | None:
         """Control step k's perception (on SUMO steps: sense and know), and what the policy sees if it decides now."""
         k, x = self.k, self.vehicle.state
         t = k * self.cfg.control_dt_s
         if self.world is not None and k % self._every_sumo == 0:
             self._sensed = self.sense(x, self._rec, k, t, self._sensed)
-            self._known = self.know(self._known, self._sensed)
+            self._known = self.know(self._known, self._sensed, t)
         return self.policy_input(t, x, self._sensed, self._steering) if k % self._every_decision == 0 else None
 
     def _act(self) -> None:
@@ -314,10 +328,9 @@ class Episode:
         seen = persons if gt else {pid: persons[pid] for pid in result.observation.visible_ids}
         return Sensed(result.observation, self._vehicle_obstacles(fp), on, persons, seen, result)
 
-    def know(self, known: frozenset[str], sensed: Sensed) -> frozenset[str]:
+    def know(self, known: dict[str, KnownPedestrian], sensed: Sensed, t_s: float) -> dict[str, KnownPedestrian]:
         """The pedestrians the speed controller knows of (``PersonTracker.know``)."""
-        return self.tracker.know(known, sensed.obs.detected_ids if sensed.obs is not None else (),
-                                 sensed.on_crosswalk)
+        return self.tracker.know(known, t_s, sensed.obs, sensed.seen, sensed.on_crosswalk, sensed.grid)
 
     def policy_input(self, t: float, x: VehicleState, sensed: Sensed, steering: Steering) -> PolicyInput:
         """What the policy sees at a decision: the perception, the persons it may act on, the map, the car."""
@@ -348,13 +361,14 @@ class Episode:
         return gap_stop(x.s_m + self.body.cg_to_front_m, x.lat_m, x.ux_mps, self.body.length_m, sensed.obstacles,
                         self.map.ego_lane, self.map.opposing_lane, decision, self.gap)
 
-    def stops(self, x: VehicleState, known: frozenset[str], sensed: Sensed, decision: SpeedCommand,
+    def stops(self, x: VehicleState, known: dict[str, KnownPedestrian], sensed: Sensed, decision: SpeedCommand,
               steering: Steering, gap_s_m: float | None = None) -> list[float]:
         """Where the speed profile must stop: the near edge of each crosswalk a known pedestrian is on, the
         policy's stop line, the obstacle the lateral plan cannot clear, the wait behind the parked vehicle for a
-        gap in the oncoming traffic, and, wherever the ego is, before any person
+        gap in the oncoming traffic, the road's end, and, wherever the ego is, before any person
         it sees in its path (the car's own last line of defence; in the sandbox, optionally the first crosswalk)."""
-        stops = self.safety.crosswalk_stops(x, known, sensed.on_crosswalk)
+        stops = self.safety.crosswalk_stops(x, known)
+        stops.append(self.map.road.s_max)  # the road's end: a run that goes on past the goal stops before it
         if self.stop_at_crosswalk and self.world is None:
             stops.append(self.map.crosswalk.near_s_m)
         if decision.stop_s_m is not None:
@@ -478,8 +492,9 @@ class EpisodeRecorder:
         what was sensed at them."""
         cols, tracks, vehicles, grids = self.cols, self.tracks, self.vehicle_tracks, self.grid_frames
         plans, collisions, solve_ms = self.plans, self.collisions, self.solve_ms
-        if not ep.done:  # a copy of what the log's rows so far saw: the recorder goes on
-            k, t_s = ep.k, ep.t_s
+        k = ep.k
+        if k < len(cols["t_s"]):  # the rows so far (a copy while the recorder goes on), and what they saw
+            t_s = ep.t_s
             cols = {c: v[:k].copy() for c, v in cols.items()}
             tracks, vehicles, grids = ([r for r in rows if r["k"] < k] for rows in (tracks, vehicles, grids))
             plans = [pl for pl in plans if pl["t_s"] < t_s - 1e-9]

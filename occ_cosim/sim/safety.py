@@ -27,12 +27,13 @@ class SafetyLayer:
         self.map, self.body, self.a_brake_mps2 = roadmap, body, a_brake_mps2
         self._plan_e_memo: dict = {}
 
-    def crosswalk_stops(self, x: VehicleState, known: frozenset[str], on_crosswalk: dict[str, int]) -> list[float]:
-        """The near edge of each crosswalk a known pedestrian is on, while the front bumper is short of it."""
+    def crosswalk_stops(self, x: VehicleState, known: dict) -> list[float]:
+        """The near edge of each crosswalk a known pedestrian is on (``known``: id -> KnownPedestrian), while the
+        front bumper is short of it."""
         cws, front = self.map.crosswalks, x.s_m + self.body.cg_to_front_m
         # A crosswalk's near edge is a stop until the front bumper is past it; a car that came to rest just past it
         # (braking late) holds there. A moving car already on it clears it (the path check still applies).
-        return sorted({cw.near_s_m for cw in (cws[on_crosswalk[pid]] for pid in known)
+        return sorted({cw.near_s_m for cw in (cws[k.crosswalk] for k in known.values())
                        if front <= cw.near_s_m or (front <= cw.near_s_m + 0.5 and x.ux_mps < 0.5)})
 
     def path_stops(self, x: VehicleState, seen: dict[str, PersonSeen], plan: MpcResult | None) -> list[float]:

@@ -1,20 +1,39 @@
 """The persons the loop tracks (docs/perception.md, "The persons the loop tracks"): each person's place and size in
-the path frame, with a velocity from its last two sightings, and which pedestrians the speed controller knows of."""
+the path frame, with a velocity from its last two sightings, and which pedestrians the speed controller knows of.
+
+A perceiving car knows a pedestrian from the moment it detects it on a crosswalk, with that crosswalk and its last
+sighting, and forgets it only on evidence: it sees the pedestrian off the crosswalk; or, while it cannot see it,
+the pedestrian's last sighting carried on at its last velocity has left the crosswalk; or the tile where that
+prediction puts it is in plain view and free (the car would see it there). SUMO's truth about who is on a crosswalk
+reaches only a ground-truth policy (the oracle)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from occ_cosim.perception.occupancy import FREE, GridResult, Observation, OcclusionGrid
 from occ_cosim.world.footprints import Footprints
 from policies.base import PersonSeen
 
 
+@dataclass(frozen=True)
+class KnownPedestrian:
+    """A pedestrian the speed controller stops for: the crosswalk it is on and when and where it was last seen."""
+
+    crosswalk: int               # index into the map's crosswalks
+    last: PersonSeen | None      # its last sighting (None for a ground-truth policy, which needs none)
+    t_s: float                   # when
+
+
 class PersonTracker:
     """Tracks the persons of each perception step for a policy that sees (``ground_truth`` False) or knows
-    (True: the oracle) them."""
+    (True: the oracle) them; ``grid`` (the loop's occlusion grid) tells where the car can see."""
 
-    def __init__(self, frame, dt_s: float, ground_truth: bool) -> None:
-        self.frame, self.dt_s, self.ground_truth = frame, dt_s, ground_truth
+    def __init__(self, roadmap, dt_s: float, ground_truth: bool, grid: OcclusionGrid | None = None) -> None:
+        self.map, self.frame, self.dt_s, self.ground_truth, self.grid = (roadmap, roadmap.frame, dt_s, ground_truth,
+                                                                          grid)
 
     def persons(self, fp: Footprints, idx: np.ndarray, before: dict[str, PersonSeen]) -> dict[str, PersonSeen]:
         """Persons in the path frame, each with its velocity from its previous position in ``before`` (0 when it
@@ -35,10 +54,32 @@ class PersonTracker:
                                   bool(fp.crosswalk_idx[i] >= 0))
         return out
 
-    def know(self, known: frozenset[str], detected_ids, on_crosswalk: dict[str, int]) -> frozenset[str]:
-        """The pedestrians the speed controller knows of: all on a crosswalk for a ground-truth policy; otherwise
-        a detected pedestrian stays known while it is on the crosswalk."""
-        on = on_crosswalk.keys()
+    def know(self, known: dict[str, KnownPedestrian], t_s: float, obs: Observation | None,
+             seen: dict[str, PersonSeen], on_crosswalk: dict[str, int],
+             grid: GridResult | None = None) -> dict[str, KnownPedestrian]:
+        """The pedestrians the speed controller knows of after a perception step at ``t_s``: for a ground-truth
+        policy everyone on a crosswalk (``on_crosswalk``, SUMO's truth); otherwise those detected on one now (their
+        crosswalk from where they are seen) and those known before that the evidence has not cleared
+        (``_still_there``)."""
         if self.ground_truth:
-            return frozenset(on)
-        return frozenset((known | set(detected_ids)) & on)
+            return {pid: KnownPedestrian(cw, None, t_s) for pid, cw in on_crosswalk.items()}
+        if obs is None:
+            return dict(known)
+        out = {pid: KnownPedestrian(on_crosswalk[pid], seen.get(pid), t_s) for pid in obs.detected_ids}
+        visible = set(obs.visible_ids)
+        for pid, k in known.items():
+            if pid not in out and pid not in visible and self._still_there(k, t_s, grid):
+                out[pid] = k
+        return out
+
+    def _still_there(self, k: KnownPedestrian, t_s: float, grid: GridResult | None) -> bool:
+        """A known pedestrian the car does not see now: still on its crosswalk unless its last sighting, carried
+        on at its last velocity, has left the crosswalk's box, or lies on a tile the car sees free."""
+        if k.last is None:
+            return True
+        dt = t_s - k.t_s
+        s, l = k.last.s_m + k.last.v_s_mps * dt, k.last.l_m + k.last.v_l_mps * dt
+        box, half = self.map.crosswalks[k.crosswalk].box, 0.5 * k.last.width_m
+        if not (box.s_min - half <= s <= box.s_max + half and box.l_min - half <= l <= box.l_max + half):
+            return False
+        return not (grid is not None and self.grid is not None and self.grid.state_at(grid, s, l) == FREE)
