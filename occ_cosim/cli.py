@@ -410,7 +410,6 @@ def _flow_args(p: argparse.ArgumentParser, families: str = "random and occluded 
 def _loop_args(p: argparse.ArgumentParser, duration_help: str) -> None:
     p.add_argument("--duration", type=float, help=f"simulated seconds ({duration_help})")
     p.add_argument("--mpc-period", type=float, dest="mpc_period", help="lateral MPC period (s, default 0.1)")
-    _run_on_arg(p)
     p.add_argument("--overview-at", type=float, dest="overview_at",
                    help="the instant (s) the overview's overhead view shows (default: when the car reaches "
                         "the parked vehicle)")
@@ -499,6 +498,7 @@ def _add_run(sub) -> None:
                         "with optional settings: baseline:count_max=1800, reach:v_creep_mps=1.5")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--count", choices=("whole", "road", "ego_lane"), help="the unobservable count the policy sees")
+    _run_on_arg(p)
     p.add_argument("--decision-period", type=float, dest="decision_period",
                    help="policy period (s; default the policy's own: 0.5, reach 0.1)")
     _flow_args(p)

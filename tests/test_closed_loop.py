@@ -78,7 +78,17 @@ def test_an_episode_ends_at_the_goal_with_the_log_a_longer_run_records_up_to_the
     assert long.log["s_m"][n - 11] < default_map().goal_s_m <= short.log["s_m"][-1]  # within one SUMO step
     for col in short.log:
         assert np.array_equal(short.log[col], long.log[col][:n], equal_nan=True), col
-    assert [t["ids"] for t in short.person_tracks] == [t["ids"] for t in long.person_tracks if t["k"] < n]
+    def same_rows(a, b):
+        b = [r for r in b if r["k"] < n]
+        return len(a) == len(b) and all(ra.keys() == rb.keys() and all(np.array_equal(ra[c], rb[c]) for c in ra)
+                                        for ra, rb in zip(a, b))
+
+    assert same_rows(short.person_tracks, long.person_tracks) and short.person_tracks
+    assert same_rows(short.vehicle_tracks, long.vehicle_tracks) and short.vehicle_tracks
+    assert same_rows(short.grid_frames, long.grid_frames) and len(short.grid_frames) == (n + 9) // 10
+    t_end = short.log["t_s"][-1]
+    assert [p["t_s"] for p in short.plans] == [p["t_s"] for p in long.plans if p["t_s"] <= t_end]
+    assert short.sumo_collisions == long.sumo_collisions[:len(short.sumo_collisions)]
     for key in ("time_to_goal_s", "failed_to_yield", "collision", "min_person_distance_m", "peak_decel_mps2"):
         assert m_short[key] == m_long[key], key
     # Run on, the car stops before the road's end (it used to drive off the network's end).

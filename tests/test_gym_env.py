@@ -61,10 +61,10 @@ def test_an_agent_acting_as_the_baseline_gets_the_baselines_episode():
     # The empty scene: it reaches the goal, where the episode ends (terminated), with the reward for it.
     metrics, rewards, terminated, truncated, _, log = _drive_as_the_baseline("empty", 0)
     res, expected = simulate(make_scenario("empty"), "baseline")
-    # Both end at the goal: the environment at the first decision there, the loop at the first SUMO step with
-    # nobody on the crosswalk; the same rows up to the earlier end.
-    n = min(len(log["t_s"]), len(res.log["t_s"]))
-    assert abs(len(log["t_s"]) - len(res.log["t_s"])) <= 50 and np.array_equal(res.log["Ux_mps"][:n], log["Ux_mps"][:n])
+    # Both end at the goal: the environment at the first decision (0.5 s) there, the loop at the first SUMO step
+    # with nobody on the crosswalk; the same rows up to the loop's end.
+    n_env, n = len(log["t_s"]), len(res.log["t_s"])  # nobody about: the loop ends first (a SUMO step is 0.1 s)
+    assert n <= n_env < n + 50 and np.array_equal(res.log["Ux_mps"], log["Ux_mps"][:n])
     assert terminated and not truncated and rewards[-1] == 100.0
     assert metrics["reached_goal"] and metrics["time_to_goal_s"] == expected["time_to_goal_s"]
     assert metrics["min_parked_clearance_m"] == expected["min_parked_clearance_m"]

@@ -185,21 +185,37 @@ def test_a_policy_is_told_the_loops_own_body_and_limits():
     assert policy.cars and all(c == CarLimits(body, 8.0, 1.5, 6.0) for c in policy.cars)
 
 
-def test_a_hidden_pedestrian_is_forgotten_where_the_car_sees_the_tile_it_would_stand_on_free():
+def test_a_hidden_pedestrian_is_forgotten_only_where_the_car_sees_every_place_it_could_be_free():
     from occ_cosim.perception.occupancy import FREE, UNOBSERVABLE, GridResult
+    from occ_cosim.sim.tracking import V_PERSON_MAX_MPS
 
     ep = _episode([], FixedScalePolicy(1.0))
     box, frame = ep.map.crosswalks[0].box, ep.map.frame
-    stander = _seen("p", 0.5 * (box.s_min + box.s_max), 0.5 * (box.l_min + box.l_max))  # standing: predicted there
+    # Velocity 0 (one sighting); placed off the tiles' edges (the sensor 10 m behind it).
+    stander = _seen("p", 0.5 * (box.s_min + box.s_max) + 0.1, 0.5 * (box.l_min + box.l_max) + 0.1)
     known = ep.know({}, Sensed(_obs("p"), (), {"p": 0}, seen={"p": stander}), 0.0)
-    e, n = frame.to_world(stander.s_m - 10.0, 0.0)
-    spec = ep.grid.spec
+    e, n = frame.to_world(stander.s_m - 10.1, 0.0)
+    spec, heading = ep.grid.spec, ep.grid.grid_heading(frame.heading_rad)
 
-    def grid(state):
-        tiles = np.full((spec.n_ahead, spec.n_lateral), state, dtype=np.int8)
-        return GridResult(tiles, _obs(), float(e), float(n), ep.grid.grid_heading(frame.heading_rad))
+    def grid(tiles):
+        return GridResult(tiles, _obs(), float(e), float(n), heading)
 
-    assert ep.grid.state_at(grid(FREE), stander.s_m, stander.l_m) == FREE
-    assert ep.grid.state_at(grid(FREE), stander.s_m + 500.0, stander.l_m) is None   # beyond the grid
-    assert set(ep.know(known, Sensed(_obs(), (), {}, grid=grid(UNOBSERVABLE)), 3.0)) == {"p"}  # out of view: kept
-    assert ep.know(known, Sensed(_obs(), (), {}, grid=grid(FREE)), 3.0) == {}     # its tile in view and free: gone
+    # The tile under the stander: the one whose centre (the grid's own layout) is nearest.
+    s_t, l_t = ep.grid.tile_path_coords(float(e), float(n), heading)
+    i, j = np.unravel_index(np.argmin(np.hypot(s_t - stander.s_m, l_t - stander.l_m)), s_t.shape)
+    one = np.full((spec.n_ahead, spec.n_lateral), UNOBSERVABLE, dtype=np.int8)
+    one[i, j] = FREE
+    assert ep.grid.state_at(grid(one), stander.s_m, stander.l_m) == FREE
+    assert ep.grid.state_at(grid(one), stander.s_m + 0.34, stander.l_m) == UNOBSERVABLE  # the next row
+    assert ep.grid.state_at(grid(one), stander.s_m, stander.l_m + 0.34) == UNOBSERVABLE  # the next column
+    assert ep.grid.state_at(grid(one), stander.s_m + 500.0, stander.l_m) is None          # beyond the grid
+    # Its own tile free but the places it could have walked to since hidden: still known.
+    assert set(ep.know(known, Sensed(_obs(), (), {}, grid=grid(one)), 0.1)) == {"p"}
+    # All of the crosswalk within its reach in view and free: gone. Within reach only: the rest may stay hidden.
+    dt = 0.5
+    reach = 0.5 * stander.width_m + V_PERSON_MAX_MPS * dt
+    near = (np.abs(s_t - stander.s_m) <= reach + 0.4) & (np.abs(l_t - stander.l_m) <= reach + 0.4)
+    seen_free = np.where(near, FREE, UNOBSERVABLE).astype(np.int8)
+    assert ep.know(known, Sensed(_obs(), (), {}, grid=grid(seen_free)), dt) == {}
+    all_hidden = np.full_like(one, UNOBSERVABLE)
+    assert set(ep.know(known, Sensed(_obs(), (), {}, grid=grid(all_hidden)), dt)) == {"p"}

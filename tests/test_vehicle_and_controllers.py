@@ -242,10 +242,13 @@ def test_a_low_speed_cap_makes_the_horizon_too_short_to_plan_round_the_parked_ve
 
 def test_daqp_plans_match_osqp_run_to_a_tight_tolerance_on_qps_recorded_round_the_parked_vehicle():
     """The condensed QP solved by DAQP (the default) against the sparse QP solved by OSQP at eps 1e-8, on the
-    inputs of every 10th solve of a drive round the study's parked vehicle (obstacles, speed changes, envelope
-    rows active): the same steer plan and lateral plan."""
+    inputs of the MPC's solves on a drive round the study's parked vehicle, replayed in order into one DAQP
+    controller (its warm working set, as in a run) and every 10th also into a fresh OSQP one: the same steer plan,
+    lateral plan, envelope slack and blocked stop. Then the same with a second vehicle beside the parked one,
+    leaving no room to pass (an empty envelope: the soft rows violated, the stop asked for)."""
     import dataclasses
 
+    from occ_cosim.core.geometry import PathBox
     from occ_cosim.vehicle import mpc as mpc_module
 
     calls = []
@@ -261,16 +264,27 @@ def test_daqp_plans_match_osqp_run_to_a_tight_tolerance_on_qps_recorded_round_th
     finally:
         mpc_module.LateralMpc.solve = solve
     tight = MpcParams(solver="osqp", eps_abs=1e-8, eps_rel=1e-8, max_iter=100000)
-    checked = active = 0
-    for t, x, delta, ux_nodes, obstacles in calls[::10]:
-        a = LateralMpc(dataclasses.replace(tight, solver="daqp")).solve(t, x, delta, ux_nodes, obstacles)
-        b = LateralMpc(tight).solve(t, x, delta, ux_nodes, obstacles)
-        assert not a.fallback and not b.fallback, (t, a.status, b.status)
-        assert np.max(np.abs(a.delta_plan_rad - b.delta_plan_rad)) < 1e-5, t
-        assert np.max(np.abs(a.e_plan_m - b.e_plan_m)) < 1e-5, t
-        checked += 1
-        active += bool(obstacles) and np.isfinite(a.e_min_m).any() and a.e_min_m[1:].max() > -0.6
-    assert checked >= 50 and active >= 10  # the parked vehicle bound the envelope in many of them
+    wall = PathBox(STUDY_PARKED.s_min, STUDY_PARKED.s_max, STUDY_PARKED.l_max + 1.2, STUDY_PARKED.l_max + 2.5)
+    for extra, want_blocked in (((), False), ((wall,), True)):
+        warm = LateralMpc(dataclasses.replace(tight, solver="daqp"))
+        checked = binding = blocked = 0
+        for k, (t, x, delta, ux_nodes, obstacles) in enumerate(calls):
+            a = warm.solve(t, x, delta, ux_nodes, obstacles + extra)
+            assert not a.fallback, (t, a.status)
+            if k % 10:
+                continue
+            b = LateralMpc(tight).solve(t, x, delta, ux_nodes, obstacles + extra)
+            assert not b.fallback, (t, b.status)
+            assert np.max(np.abs(a.delta_plan_rad - b.delta_plan_rad)) < 1e-5, t
+            assert np.max(np.abs(a.e_plan_m - b.e_plan_m)) < 1e-5, t
+            assert abs(a.env_slack_max_m - b.env_slack_max_m) < 1e-5, t
+            assert a.blocked_s_m == b.blocked_s_m, t
+            checked += 1
+            binding += bool(np.any(np.abs(a.e_plan_m[1:] - a.e_min_m[1:]) < 1e-6))  # on the envelope's edge
+            blocked += a.blocked_s_m is not None
+        # Round the parked vehicle the plan rides the envelope's edge; with the wall the envelope is empty there.
+        assert checked >= 50 and (binding >= 20 or want_blocked), (checked, binding)
+        assert (blocked > 0) == want_blocked, blocked
 
 
 def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():

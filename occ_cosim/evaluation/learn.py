@@ -99,7 +99,8 @@ class LearnSpec:
         # What the stored samples' flat indices mean: a resume with other values would misread them.
         samples = {"counts": list(COUNTS), "count_max": COUNT_MAX, "n_count_bins": N_COUNT_BINS, "x_min_m": X_MIN_M,
                    "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
-                   "decision_period_s": DECISION_PERIOD_S}
+                   "decision_period_s": DECISION_PERIOD_S,
+                   "end_at_goal": True}  # the episodes end at the goal (none of the samples lie beyond it)
         return {"format": 1, "kind": "learn", "scenario": "occluded", **without_default_site(asdict(self)),
                 "samples": samples}
 
@@ -185,7 +186,8 @@ def learn_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, floa
             recorders.append(_Recording(p, NEAR_M))
             return recorders[-1]
 
-        res, _ = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s), wrap=wrap, site=site)
+        res, _ = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s, end_at_goal=True), wrap=wrap,
+                          site=site)
         hist, trans = episode_samples(res, recorders[0].samples, spec.x_edges_m)
         nz = np.flatnonzero(hist)
         row["samples"] = json.dumps({"hist": [[int(i), int(hist.flat[i])] for i in nz],

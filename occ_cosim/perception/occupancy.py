@@ -118,15 +118,23 @@ class OcclusionGrid:
         """Tile centres in the path frame, each (n_ahead, n_lateral)."""
         return self.frame.to_path(*self.tile_world_coords(sensor_e_m, sensor_n_m, heading_rad))
 
-    def state_at(self, result: GridResult, s_m: float, l_m: float) -> int | None:
-        """The state of the tile of ``result`` under the path point (s, l); None outside the grid."""
+    def states_at(self, result: GridResult, s_m, l_m) -> np.ndarray:
+        """The states of the tiles of ``result`` under path points (s, l) (arrays of one shape); -1 outside the
+        grid."""
         e, n = self.frame.to_world(s_m, l_m)
-        x, y = self.to_grid(result.sensor_e_m, result.sensor_n_m, result.heading_rad, np.array([float(e), float(n)]))
-        i = math.floor(x * self.spec.tiles_per_m)
-        j = round(y * self.spec.tiles_per_m + 0.5 * (self.spec.n_lateral - 1))
-        if 0 <= i < self.spec.n_ahead and 0 <= j < self.spec.n_lateral:
-            return int(result.tiles[i, j])
-        return None
+        xy = self.to_grid(result.sensor_e_m, result.sensor_n_m, result.heading_rad,
+                          np.stack([np.asarray(e, dtype=float), np.asarray(n, dtype=float)], axis=-1))
+        i = np.floor(xy[..., 0] * self.spec.tiles_per_m).astype(np.int64)
+        j = np.rint(xy[..., 1] * self.spec.tiles_per_m + 0.5 * (self.spec.n_lateral - 1)).astype(np.int64)
+        inside = (i >= 0) & (i < self.spec.n_ahead) & (j >= 0) & (j < self.spec.n_lateral)
+        out = np.full(i.shape, -1, dtype=np.int64)
+        out[inside] = result.tiles[i[inside], j[inside]]
+        return out
+
+    def state_at(self, result: GridResult, s_m: float, l_m: float) -> int | None:
+        """The state of the tile under one path point; None outside the grid."""
+        v = int(self.states_at(result, s_m, l_m))
+        return None if v < 0 else v
 
     # -- the grid ---------------------------------------------------------------------------------------------------
     def tiles(self, polygons_grid: np.ndarray, regions: "_Regions | None" = None) -> np.ndarray:

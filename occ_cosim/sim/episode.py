@@ -365,10 +365,11 @@ class Episode:
               steering: Steering, gap_s_m: float | None = None) -> list[float]:
         """Where the speed profile must stop: the near edge of each crosswalk a known pedestrian is on, the
         policy's stop line, the obstacle the lateral plan cannot clear, the wait behind the parked vehicle for a
-        gap in the oncoming traffic, the road's end, and, wherever the ego is, before any person
+        gap in the oncoming traffic, past the goal the road's end, and, wherever the ego is, before any person
         it sees in its path (the car's own last line of defence; in the sandbox, optionally the first crosswalk)."""
         stops = self.safety.crosswalk_stops(x, known)
-        stops.append(self.map.road.s_max)  # the road's end: a run that goes on past the goal stops before it
+        if x.s_m >= self.map.goal_s_m:  # past the goal (a run that goes on), the road's end: stop before it
+            stops.append(self.map.road.s_max)
         if self.stop_at_crosswalk and self.world is None:
             stops.append(self.map.crosswalk.near_s_m)
         if decision.stop_s_m is not None:

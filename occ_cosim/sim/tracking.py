@@ -3,9 +3,10 @@ the path frame, with a velocity from its last two sightings, and which pedestria
 
 A perceiving car knows a pedestrian from the moment it detects it on a crosswalk, with that crosswalk and its last
 sighting, and forgets it only on evidence: it sees the pedestrian off the crosswalk; or, while it cannot see it,
-the pedestrian's last sighting carried on at its last velocity has left the crosswalk; or the tile where that
-prediction puts it is in plain view and free (the car would see it there). SUMO's truth about who is on a crosswalk
-reaches only a ground-truth policy (the oracle)."""
+the pedestrian's last sighting carried on at its last velocity has left the crosswalk; or every tile of the crosswalk
+where it could be by now (its predicted place grown by ``V_PERSON_MAX_MPS`` times the time since, and its own half
+size) is in plain view and free (the car would see it there). SUMO's truth about who is on a crosswalk reaches only
+a ground-truth policy (the oracle)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ import numpy as np
 from occ_cosim.perception.occupancy import FREE, GridResult, Observation, OcclusionGrid
 from occ_cosim.world.footprints import Footprints
 from policies.base import PersonSeen
+
+V_PERSON_MAX_MPS = 2.5  # how fast a hidden pedestrian may have moved from where it was predicted (the families' top)
 
 
 @dataclass(frozen=True)
@@ -58,14 +61,14 @@ class PersonTracker:
              seen: dict[str, PersonSeen], on_crosswalk: dict[str, int],
              grid: GridResult | None = None) -> dict[str, KnownPedestrian]:
         """The pedestrians the speed controller knows of after a perception step at ``t_s``: for a ground-truth
-        policy everyone on a crosswalk (``on_crosswalk``, SUMO's truth); otherwise those detected on one now (their
-        crosswalk from where they are seen) and those known before that the evidence has not cleared
+        policy everyone on a crosswalk (``on_crosswalk``, SUMO's truth); otherwise those detected on one now (the
+        crosswalk their seen footprint overlaps) and those known before that the evidence has not cleared
         (``_still_there``)."""
         if self.ground_truth:
             return {pid: KnownPedestrian(cw, None, t_s) for pid, cw in on_crosswalk.items()}
         if obs is None:
             return dict(known)
-        out = {pid: KnownPedestrian(on_crosswalk[pid], seen.get(pid), t_s) for pid in obs.detected_ids}
+        out = {pid: KnownPedestrian(on_crosswalk[pid], seen[pid], t_s) for pid in obs.detected_ids}
         visible = set(obs.visible_ids)
         for pid, k in known.items():
             if pid not in out and pid not in visible and self._still_there(k, t_s, grid):
@@ -74,12 +77,22 @@ class PersonTracker:
 
     def _still_there(self, k: KnownPedestrian, t_s: float, grid: GridResult | None) -> bool:
         """A known pedestrian the car does not see now: still on its crosswalk unless its last sighting, carried
-        on at its last velocity, has left the crosswalk's box, or lies on a tile the car sees free."""
-        if k.last is None:
-            return True
+        on at its last velocity, has left the crosswalk's box, or every tile of the box within reach of that
+        prediction is in view and free."""
         dt = t_s - k.t_s
         s, l = k.last.s_m + k.last.v_s_mps * dt, k.last.l_m + k.last.v_l_mps * dt
         box, half = self.map.crosswalks[k.crosswalk].box, 0.5 * k.last.width_m
         if not (box.s_min - half <= s <= box.s_max + half and box.l_min - half <= l <= box.l_max + half):
             return False
-        return not (grid is not None and self.grid is not None and self.grid.state_at(grid, s, l) == FREE)
+        if grid is None or self.grid is None:
+            return True
+        # Where it could be: the prediction grown by its own half size and how far it could have strayed, within
+        # the crosswalk's box (grown by its half size), sampled at half the tile size.
+        reach = half + V_PERSON_MAX_MPS * dt
+        step = 0.5 / self.grid.spec.tiles_per_m
+        s_lo, s_hi = max(s - reach, box.s_min - half), min(s + reach, box.s_max + half)
+        l_lo, l_hi = max(l - reach, box.l_min - half), min(l + reach, box.l_max + half)
+        ss = np.linspace(s_lo, s_hi, max(2, int(np.ceil((s_hi - s_lo) / step)) + 1))
+        ll = np.linspace(l_lo, l_hi, max(2, int(np.ceil((l_hi - l_lo) / step)) + 1))
+        states = self.grid.states_at(grid, *np.meshgrid(ss, ll, indexing="ij"))
+        return not np.all(states == FREE)

@@ -447,8 +447,7 @@ class LateralMpc:
                               qp.H, qp.f, qp.A, qp.lower, qp.upper, qp.weights)
         delta_plan, flag = qp.solve()
         ok = flag > 0 and bool(np.isfinite(delta_plan).all())
-        if not ok:
-            self._condensed = None  # a failed solve leaves DAQP's working set unknown: set up afresh next time
+        if not ok:  # (CondensedQp sets DAQP up afresh for the next solve)
             return False, _DAQP_STATUS.get(flag, f"daqp exit {flag}"), delta_plan, delta_plan, None, None
         e_plan = c[:, Q_E] + S[:, Q_E] @ delta_plan
         senv = np.zeros(self.n_steps + 1)

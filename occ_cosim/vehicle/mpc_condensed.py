@@ -54,14 +54,27 @@ class CondensedQp:
 
     def solve(self) -> tuple[np.ndarray, int]:
         """Solve with the H, f, A, bounds and weights written since the last call; returns (steer plan, DAQP's exit
-        flag: 1 optimal, 2 optimal with a soft row violated, negative failed)."""
+        flag: 1 optimal, 2 optimal with a soft row violated, negative failed). A warm solve that fails is tried once
+        more from a fresh set-up (its working set may be what failed); after a failure the next solve sets up
+        afresh."""
+        warm = self._model is not None
+        x, flag = self._solve_once()
+        if flag <= 0 and warm:
+            self._model = None
+            x, flag = self._solve_once()
+        if flag <= 0:
+            self._model = None
+        return x, flag
+
+    def _solve_once(self) -> tuple[np.ndarray, int]:
+        # The buffers are allocated once in their shapes: DAQP's update skips an array of another shape silently.
         if self._model is None:
             self._model = self._daqp.Model()
             flag, _ = self._model.setup(self.H, self.f, self.A, self.upper, self.lower, self.sense)
-            if flag < 0:
-                return np.full(self.n_nodes, np.nan), int(flag)
         else:
-            self._model.update(H=self.H, f=self.f, A=self.A, bupper=self.upper, blower=self.lower)
+            flag = self._model.update(H=self.H, f=self.f, A=self.A, bupper=self.upper, blower=self.lower)
+        if flag < 0:
+            return np.full(self.n_nodes, np.nan), int(flag)
         self._model.soft_weights(rho_l=self.rho, rho_u=self.rho, w_l=self.weights, w_u=self.weights)
         x, _, flag, info = self._model.solve()
         self.iterations = int(info["iterations"])
