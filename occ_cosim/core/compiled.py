@@ -454,6 +454,18 @@ def condensed_qp(S, c, dts, ux_model, e_min, e_max, cost, limits, H, f, A, lower
 
 
 @numba.njit(cache=True)
+def _matmul_into(A, B, out):
+    """out = A @ B for small square matrices (out distinct from A and B)."""
+    k = A.shape[0]
+    for i in range(k):
+        for j in range(k):
+            acc = 0.0
+            for m in range(k):
+                acc += A[i, m] * B[m, j]
+            out[i, j] = acc
+
+
+@numba.njit(cache=True)
 def expm_stack(M, order):
     """``mpc_model.expm_batch``: scaling and squaring with a Taylor polynomial in Horner form, one common scaling."""
     n, k = M.shape[0], M.shape[1]
@@ -475,22 +487,12 @@ def expm_stack(M, order):
             for j in range(k):
                 E[i, j] = X[i, j] / order + (1.0 if i == j else 0.0)
         for d in range(order - 1, 0, -1):
-            for i in range(k):
-                for j in range(k):
-                    acc = 0.0
-                    for m in range(k):
-                        acc += X[i, m] * E[m, j]
-                    XE[i, j] = acc
+            _matmul_into(X, E, XE)
             for i in range(k):
                 for j in range(k):
                     E[i, j] = XE[i, j] / d + (1.0 if i == j else 0.0)
         for _ in range(squarings):
-            for i in range(k):
-                for j in range(k):
-                    acc = 0.0
-                    for m in range(k):
-                        acc += E[i, m] * E[m, j]
-                    XE[i, j] = acc
+            _matmul_into(E, E, XE)
             E[:, :] = XE
         out[s] = E
     return out
