@@ -63,6 +63,9 @@ class BatchRunError(RuntimeError):
     batches)."""
 
 
+RAN_ON_BEFORE_THE_OPTION = True  # a batch.json without run_on was written when every episode ran to its duration
+
+
 @dataclass(frozen=True)
 class BatchSpec:
     scenario: str = "random"
@@ -118,7 +121,7 @@ class BatchSpec:
         return cls(scenario=d["scenario"], episodes=d["episodes"], policies=tuple(d["policies"]), seed=d["seed"],
                    duration_s=d["duration_s"], flow=RandomFlowParams(**d["flow"]),
                    occluded=OccludedParams(**d.get("occluded", {})), site=d.get("site", DEFAULT_SITE),
-                   route=d.get("route"), run_on=bool(d.get("run_on", True)))  # before run_on, batches ran on
+                   route=d.get("route"), run_on=bool(d.get("run_on", RAN_ON_BEFORE_THE_OPTION)))
 
     def tasks(self) -> list[tuple[int, str]]:
         return [(i, p) for i in range(self.episodes) for p in self.policies]
@@ -372,7 +375,7 @@ def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
             old = json.loads(manifest_path.read_text())
         except (OSError, ValueError):
             raise BatchError(f"out: {out} holds episode rows without a readable batch.json; refusing to mix batches")
-        old.setdefault("run_on", True)  # a batch written before run_on ran every episode to its duration
+        old.setdefault("run_on", RAN_ON_BEFORE_THE_OPTION)
         mine = json.loads(json.dumps(spec.manifest()))  # as it reads back from batch.json (tuples -> lists)
         diff = sorted(k for k in set(old) | set(mine) if old.get(k) != mine.get(k))
         if diff:

@@ -402,9 +402,9 @@ class LateralMpc:
         t_rel = t_nodes - t_nodes[0]
         e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles), t_rel)
         if p.solver == "daqp":
-            ok, status, z, delta_plan, e_plan, senv = self._solve_condensed(x, delta_applied_rad, steps, ux_model,
-                                                                            dts, e_min, e_max)
-            y = np.zeros(0)
+            ok, status, delta_plan, e_plan, senv = self._solve_condensed(x, delta_applied_rad, steps, ux_model, dts,
+                                                                         e_min, e_max)
+            z, y = delta_plan, np.zeros(0)  # the condensed QP's primal is the steer plan; DAQP keeps its own warm start
         else:
             ok, status, z, y = self._solve_sparse(x, delta_applied_rad, steps, ux_model, dts, e_min, e_max, t_nodes)
             if ok:
@@ -434,7 +434,7 @@ class LateralMpc:
 
     def _solve_condensed(self, x, delta_applied_rad, steps, ux_model, dts, e_min, e_max):
         """The condensed QP by DAQP (``occ_cosim.vehicle.mpc_condensed``), the same costs and rows as the sparse
-        one: (usable, status, steer plan, steer plan, e plan, env slack per node)."""
+        one: (usable, status, steer plan, e plan, env slack per node)."""
         p, v = self.p, self.vehicle
         qp = self._condensed = self._condensed or CondensedQp(self.n_steps)
         dpsi = wrap_angle(x.psi_rad - self._path_heading)
@@ -448,11 +448,11 @@ class LateralMpc:
         delta_plan, flag = qp.solve()
         ok = flag > 0 and bool(np.isfinite(delta_plan).all())
         if not ok:  # (CondensedQp sets DAQP up afresh for the next solve)
-            return False, _DAQP_STATUS.get(flag, f"daqp exit {flag}"), delta_plan, delta_plan, None, None
+            return False, _DAQP_STATUS.get(flag, f"daqp exit {flag}"), delta_plan, None, None
         e_plan = c[:, Q_E] + S[:, Q_E] @ delta_plan
         senv = np.zeros(self.n_steps + 1)
         senv[1:] = np.maximum(0.0, np.maximum(e_min[1:] - e_plan[1:], e_plan[1:] - e_max[1:]))
-        return True, _DAQP_STATUS[flag], delta_plan, delta_plan, e_plan, senv
+        return True, _DAQP_STATUS[flag], delta_plan, e_plan, senv
 
     def _steer_now_limits(self, delta_applied_rad: float) -> tuple[float, float]:
         """Node 0's steer: within the limit and one short step's slew from the steer applied."""
