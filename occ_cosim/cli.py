@@ -194,8 +194,21 @@ def _loop_config(args: argparse.Namespace, **overrides):
             kw[name + ("_s" if name.endswith("period") else "")] = v
     if getattr(args, "run_on", False):
         kw["end_at_goal"] = False
+    kw["perception"] = _perception(args)
     kw.update(overrides)
     return LoopConfig(**kw)
+
+
+def _perception(args: argparse.Namespace):
+    """``--perception``'s faults (one-line error naming the key and its range)."""
+    from occ_cosim.perception.faults import PerceptionFaults
+
+    try:
+        faults = PerceptionFaults.parse(getattr(args, "perception", None) or "none")
+        faults.latency_steps(0.1)  # the loop's SUMO step
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from None
+    return faults
 
 
 def _drive_cmd(args: argparse.Namespace) -> Work:
@@ -256,7 +269,7 @@ def _batch_cmd(args: argparse.Namespace) -> Work:
     flow, occluded = _family_params(args, args.scenario)
     policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
     spec = BatchSpec(args.scenario, args.episodes, policies, args.seed, args.duration, flow, occluded,
-                     site=_site(args).ref, route=args.route, run_on=args.run_on)
+                     site=_site(args).ref, route=args.route, run_on=args.run_on, perception=_perception(args).spec)
 
     def work() -> int:
         from occ_cosim.evaluation.batch import run_batch
@@ -276,7 +289,7 @@ def _learn_cmd(args: argparse.Namespace) -> Work:
 
     _, occluded = _family_params(args, "occluded")
     spec = LearnSpec(args.episodes, args.seed, args.policy, args.duration, occluded, site=_site(args).ref,
-                     route=args.route)
+                     route=args.route, perception=_perception(args).spec)
 
     def work() -> int:
         from occ_cosim.evaluation.learn import learn
@@ -422,6 +435,13 @@ def _run_on_arg(p: argparse.ArgumentParser) -> None:
                    help="run to the duration (default: end at the goal once nobody is on a crosswalk)")
 
 
+def _perception_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--perception", metavar="latency=S,dropout=P,noise=M",
+                   help="perception faults: latency (s, whole SUMO steps of 0.1 s, up to 2), missed detections "
+                        "(probability, up to 0.95), position noise (m, standard deviation per axis, up to 2); "
+                        "default none. The oracle is not degraded")
+
+
 def _executor_args(p: argparse.ArgumentParser, resume_help: str) -> None:
     p.add_argument("--workers", type=int, help="processes or Ray tasks at once (default: all local cores)")
     p.add_argument("--executor", choices=("local", "ray"), default="local")
@@ -499,6 +519,7 @@ def _add_run(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--count", choices=("whole", "road", "ego_lane"), help="the unobservable count the policy sees")
     _run_on_arg(p)
+    _perception_arg(p)
     p.add_argument("--decision-period", type=float, dest="decision_period",
                    help="policy period (s; default the policy's own: 0.5, reach 0.1)")
     _flow_args(p)
@@ -520,6 +541,7 @@ def _add_batch(sub) -> None:
     p.add_argument("--duration", type=float,
                    help="simulated seconds per episode (default: the scenario family's, 15; occluded 30)")
     _run_on_arg(p)
+    _perception_arg(p)
     _flow_args(p)
     p.add_argument("--out", required=True, help="batch directory")
     _executor_args(p, "continue a batch in --out")
@@ -535,6 +557,7 @@ def _add_learn(sub) -> None:
     p.add_argument("--count", choices=("whole", "road", "ego_lane"),
                    help="the unobservable count to model (default: the one that tells most about a crossing)")
     p.add_argument("--duration", type=float, help="simulated seconds per episode (default 30)")
+    _perception_arg(p)
     _flow_args(p, "occluded family's")
     p.add_argument("--out", required=True, help="the model file (.npz); its samples go to OUT.samples/")
     _executor_args(p, "continue the samples in OUT.samples/")

@@ -219,3 +219,28 @@ def test_a_hidden_pedestrian_is_forgotten_only_where_the_car_sees_every_place_it
     assert ep.know(known, Sensed(_obs(), (), {}, grid=grid(seen_free)), dt) == {}
     all_hidden = np.full_like(one, UNOBSERVABLE)
     assert set(ep.know(known, Sensed(_obs(), (), {}, grid=grid(all_hidden)), dt)) == {"p"}
+
+
+def test_the_persons_beside_the_car_bound_its_lateral_plan_towards_them_and_no_one_else_does():
+    from occ_cosim.sim.safety import SafetyLayer
+    from occ_cosim.vehicle.plant import VehicleState
+
+    body = EgoBody()
+    from occ_cosim.world.site import default_map
+
+    layer = SafetyLayer(default_map(), body, 7.0)
+    # The car's centre of gravity at s = 20 in the opposing lane (e = 2.5), 5 m/s: body from 17.515 to 22.115.
+    x = VehicleState(ux_mps=5.0, s_m=20.0, lat_m=2.5)
+    walker = PersonSeen("w", 21.0, 0.0, 0.5, 0.5, 0.0, 1.0, True)  # beside its right side, walking towards it
+    (box,) = layer.beside(x, {"w": (1.0, walker)}, 1.0)
+    t_pass = (21.25 - (22.115 - body.length_m)) / 5.0  # until the rear has passed it
+    assert (box.s_min, box.s_max, box.l_min) == (20.75, 21.25, -0.25)
+    assert box.l_max == pytest.approx(0.25 + 1.0 * t_pass)
+    # Carried on to now at its velocity, and kept to its side: never past the car's centre.
+    (later,) = layer.beside(x, {"w": (0.0, walker)}, 1.0)
+    assert later.l_min == pytest.approx(0.75) and later.l_max <= 2.0 * 2.5 - later.l_min + 1e-12
+    assert layer.beside(x, {"w": (0.0, walker)}, 2.5) == ()  # seen 2.5 s ago: forgotten
+    off_road = PersonSeen("o", 21.0, -3.0, 0.5, 0.5, 0.0, 0.0, False)   # on the sidewalk
+    in_way = PersonSeen("i", 21.0, 2.2, 0.5, 0.5, 0.0, 0.0, True)      # in the car's width: the stops' business
+    ahead = PersonSeen("a", 23.5, 0.0, 0.5, 0.5, 0.0, 0.0, True)       # 1.1 m ahead of the front bumper
+    assert layer.beside(x, {q.id: (1.0, q) for q in (off_road, in_way, ahead)}, 1.0) == ()

@@ -10,7 +10,7 @@ from occ_cosim.evaluation.batch import (METRIC_COLUMNS, MEANS, RATES, BatchSpec,
 from occ_cosim.sim.episode import LOG_COLUMNS, EpisodeResult
 from occ_cosim.world.footprints import crosswalk_index
 from occ_cosim.core.geometry import PathBox, box_corners
-from occ_cosim.sim.metrics import A_STOP_MPS2, T_REACT_S, crosswalk_intervals, episode_metrics
+from occ_cosim.sim.metrics import A_STOP_MPS2, T_REACT_S, crosswalk_intervals, episode_metrics, person_distances
 from occ_cosim.core.params import EgoBody
 from occ_cosim.world.site import default_map
 
@@ -390,6 +390,9 @@ def test_a_batch_episode_row_carries_the_new_metrics_from_a_real_run():
     # The parked vehicle as SUMO holds it and as the scenario describes it: the same clearance within a few cm.
     assert 0.0 < float(row["min_vehicle_clearance_m"]) == pytest.approx(float(row["min_parked_clearance_m"]),
                                                                         abs=0.05)
+    # The surrogate measures as plain numbers (or empty): the car drove within 2 m of the standing pedestrian.
+    assert float(row["pass_speed_mps"]) > 0.0 and float(row["ttc_min_s"]) > 0.0
+    assert all(row[c] == "" or float(row[c]) >= 0.0 for c in ("pet_min_s", "ttc_min_s", "pass_speed_mps"))
 
 
 def test_someone_crossed_in_front_when_a_person_stepped_on_before_the_rear_bumper_was_past_the_far_edge():
@@ -453,3 +456,69 @@ def test_a_car_in_the_opposing_lane_behind_the_ego_or_going_its_way_is_no_reason
     s, ux = _stop_then_go(stop_s=20.0, total_s=9.0)
     cars = [_parked_and_oncoming(k, car_s0_m, car_v_mps) for k in range(0, len(s), 10)]
     assert episode_metrics(_result(s, ux, vehicle_tracks=cars))["deadlock"]
+
+
+# -- surrogate safety measures ------------------------------------------------------------------------------------
+def _constant_drive(v_mps=10.0, n=600, e_m=0.0):
+    return _result(v_mps * np.arange(n) * DT, e_m=e_m)
+
+
+def _tracks_at(person_at, n=600, every=10, pid="p"):
+    """A track every SUMO step (every 10 rows): person_at(t) -> (s, l) or None (not in the network)."""
+    out = []
+    for k in range(0, n, every):
+        where = person_at(k * DT)
+        out.append(_person_track(k, *where, pid=pid) if where is not None else
+                   {"k": k, "t_s": k * DT, "ids": (), "corners": np.zeros((0, 4, 2)),
+                    "crosswalk_idx": np.zeros(0, dtype=int)})
+    return out
+
+
+def test_pet_is_the_time_from_the_ego_leaving_a_crosswalk_cell_to_the_person_entering_it():
+    # The ego (10 m/s) covers the crosswalk cell at s = 21.125 from t = 1.9 to 2.3 s (steps of 0.1 s); the person
+    # stands there from t = 3.0 s on.
+    res = _constant_drive()
+    res.person_tracks = _tracks_at(lambda t: (21.0, 0.0) if t >= 3.0 - 1e-9 else (21.0, 4.5))
+    assert episode_metrics(res)["pet_min_s"] == pytest.approx(0.6, abs=1e-9)
+
+
+def test_pet_counts_the_person_leaving_before_the_ego_arrives_too():
+    res = _constant_drive()
+    res.person_tracks = _tracks_at(lambda t: (21.0, 0.0) if t < 1.0 - 1e-9 else (21.0, 4.5))
+    assert episode_metrics(res)["pet_min_s"] == pytest.approx(0.9, abs=1e-9)  # left at 1.0, the ego came at 1.9
+
+
+def test_pet_is_zero_when_both_were_in_a_cell_at_once_and_none_when_they_never_shared_one():
+    res = _constant_drive()
+    res.person_tracks = _tracks_at(lambda t: (21.0, 0.0))
+    assert episode_metrics(res)["pet_min_s"] == 0.0
+    res.person_tracks = _tracks_at(lambda t: (21.0, 4.5))  # the far lane: the ego never covers it
+    assert episode_metrics(res)["pet_min_s"] is None
+
+
+def test_ttc_is_the_gap_over_the_closing_speed_of_a_person_in_the_corridor_ahead():
+    res = _constant_drive()
+    res.person_tracks = [_person_track(100, 30.0, 0.0)]  # t = 1 s: front bumper at 12.115 m, gap 17.635 m
+    assert episode_metrics(res)["ttc_min_s"] == pytest.approx(17.635 / 10.0)
+    res.person_tracks = [_person_track(100, 30.0, 2.0)]  # beside the corridor (0.825 m off its edge)
+    assert episode_metrics(res)["ttc_min_s"] is None
+
+
+def test_ttc_takes_the_persons_own_speed_along_the_path_and_ignores_conflicts_beyond_its_horizon():
+    res = _constant_drive()
+    # Walking on at 5 m/s along the path; first seen beside the corridor (its speed is known from the next step).
+    res.person_tracks = [_person_track(90, 29.5, 2.0), _person_track(100, 30.0, 0.0)]
+    assert episode_metrics(res)["ttc_min_s"] == pytest.approx(17.635 / 5.0)
+    res.person_tracks = [_person_track(0, 200.0, 0.0)]  # 19.8 s away at 10 m/s
+    assert episode_metrics(res)["ttc_min_s"] is None
+
+
+def test_pass_speed_is_the_fastest_the_ego_went_within_2_m_of_a_person():
+    res = _result(np.cumsum(np.linspace(0.1, 0.05, 600)), e_m=0.0)  # slowing from 10 to 5 m/s
+    res.person_tracks = _tracks_at(lambda t: (30.0, 2.0))  # 0.825 m from the ego's side as it passes
+    m = episode_metrics(res)
+    ks = [tr["k"] for tr in res.person_tracks]
+    near = [k for k, d in zip(ks, person_distances(res, BODY)) if d <= 2.0]
+    assert near and m["pass_speed_mps"] == pytest.approx(max(res.log["Ux_mps"][near]))
+    res.person_tracks = _tracks_at(lambda t: (30.0, 4.5))  # 3.3 m off
+    assert episode_metrics(res)["pass_speed_mps"] is None

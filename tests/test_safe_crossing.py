@@ -243,3 +243,17 @@ def test_reach_drives_through_the_empty_scene_without_stopping():
     _, oracle = simulate(make_scenario("empty"), "oracle", LoopConfig(duration_s=15.0))
     assert m["time_to_goal_s"] < 1.5 * oracle["time_to_goal_s"]
     assert math.isfinite(m["time_to_goal_s"])
+
+
+def test_the_car_never_sweeps_a_person_beside_it_returning_to_its_lane():
+    # The traffic batch's hole (random seed 20340757 at 0.1 oncoming cars per second): reach, round the parked
+    # vehicle in the opposing lane, crossed the crosswalk while a pedestrian walked across towards its right side,
+    # and swept the pedestrian with that side returning to its lane. The persons beside the car now bound its lateral
+    # plan (docs/design.md, "The last line of defence").
+    from occ_cosim.world.scenario import RandomFlowParams
+
+    scenario = make_scenario("random", seed=20340757, flow_params=RandomFlowParams(oncoming_rate_per_s=0.1))
+    res, m = simulate(scenario, "reach", LoopConfig(duration_s=30.0))
+    assert not m["collision"] and m["min_person_distance_m"] > 0.3
+    assert m["reached_goal"]
+

@@ -508,3 +508,27 @@ def predict_speeds(ux, v_ref, dts, kp, a_brake, a_accel):
         v = max(v + a * dts[k], 0.0)
         out[k + 1] = v
     return out
+
+
+@numba.njit(cache=True)
+def cells_covered(quads, cs, cl):
+    """(m, len(cs), len(cl)): which centres of the regular grid ``cs`` x ``cl`` (both ascending) each convex
+    quadrilateral of ``quads`` (m, 4, 2) covers, either winding, edges included (the metrics' conflict areas)."""
+    m, ns, nl = quads.shape[0], cs.shape[0], cl.shape[0]
+    out = np.zeros((m, ns, nl), dtype=np.bool_)
+    for q in range(m):
+        s_lo, s_hi = quads[q, :, 0].min(), quads[q, :, 0].max()
+        l_lo, l_hi = quads[q, :, 1].min(), quads[q, :, 1].max()
+        i0, i1 = np.searchsorted(cs, s_lo), np.searchsorted(cs, s_hi, side="right")
+        j0, j1 = np.searchsorted(cl, l_lo), np.searchsorted(cl, l_hi, side="right")
+        for i in range(i0, i1):
+            for j in range(j0, j1):
+                pos = neg = True
+                for k in range(4):
+                    k1 = (k + 1) % 4
+                    ex, ey = quads[q, k1, 0] - quads[q, k, 0], quads[q, k1, 1] - quads[q, k, 1]
+                    cross = ex * (cl[j] - quads[q, k, 1]) - ey * (cs[i] - quads[q, k, 0])
+                    pos = pos and cross >= -1e-12
+                    neg = neg and cross <= 1e-12
+                out[q, i, j] = pos or neg
+    return out

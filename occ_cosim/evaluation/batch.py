@@ -34,6 +34,7 @@ from pathlib import Path
 
 from occ_cosim.core.atomic import write_text
 from occ_cosim.core.stats import wilson
+from occ_cosim.perception.faults import PerceptionFaults
 from occ_cosim.sim.episode import LoopConfig
 from occ_cosim.world.scenario import SCENARIO_NAMES, OccludedParams, RandomFlowParams, default_duration_s, make_scenario
 from occ_cosim.world.site import DEFAULT_SITE, load_site, site_ref, without_default_site
@@ -43,14 +44,15 @@ from occ_cosim.evaluation.workers import (SINGLE_THREAD_ENV, Interrupted, proces
 KEY_COLUMNS = ["episode", "policy", "scenario", "seed", "status", "error"]
 METRIC_COLUMNS = ["collision", "collision_sumo_reported", "collision_vehicle", "yield_violation", "failed_to_yield",
                   "unavoidable_conflicts", "persons_on_crosswalk", "crossed_in_front", "min_person_distance_m",
-                  "reached_goal",
+                  "pet_min_s", "ttc_min_s", "pass_speed_mps", "reached_goal",
                   "time_to_goal_s", "deadlock", "final_s_m", "final_l_m", "final_front_s_m", "final_speed_mps",
                   "peak_decel_mps2", "rms_jerk_mps3", "peak_abs_e_m", "min_parked_clearance_m",
                   "min_vehicle_clearance_m", "mpc_failures", "n_persons", "parked_s_min_m", "parked_length_m"]
 COLUMNS = KEY_COLUMNS + METRIC_COLUMNS
 RATES = ["collision", "collision_vehicle", "yield_violation", "failed_to_yield", "reached_goal", "deadlock"]
-MEANS = ["time_to_goal_s", "min_person_distance_m", "peak_decel_mps2", "rms_jerk_mps3", "min_parked_clearance_m",
-         "min_vehicle_clearance_m", "persons_on_crosswalk", "unavoidable_conflicts"]
+MEANS = ["time_to_goal_s", "min_person_distance_m", "pet_min_s", "ttc_min_s", "pass_speed_mps", "peak_decel_mps2",
+         "rms_jerk_mps3", "min_parked_clearance_m", "min_vehicle_clearance_m", "persons_on_crosswalk",
+         "unavoidable_conflicts"]
 
 
 class BatchError(ValueError):
@@ -78,6 +80,7 @@ class BatchSpec:
     site: str = DEFAULT_SITE       # a shipped site's name or a network or site file (occ_cosim.world.site)
     route: str | None = None       # FROM_EDGE,TO_EDGE for a network file whose route is not the default one
     run_on: bool = False           # run every episode to its duration, not only to the goal (LoopConfig.end_at_goal)
+    perception: str = "none"       # perception faults, latency=S,dropout=P,noise=M (LoopConfig.perception)
 
     def __post_init__(self) -> None:
         from policies.registry import parse_policy_spec
@@ -102,16 +105,24 @@ class BatchSpec:
             raise BatchError(f"seed must be an integer in [0, {2 ** 31 - 1 - self.episodes}] (got {self.seed!r})")
         if self.duration_s is None:
             object.__setattr__(self, "duration_s", default_duration_s(self.scenario))
-        LoopConfig(duration_s=self.duration_s)  # validates the duration
+        try:
+            faults = PerceptionFaults.parse(self.perception)
+            LoopConfig(duration_s=self.duration_s, perception=faults)  # validates the duration and the latency
+        except ValueError as exc:
+            raise BatchError(str(exc)) from None
+        object.__setattr__(self, "perception", faults.spec)  # one spelling in the manifest
 
     def loop_config(self) -> LoopConfig:
-        return LoopConfig(duration_s=self.duration_s, end_at_goal=not self.run_on)
+        return LoopConfig(duration_s=self.duration_s, end_at_goal=not self.run_on,
+                          perception=PerceptionFaults.parse(self.perception))
 
     def manifest(self) -> dict:
         d = asdict(self)
         d["policies"] = list(self.policies)
         if self.scenario != "occluded":  # only the occluded family's manifest holds its parameters
             del d["occluded"]
+        if d["perception"] == "none":  # perfect perception: as the manifests written before the option
+            del d["perception"]
         return {"format": 1, **without_default_site(d)}
 
     @classmethod
@@ -121,7 +132,8 @@ class BatchSpec:
         return cls(scenario=d["scenario"], episodes=d["episodes"], policies=tuple(d["policies"]), seed=d["seed"],
                    duration_s=d["duration_s"], flow=RandomFlowParams(**d["flow"]),
                    occluded=OccludedParams(**d.get("occluded", {})), site=d.get("site", DEFAULT_SITE),
-                   route=d.get("route"), run_on=bool(d.get("run_on", RAN_ON_BEFORE_THE_OPTION)))
+                   route=d.get("route"), run_on=bool(d.get("run_on", RAN_ON_BEFORE_THE_OPTION)),
+                   perception=d.get("perception", "none"))
 
     def tasks(self) -> list[tuple[int, str]]:
         return [(i, p) for i in range(self.episodes) for p in self.policies]
@@ -202,6 +214,11 @@ class Appender:
 
     def __init__(self, path: Path, columns: list[str]) -> None:
         new = not path.exists() or path.stat().st_size == 0
+        if not new:
+            with open(path, newline="") as fh:
+                header = next(csv.reader(fh), [])
+            if header != list(columns):  # written by an older version: its rows under today's columns, new ones empty
+                write_text(path, csv_text(read_rows(path), list(columns)))
         self.fh = open(path, "a", newline="")
         self.w = csv.DictWriter(self.fh, fieldnames=columns, lineterminator="\n")
         if new:
@@ -479,7 +496,7 @@ def summarize(rows: list[dict]):
             lo, hi = wilson(k, len(ok))
             rec[f"{name}_rate"], rec[f"{name}_lo95"], rec[f"{name}_hi95"] = (k / len(ok) if ok else math.nan), lo, hi
         for name in MEANS:
-            vals = np.array([float(r[name]) for r in ok if r[name] != ""])
+            vals = np.array([float(r[name]) for r in ok if r.get(name, "") != ""])
             rec[f"{name}_mean"] = float(vals.mean()) if vals.size else math.nan
             rec[f"{name}_std"] = float(vals.std(ddof=1)) if vals.size > 1 else math.nan
             rec[f"{name}_n"] = int(vals.size)
@@ -490,7 +507,8 @@ def summarize(rows: list[dict]):
 def summary_markdown(table, spec: BatchSpec) -> str:
     lines = [f"# Batch: {spec.scenario}, {spec.episodes} episodes x {len(spec.policies)} policies, seed {spec.seed}",
              "", f"Episode i uses scenario seed {spec.seed} + i; {spec.duration_s:g} s each. Rates with Wilson 95 % "
-             "intervals; means +- standard deviation over the episodes where the value exists (n).", "",
+             "intervals; means +- standard deviation over the episodes where the value exists (n)."
+             + (f" Perception faults: {spec.perception}." if spec.perception != "none" else ""), "",
              "| policy | episodes | failed | " + " | ".join(RATES) + " | " + " | ".join(MEANS) + " |",
              "|---|---|---|" + "---|" * (len(RATES) + len(MEANS))]
     for _, r in table.iterrows():

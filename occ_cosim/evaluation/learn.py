@@ -68,9 +68,11 @@ class LearnSpec:
     x_goal_m: float = _MODEL.x_goal_m
     site: str = DEFAULT_SITE                  # where the episodes run (occ_cosim.world.site): a model is a site's
     route: str | None = None
+    perception: str = "none"                  # perception faults the behaviour policy sees through (LoopConfig)
 
     def __post_init__(self) -> None:
         from policies.registry import parse_policy_spec
+        from occ_cosim.perception.faults import PerceptionFaults
 
         object.__setattr__(self, "site", site_ref(self.site, self.route, LearnError))
 
@@ -89,6 +91,19 @@ class LearnSpec:
                              f"knows every pedestrian: the samples' observations would be ground truth)")
         if self.duration_s is None:
             object.__setattr__(self, "duration_s", default_duration_s("occluded"))
+        try:
+            faults = PerceptionFaults.parse(self.perception)
+            faults.latency_steps(0.1)  # the loop's SUMO step
+        except ValueError as exc:
+            raise LearnError(str(exc)) from None
+        object.__setattr__(self, "perception", faults.spec)
+
+    def loop_config(self):
+        from occ_cosim.perception.faults import PerceptionFaults
+        from occ_cosim.sim.episode import LoopConfig
+
+        return LoopConfig(duration_s=self.duration_s, end_at_goal=True,
+                          perception=PerceptionFaults.parse(self.perception))
 
     @property
     def x_edges_m(self) -> np.ndarray:
@@ -101,14 +116,17 @@ class LearnSpec:
                    "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
                    "decision_period_s": DECISION_PERIOD_S,
                    "end_at_goal": True}  # the episodes end at the goal (none of the samples lie beyond it)
-        return {"format": 1, "kind": "learn", "scenario": "occluded", **without_default_site(asdict(self)),
-                "samples": samples}
+        d = without_default_site(asdict(self))
+        if d["perception"] == "none":  # perfect perception: as the manifests written before the option
+            del d["perception"]
+        return {"format": 1, "kind": "learn", "scenario": "occluded", **d, "samples": samples}
 
     @classmethod
     def from_manifest(cls, d: dict) -> "LearnSpec":
         return cls(episodes=d["episodes"], seed=d["seed"], policy=d["policy"], duration_s=d["duration_s"],
                    occluded=OccludedParams(**d["occluded"]), x_goal_m=d["x_goal_m"],
-                   site=d.get("site", DEFAULT_SITE), route=d.get("route"))
+                   site=d.get("site", DEFAULT_SITE), route=d.get("route"),
+                   perception=d.get("perception", "none"))
 
 
 def _row(manifest: dict, episode: int, policy: str, status: str = "", error: str = "") -> dict:
@@ -169,7 +187,6 @@ def episode_samples(res, samples, x_edges_m: np.ndarray) -> tuple[np.ndarray, np
 
 def learn_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, float]:
     """One episode's samples as a row (sparse counts as JSON), and its wall time; errors become a failed row."""
-    from occ_cosim.sim.episode import LoopConfig
     from occ_cosim.evaluation.runner import simulate
     from occ_cosim.world.scenario import make_scenario
 
@@ -186,8 +203,7 @@ def learn_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, floa
             recorders.append(_Recording(p, NEAR_M))
             return recorders[-1]
 
-        res, _ = simulate(scenario, policy, LoopConfig(duration_s=spec.duration_s, end_at_goal=True), wrap=wrap,
-                          site=site)
+        res, _ = simulate(scenario, policy, spec.loop_config(), wrap=wrap, site=site)
         hist, trans = episode_samples(res, recorders[0].samples, spec.x_edges_m)
         nz = np.flatnonzero(hist)
         row["samples"] = json.dumps({"hist": [[int(i), int(hist.flat[i])] for i in nz],
@@ -249,6 +265,7 @@ def build_model(spec: LearnSpec, rows: list[dict], count: str | None = None):
     ok = [r for r in rows if r["status"] == "ok"]
     provenance = {"episodes": spec.episodes, "episodes_ok": len(ok), "seed": spec.seed, "scenario": "occluded",
                   "occluded": asdict(spec.occluded), "policy": spec.policy, "duration_s": spec.duration_s,
+                  "perception": spec.perception,
                   "count": chosen, "count_chosen_by": "forced" if count else "largest mutual information",
                   "mutual_information_bits": {k: round(v, 6) for k, v in info.items()},
                   "samples": {f"C={c}": int(hist[0, :, c].sum()) for c in range(N_C)}, "near_m": NEAR_M,

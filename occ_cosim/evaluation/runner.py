@@ -123,6 +123,7 @@ def run_to_dir(out: Path, scenario: Scenario, policy_name: str, config: LoopConf
     with RunDir(out, overwrite) as stage:
         res, summary = simulate(scenario, policy_name, config, fcd_dir=stage, site=site)
         summary["duration_s"] = config.duration_s
+        summary["perception"] = config.perception.spec
         write_run(stage, res, summary, f"{scenario.name} scene, {policy_name} policy (seed {scenario.seed})",
                   overview_at_s)
         if animate:

@@ -38,6 +38,7 @@ from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
 from occ_cosim.vehicle.gap import GapParams, gap_stop
 from occ_cosim.core.geometry import PathBox, path_boxes
 from occ_cosim.vehicle.mpc import LateralMpc, MpcParams, MpcResult
+from occ_cosim.perception.faults import FaultySensor, PerceptionFaults, velocity_window_steps
 from occ_cosim.perception.occupancy import UNOBSERVABLE, GridResult, GridSpec, OcclusionGrid, Observation
 from occ_cosim.core.params import EgoBody, check_ranges
 from occ_cosim.world.roadmap import RoadMap
@@ -46,7 +47,7 @@ from occ_cosim.world.scenario import Scenario
 from occ_cosim.vehicle.speed import SpeedController, SpeedParams
 from occ_cosim.world.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
 from occ_cosim.vehicle.plant import Vehicle, VehicleParams, VehicleState
-from occ_cosim.sim.safety import SafetyLayer
+from occ_cosim.sim.safety import BESIDE_MEMORY_S, SafetyLayer
 from occ_cosim.sim.tracking import KnownPedestrian, PersonTracker
 from policies.base import CarLimits, PersonSeen, PolicyInput, SpeedCommand, SpeedPolicy
 
@@ -71,8 +72,14 @@ class LoopConfig:
     # The episode ends at the first SUMO step at which the car has reached the goal and nobody is on a crosswalk
     # (nothing is left to measure: every crosswalk is behind it); False runs on to ``duration_s`` (--run-on).
     end_at_goal: bool = True
+    # What the car's perception gets wrong (latency, missed detections, position noise; docs/perception.md):
+    # nothing by default. The oracle's ground truth is never degraded.
+    perception: PerceptionFaults = PerceptionFaults()
 
     def __post_init__(self) -> None:
+        if not isinstance(self.perception, PerceptionFaults):
+            raise ValueError(f"LoopConfig.perception must be a PerceptionFaults (got {self.perception!r})")
+        self.perception.latency_steps(self.sumo_step_s)
         if self.count not in COUNT_FIELDS:
             raise ValueError(f"LoopConfig.count must be one of {', '.join(COUNT_FIELDS)} (got {self.count!r})")
         check_ranges(self, (("duration_s", 0.01, 3600.0), ("control_dt_s", 0.001, 0.1),
@@ -136,14 +143,18 @@ class FixedScalePolicy(SpeedPolicy):
 @dataclass(frozen=True)
 class Sensed:
     """What one sense step gives: the observation (None without a world), the obstacles for the MPC, and SUMO's
-    truth about who is on which crosswalk (for ground-truth policies, the log and the metrics)."""
+    truth about who is on which crosswalk now (for ground-truth policies, the log and the metrics). With a
+    perception latency the observation, the persons seen and the grid are an older step's, ``age_s`` old, whose
+    detected persons were on the crosswalks of ``seen_on``."""
 
     obs: Observation | None
     obstacles: tuple[PathBox, ...]
     on_crosswalk: dict[str, int]  # person id -> index of the crosswalk it is on
-    persons: dict[str, PersonSeen] = field(default_factory=dict)  # every person, with its estimated velocity
     seen: dict[str, PersonSeen] = field(default_factory=dict)  # those the car may act on (all, for ground truth)
     grid: GridResult | None = None  # the tiles the observation was counted on
+    age_s: float = 0.0  # how long ago the observation was made
+    beside: tuple[PathBox, ...] = ()  # persons beside the car, for the lateral plan only (SafetyLayer.beside)
+    seen_on: dict[str, int] | None = None  # the crosswalk of each person detected on one then (None: on_crosswalk)
 
 
 @dataclass(frozen=True)
@@ -201,7 +212,10 @@ class Episode:
         self.decision_period_s = decision_period(policy, self.cfg)
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
         self._rec: EpisodeRecorder | None = None  # set by reset(): the episode has started
-        self.tracker = PersonTracker(self.map, self.cfg.sumo_step_s, policy.knows_ground_truth, self.grid)
+        faults = self.cfg.perception if not policy.knows_ground_truth else PerceptionFaults()
+        self.faults = faults
+        self.tracker = PersonTracker(self.map, self.cfg.sumo_step_s, policy.knows_ground_truth, self.grid,
+                                     velocity_window_steps(faults, self.cfg.sumo_step_s), bool(faults.noise_m))
         self.safety = SafetyLayer(self.map, self.body, self.speed.p.a_brake_mps2)
 
     # -- the loop, steppable -------------------------------------------------------------------------------------------
@@ -227,7 +241,10 @@ class Episode:
         self.policy.reset()
         self._rec = EpisodeRecorder(cfg.n_steps, cfg.every(cfg.plan_record_period_s))
         self._sensed = Sensed(None, self._scenario_obstacles(), {})
+        self._sensor = (FaultySensor(self.faults, sc.seed, cfg.sumo_step_s)
+                        if self.faults.active and sc is not None else None)
         self._known: dict[str, KnownPedestrian] = {}
+        self._recent: dict[str, tuple[float, PersonSeen]] = {}  # person id -> (when seen, its sighting)
         self._decision, self._steering, self._gap_s = SpeedCommand(), Steering(), None
         self._every_sumo, self._every_decision = cfg.every(cfg.sumo_step_s), cfg.every(self.decision_period_s)
         self.k, self._n_steps = 0, cfg.n_steps
@@ -290,8 +307,9 @@ class Episode:
         k, x = self.k, self.vehicle.state
         t = k * self.cfg.control_dt_s
         if self.world is not None and k % self._every_sumo == 0:
-            self._sensed = self.sense(x, self._rec, k, t, self._sensed)
-            self._known = self.know(self._known, self._sensed, t)
+            sensed = self.sense(x, self._rec, k, t)
+            self._known = self.know(self._known, sensed, t)
+            self._sensed = self.keep_clear(x, sensed, t)
         return self.policy_input(t, x, self._sensed, self._steering) if k % self._every_decision == 0 else None
 
     def _act(self) -> None:
@@ -302,7 +320,8 @@ class Episode:
         if self.world is not None and k % self._every_sumo == 0:  # after the decision: it follows the speed cap
             self._gap_s = self.wait_for_gap(x, sensed, self._decision)
         stops = self.stops(x, self._known, sensed, self._decision, self._steering, self._gap_s)
-        command, self._steering = self.control(k, t, x, self._decision, stops, sensed.obstacles, self._steering)
+        command, self._steering = self.control(k, t, x, self._decision, stops, sensed.obstacles, self._steering,
+                                               sensed.beside)
         rec.record(k, t, x, self.body, sensed, self._known, self._decision, command, self._steering)
         c0 = time.perf_counter()
         self.vehicle.step(command.delta_rad, command.ax_mps2, cfg.control_dt_s)
@@ -310,27 +329,67 @@ class Episode:
         rec.applied(k, self.vehicle.delta_rad, self.vehicle.ax_mps2)
 
     # -- the steps ----------------------------------------------------------------------------------------------------
-    def sense(self, x: VehicleState, rec: "EpisodeRecorder", k: int, t: float, before: Sensed) -> Sensed:
+    def sense(self, x: VehicleState, rec: "EpisodeRecorder", k: int, t: float) -> Sensed:
+        """Step SUMO and perceive: the grid and the persons the car detects (for a ground-truth policy, every person),
+        through the configured perception faults (``LoopConfig.perception``)."""
         c0 = time.perf_counter()
         snap = self.world.step(EgoPose(x.east_m, x.north_m, x.psi_rad, max(x.ux_mps, 0.0)))
         c1 = time.perf_counter()
         fp = snap.footprints
         result = self.grid.compute(x.east_m, x.north_m, x.psi_rad, fp)
         self.timing["sumo"] += c1 - c0
-        self.timing["perception"] += time.perf_counter() - c1
         rec.track(k, t, fp, snap.collisions, result)
         idx = np.flatnonzero(fp.kind == KIND_PERSON)
         on = {fp.ids[i]: int(fp.crosswalk_idx[i]) for i in idx if fp.crosswalk_idx[i] >= 0}
-        # A velocity needs two sightings: the previous position of a person the car did not see then is not used
-        # (except by a ground-truth policy, which knows every position).
-        gt = self.policy.knows_ground_truth
-        persons = self.tracker.persons(fp, idx, before.persons if gt else before.seen)
-        seen = persons if gt else {pid: persons[pid] for pid in result.observation.visible_ids}
-        return Sensed(result.observation, self._vehicle_obstacles(fp), on, persons, seen, result)
+        obstacles, step = self._vehicle_obstacles(fp), k // self._every_sumo
+        if self.policy.knows_ground_truth:
+            sensed = Sensed(result.observation, obstacles, on, self.tracker.persons(fp, idx, step), result)
+        elif self._sensor is None:
+            # A velocity needs two sightings: the tracker keeps the sightings of the persons the car sees.
+            visible = set(result.observation.visible_ids)
+            seen_idx = np.array([i for i in idx if fp.ids[i] in visible], dtype=np.int64)
+            sensed = Sensed(result.observation, obstacles, on, self.tracker.persons(fp, seen_idx, step), result)
+        else:
+            sensed = self._sense_faulty(fp, idx, step, t, result, obstacles, on)
+        self.timing["perception"] += time.perf_counter() - c1
+        return sensed
+
+    def _sense_faulty(self, fp: Footprints, idx: np.ndarray, step: int, t: float, result: GridResult,
+                      obstacles: tuple[PathBox, ...], on: dict[str, int]) -> Sensed:
+        """The perception step through the sensor's faults: visible persons missed, their sightings moved by the
+        noise, and the whole result (grid, counts, persons) handed on ``latency`` SUMO steps later. The vehicles
+        (obstacles) and SUMO's truth stay current."""
+        sensor, obs = self._sensor, result.observation
+        detected = sensor.detect(obs.visible_ids)
+        if len(detected) != len(obs.visible_ids):
+            keep = set(detected)
+            ids = tuple(pid for pid in obs.detected_ids if pid in keep)
+            obs = replace(obs, ped_detected=bool(ids), detected_ids=ids, visible_ids=detected)
+            result = replace(result, observation=obs)
+        order = {pid: n for n, pid in enumerate(detected)}
+        seen_idx = np.array(sorted((i for i in idx if fp.ids[i] in order), key=lambda i: order[fp.ids[i]]),
+                            dtype=np.int64)
+        seen = self.tracker.persons(fp, seen_idx, step, sensor.offsets(len(seen_idx)))
+        fresh = (obs, seen, result, t, {pid: on[pid] for pid in obs.detected_ids})
+        obs, seen, result, t_seen, seen_on = sensor.delayed(fresh)
+        return Sensed(obs, obstacles, on, seen, result, age_s=t - t_seen, seen_on=seen_on)
+
+    def keep_clear(self, x: VehicleState, sensed: Sensed, t_s: float) -> Sensed:
+        """The persons beside the car its lateral plan keeps clear of, from those seen in the last
+        ``safety.BESIDE_MEMORY_S`` (``SafetyLayer.beside``)."""
+        t_seen = t_s - sensed.age_s
+        for pid, q in sensed.seen.items():
+            self._recent[pid] = (t_seen, q)
+        for pid in [pid for pid, (ts, _) in self._recent.items() if t_s - ts > BESIDE_MEMORY_S]:
+            del self._recent[pid]
+        beside = self.safety.beside(x, self._recent, t_s) if self._recent else ()
+        return replace(sensed, beside=beside) if beside else sensed
 
     def know(self, known: dict[str, KnownPedestrian], sensed: Sensed, t_s: float) -> dict[str, KnownPedestrian]:
-        """The pedestrians the speed controller knows of (``PersonTracker.know``)."""
-        return self.tracker.know(known, t_s, sensed.obs, sensed.seen, sensed.on_crosswalk, sensed.grid)
+        """The pedestrians the speed controller knows of (``PersonTracker.know``), from what it saw at the
+        observation's time."""
+        on = sensed.seen_on if sensed.seen_on is not None else sensed.on_crosswalk
+        return self.tracker.know(known, t_s - sensed.age_s, sensed.obs, sensed.seen, on, sensed.grid)
 
     def policy_input(self, t: float, x: VehicleState, sensed: Sensed, steering: Steering) -> PolicyInput:
         """What the policy sees at a decision: the perception, the persons it may act on, the map, the car."""
@@ -379,10 +438,11 @@ class Episode:
         if gap_s_m is not None:  # an oncoming car would meet it going round the parked vehicle: wait for a gap
             stops.append(gap_s_m)
         last = steering.last if steering.last is not None and not steering.last.fallback else None
-        return stops + self.safety.path_stops(x, sensed.seen, last)
+        return stops + self.safety.path_stops(x, sensed.seen, last, sensed.age_s)
 
     def control(self, k: int, t: float, x: VehicleState, decision: SpeedCommand, stops: list[float],
-                obstacles: tuple[PathBox, ...], steering: Steering) -> tuple[Command, Steering]:
+                obstacles: tuple[PathBox, ...], steering: Steering,
+                beside: tuple[PathBox, ...] = ()) -> tuple[Command, Steering]:
         """One speed command from what is known at the start of the step; the MPC, when due, predicts with it.
         Returns the command and the lateral controller's state after the step."""
         body, last = self.body, steering.last
@@ -400,7 +460,7 @@ class Episode:
             if not paused:
                 ux_nodes = self.speed.predict(x.ux_mps, v_ref, self.mpc.time_steps(t))
                 c0 = time.perf_counter()
-                last = self.mpc.solve(t, x, self.vehicle.delta_rad, ux_nodes, obstacles)
+                last = self.mpc.solve(t, x, self.vehicle.delta_rad, ux_nodes, obstacles, beside)
                 self.timing["mpc"] += time.perf_counter() - c0
                 steering = Steering(last, False, last.blocked_s_m)
                 solved = True

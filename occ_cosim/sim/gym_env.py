@@ -58,7 +58,8 @@ class CrosswalkEnv(gym.Env):
     0 free, 1 occupied, 2 unobservable). Action: the speed scale in [0, 1] (a ``Box`` of one); with
     ``stop_line_action=True`` a ``Dict`` of ``scale`` and ``stop`` (1: stop before the next crosswalk). ``terminated``
     at the goal or on touching a person; ``truncated`` at the duration. ``info`` holds ``t_s`` and, when the episode
-    ends, ``metrics``: the episode's metrics as ``summary.json`` has them.
+    ends, ``metrics``: the episode's metrics as ``summary.json`` has them. ``perception``: faults the agent sees
+    through (``latency=S,dropout=P,noise=M``, docs/perception.md; default none).
     """
 
     metadata = {"render_modes": []}
@@ -66,7 +67,8 @@ class CrosswalkEnv(gym.Env):
     def __init__(self, site: str = DEFAULT_SITE, scenario: str = "occluded", seed: int | None = None,
                  duration_s: float | None = None, decision_period_s: float | None = None,
                  reward: RewardParams | None = None, observe_grid: bool = False, stop_line_action: bool = False,
-                 route: str | None = None) -> None:
+                 route: str | None = None, perception: str = "none") -> None:
+        from occ_cosim.perception.faults import PerceptionFaults
         from occ_cosim.sim.episode import DEFAULT_DECISION_PERIOD_S, LoopConfig
         from occ_cosim.world.scenario import SCENARIO_NAMES, default_duration_s
         from occ_cosim.world.site import check_site_arg
@@ -77,7 +79,8 @@ class CrosswalkEnv(gym.Env):
         self.scenario_name = scenario
         self.config = LoopConfig(
             duration_s=default_duration_s(scenario) if duration_s is None else duration_s,
-            decision_period_s=DEFAULT_DECISION_PERIOD_S if decision_period_s is None else decision_period_s)
+            decision_period_s=DEFAULT_DECISION_PERIOD_S if decision_period_s is None else decision_period_s,
+            perception=PerceptionFaults.parse(perception))
         self.reward_params = reward or RewardParams()
         self.observe_grid, self.stop_line_action = observe_grid, stop_line_action
         self._next_seed = 0 if seed is None else int(seed)

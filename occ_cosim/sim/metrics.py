@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from occ_cosim.core import compiled
 from occ_cosim.sim.episode import EpisodeResult
 from occ_cosim.vehicle.gap import GapParams, parked_ahead, pass_conflict
 from occ_cosim.core.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_boxes
@@ -27,6 +28,11 @@ def _num(v):
     """JSON-friendly float: None for NaN or infinity."""
     v = float(v)
     return v if math.isfinite(v) else None
+
+
+def _opt(v):
+    """A plain float, or None."""
+    return None if v is None else _num(v)
 
 
 def _ego_box(log: dict, body: EgoBody, k) -> tuple:
@@ -247,6 +253,123 @@ def _fastest_pass_blocked(front_s_m: float, body: EgoBody, frame, corners: np.nd
     return pass_conflict(start_s_m, 0.0, body.length_m, parked, boxes, opposing_lane, params=_GAP)
 
 
+# -- surrogate safety measures for pedestrians ----------------------------------------------------------------------
+PASS_NEAR_M = 2.0  # pass_speed_mps: the ego's speed while its footprint is this close to a person
+PET_CELL_M = 0.25  # the crosswalk's conflict areas: square cells of this side
+TTC_HORIZON_S = 10.0  # a time to collision longer than this is no conflict (ttc_min_s None)
+
+
+def _cells_covered(quads: np.ndarray, cs: np.ndarray, cl: np.ndarray) -> np.ndarray:
+    """(m, len(cs) * len(cl)): which cell centres of the regular grid ``cs`` x ``cl`` (s major) each convex
+    quadrilateral covers (``compiled.cells_covered``)."""
+    return compiled.cells_covered(np.ascontiguousarray(quads, dtype=np.float64), cs, cl).reshape(len(quads), -1)
+
+
+def _path_corners(frame, corners: np.ndarray) -> np.ndarray:
+    s, l = frame.to_path(corners[..., 0], corners[..., 1])
+    return np.stack([np.asarray(s, dtype=float), np.asarray(l, dtype=float)], axis=-1)
+
+
+def post_encroachment_s(res: EpisodeResult, body: EgoBody) -> float | None:
+    """The smallest post-encroachment time over every person and crosswalk: for each cell of the crosswalk that both
+    the ego's footprint and the person's (on that crosswalk) covered at SUMO steps, each held to the next step, the
+    time from the first one leaving it to the second entering it (0 if both were in it at once). None when they
+    never shared a cell. Resolution: the SUMO step (0.1 s)."""
+    log, frame = res.log, res.roadmap.frame
+    n = len(log["t_s"])
+    if n < 2 or not res.person_tracks:
+        return None
+    t = np.asarray(log["t_s"], dtype=float)
+    dt = float(t[1] - t[0])
+    steps, persons = _sumo_steps(res, n)
+    hold_end = dict(zip(steps.tolist(), _hold_ends(steps, n).tolist()))
+    front = np.asarray(log["front_s_m"])
+    rear = front - body.length_m
+    # Each person's steps on each crosswalk first: most crosswalks see nobody, and the ego's footprint is needed
+    # only where somebody was.
+    on_cw: dict[int, dict[str, list[tuple[int, np.ndarray]]]] = {}
+    for k, tr in persons.items():
+        idx = np.asarray(tr["crosswalk_idx"])
+        if 0 <= k < n and idx.max() >= 0:
+            for i in np.flatnonzero(idx >= 0):
+                on_cw.setdefault(int(idx[i]), {}).setdefault(tr["ids"][i], []).append((k, tr["corners"][i]))
+    best = math.inf
+    for c, spans in sorted(on_cw.items()):
+        b = res.roadmap.crosswalks[c].box
+        cs = np.arange(b.s_min + 0.5 * PET_CELL_M, b.s_max, PET_CELL_M)
+        cl = np.arange(b.l_min + 0.5 * PET_CELL_M, b.l_max, PET_CELL_M)
+        rows = steps[(front[steps] > b.s_min - 0.5) & (rear[steps] < b.s_max + 0.5)]  # on it (give or take a yaw)
+        if not rows.size:
+            continue
+        ego = body.corners(log["E_m"][rows], log["N_m"][rows], log["psi_rad"][rows])
+        ego_in = _cells_covered(_path_corners(frame, ego), cs, cl)  # (rows, cells)
+        hit = ego_in.any(axis=0)
+        if not hit.any():
+            continue
+        ends = np.array([hold_end[int(k)] for k in rows])
+        e_in = t[rows][np.argmax(ego_in, axis=0)]                                 # the first step in each cell
+        last_e = ends[len(rows) - 1 - np.argmax(ego_in[::-1], axis=0)]
+        e_out = np.where(last_e < n, t[np.minimum(last_e, n - 1)], t[-1] + dt)  # the step after the last
+        for pid, seq in spans.items():
+            seq.sort(key=lambda kq: kq[0])
+            ks = np.array([k for k, _ in seq])
+            p_in_cells = _cells_covered(_path_corners(frame, np.stack([q for _, q in seq])), cs, cl) & hit
+            shared = p_in_cells.any(axis=0)
+            if not shared.any():
+                continue
+            first = np.argmax(p_in_cells, axis=0)
+            last = len(ks) - 1 - np.argmax(p_in_cells[::-1], axis=0)
+            p_in = t[ks[first]]
+            last_p = np.array([hold_end[int(k)] for k in ks[last]])
+            p_out = np.where(last_p < n, t[np.minimum(last_p, n - 1)], t[-1] + dt)
+            pet = np.maximum(np.maximum(p_in - e_out, e_in - p_out), 0.0)[shared]
+            best = min(best, float(pet.min()))
+    return best if math.isfinite(best) else None
+
+
+def time_to_collision_s(res: EpisodeResult, body: EgoBody) -> float | None:
+    """The smallest time to collision along the path, at constant speeds, with every person in the ego's corridor
+    ahead at a SUMO step: the gap from the front bumper to the person's footprint over the closing speed (the ego's
+    speed less the person's along the path, from its last step). None if nobody was ever in the corridor ahead
+    while the ego closed on it within ``TTC_HORIZON_S``."""
+    log, frame = res.log, res.roadmap.frame
+    n = len(log["t_s"])
+    front, e, ux = np.asarray(log["front_s_m"]), np.asarray(log["e_m"]), np.asarray(log["Ux_mps"])
+    half = 0.5 * body.width_m
+    last: dict[str, tuple[float, float]] = {}
+    best = TTC_HORIZON_S
+    for tr in res.person_tracks:
+        k = int(tr["k"])
+        if not 0 <= k < n:
+            continue
+        pc = _path_corners(frame, np.asarray(tr["corners"], dtype=float))  # (m, 4, 2)
+        s_lo, s_hi = pc[..., 0].min(axis=1), pc[..., 0].max(axis=1)
+        l_lo, l_hi = pc[..., 1].min(axis=1), pc[..., 1].max(axis=1)
+        s_mid, t_k = 0.5 * (s_lo + s_hi), float(tr["t_s"])
+        for i, pid in enumerate(tr["ids"]):
+            v_s = 0.0
+            if pid in last and t_k > last[pid][0]:
+                v_s = (s_mid[i] - last[pid][1]) / (t_k - last[pid][0])
+            last[pid] = (t_k, float(s_mid[i]))
+            gap = s_lo[i] - front[k]
+            closing = ux[k] - v_s
+            if gap > 0.0 and closing > 0.0 and l_hi[i] > e[k] - half and l_lo[i] < e[k] + half:
+                best = min(best, float(gap / closing))
+    return best if best < TTC_HORIZON_S else None
+
+
+def pass_speed_mps(res: EpisodeResult, body: EgoBody, distances: np.ndarray | None = None) -> float | None:
+    """The ego's highest speed at a SUMO step where its footprint was within ``PASS_NEAR_M`` of a person's; None if
+    it never was. ``distances``: ``person_distances``, if already computed."""
+    d = person_distances(res, body) if distances is None else distances
+    if not d.size:
+        return None
+    ks = np.array([int(tr["k"]) for tr in res.person_tracks])
+    near = ks[d <= PASS_NEAR_M]
+    near = near[near < len(res.log["Ux_mps"])]
+    return float(np.max(res.log["Ux_mps"][near])) if near.size else None
+
+
 # -- vehicles ----------------------------------------------------------------------------------------------------------
 def _parked_clearance(res: EpisodeResult, body: EgoBody) -> float | None:
     """The smallest distance from the ego's footprint, over every row, to the scenario's parked-vehicle box."""
@@ -308,6 +431,9 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
         "unavoidable_conflicts": len({iv.person for iv in intervals if iv.conflict and iv.excused}),
         "persons_on_crosswalk": len({iv.person for iv in intervals}),
         "min_person_distance_m": _num(pd.min()) if pd.size else None,
+        "pet_min_s": _opt(post_encroachment_s(res, body)),
+        "ttc_min_s": _opt(time_to_collision_s(res, body)),
+        "pass_speed_mps": _opt(pass_speed_mps(res, body, pd)),
         "reached_goal": time_to_goal is not None,
         "time_to_goal_s": time_to_goal,
         "deadlock": deadlock,

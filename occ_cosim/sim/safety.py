@@ -1,11 +1,15 @@
 """The safety layer (docs/design.md, "The last line of defence"): where the speed profile must stop, whatever the
 policy commands: the near edge of each crosswalk a known pedestrian is on, and, wherever the car is, before any
-person it sees in its path or walking into it."""
+person it sees in its path or walking into it; and the persons beside the car that the lateral plan must keep
+clear of (it never sweeps a person beside it, returning to its lane)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from occ_cosim.core.geometry import PathBox
 from occ_cosim.core.params import EgoBody
 from occ_cosim.vehicle.mpc import MpcResult
 from occ_cosim.vehicle.plant import VehicleState
@@ -18,6 +22,13 @@ IN_PATH_HORIZON_S = 3.0
 IN_PATH_RANGE_M = 40.0
 IN_PATH_LATENCY_S = 0.2  # perception step and actuator lag before the brakes bite
 IN_PATH_CLEARANCE_M = 0.5  # the front bumper stops at least this far short of the person (even braking late)
+# Beside the car: a person seen within BESIDE_MEMORY_S (the grid looks ahead of the roof sensor only, so a person
+# level with the rear is out of view), on the road alongside the body from BESIDE_BEHIND_M behind the rear bumper to
+# BESIDE_AHEAD_M ahead of the front one, and clear of the car's width, bounds the lateral plan (never a stop: ahead of
+# the car persons are the stops' business).
+BESIDE_MEMORY_S = 2.0
+BESIDE_BEHIND_M = 1.0
+BESIDE_AHEAD_M = 0.5
 
 
 class SafetyLayer:
@@ -36,10 +47,47 @@ class SafetyLayer:
         return sorted({cw.near_s_m for cw in (cws[k.crosswalk] for k in known.values())
                        if front <= cw.near_s_m or (front <= cw.near_s_m + 0.5 and x.ux_mps < 0.5)})
 
-    def path_stops(self, x: VehicleState, seen: dict[str, PersonSeen], plan: MpcResult | None) -> list[float]:
-        """A stop short of every person seen in the car's path or walking into it (``in_path``)."""
+    def beside(self, x: VehicleState, recent: dict[str, tuple[float, PersonSeen]], t_s: float) -> tuple[PathBox, ...]:
+        """The persons beside the car that its lateral plan must keep clear of, as standing boxes for the MPC's
+        envelope: each person seen in the last ``BESIDE_MEMORY_S`` (``recent``: id -> (when, sighting)), carried on
+        to now at its velocity, alongside the body and not in its way (those are the stops' business). A box is
+        grown towards the car by the way the person walks until the car's rear has passed it (at most
+        ``IN_PATH_HORIZON_S``), but never past the car's centre: the plan keeps to the side it is on. A person off
+        the road (on a sidewalk) is left out: the plan keeps the car on the road anyway."""
+        body, road, out = self.body, self.map.road, []
+        front = x.s_m + body.cg_to_front_m
+        rear, e, v = front - body.length_m, x.lat_m, max(x.ux_mps, 1.0)
+        for t_seen, q in recent.values():
+            age = t_s - t_seen
+            if age > BESIDE_MEMORY_S:
+                continue
+            s, l = q.s_m + q.v_s_mps * age, q.l_m + q.v_l_mps * age
+            hs, hl = 0.5 * q.length_m, 0.5 * q.width_m
+            if s + hs < rear - BESIDE_BEHIND_M or s - hs > front + BESIDE_AHEAD_M:
+                continue
+            if abs(l - e) <= hl + 0.5 * body.width_m:
+                continue  # in the car's way: the stops' business
+            t_pass = min((s + hs - rear) / v, IN_PATH_HORIZON_S)
+            if l < e:  # on the right: grown leftwards if it walks left, its centre kept right of the car's
+                l_lo, l_hi = l - hl, l + hl + max(q.v_l_mps, 0.0) * max(t_pass, 0.0)
+                l_hi = min(l_hi, 2.0 * e - l_lo)
+            else:
+                l_lo, l_hi = l - hl + min(q.v_l_mps, 0.0) * max(t_pass, 0.0), l + hl
+                l_lo = max(l_lo, 2.0 * e - l_hi)
+            if l_hi <= road.l_min or l_lo >= road.l_max:
+                continue  # off the road (on a sidewalk): the plan keeps the car on the road anyway
+            out.append(PathBox(s - hs, s + hs, l_lo, l_hi))
+        return tuple(out)
+
+    def path_stops(self, x: VehicleState, seen: dict[str, PersonSeen], plan: MpcResult | None,
+                   age_s: float = 0.0) -> list[float]:
+        """A stop short of every person seen in the car's path or walking into it (``in_path``); sightings
+        ``age_s`` old (a perception latency) are first carried on to now at their velocities."""
         stops = []
         for person in seen.values():
+            if age_s > 0.0:
+                person = replace(person, s_m=person.s_m + person.v_s_mps * age_s,
+                                 l_m=person.l_m + person.v_l_mps * age_s)
             s_stop = self.in_path(x, person, plan)
             if s_stop is not None:
                 stops.append(s_stop)

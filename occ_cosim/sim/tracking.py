@@ -34,28 +34,61 @@ class PersonTracker:
     """Tracks the persons of each perception step for a policy that sees (``ground_truth`` False) or knows
     (True: the oracle) them; ``grid`` (the loop's occlusion grid) tells where the car can see."""
 
-    def __init__(self, roadmap, dt_s: float, ground_truth: bool, grid: OcclusionGrid | None = None) -> None:
+    def __init__(self, roadmap, dt_s: float, ground_truth: bool, grid: OcclusionGrid | None = None,
+                 window_steps: int = 1, least_squares: bool = False) -> None:
         self.map, self.frame, self.dt_s, self.ground_truth, self.grid = (roadmap, roadmap.frame, dt_s, ground_truth,
                                                                           grid)
+        # Each person's sightings of the last ``window_steps`` SUMO steps: (step, s, l). One step back (perfect
+        # detection): the velocity from the last two sightings, in consecutive steps. More (sightings that drop
+        # out or wander, ``perception.faults``): from the last two within the window, or with ``least_squares``
+        # (noisy positions) the slope of the line fitted through all of them.
+        self.window_steps, self.least_squares = window_steps, least_squares
+        self._history: dict[str, list[tuple[int, float, float]]] = {}
 
-    def persons(self, fp: Footprints, idx: np.ndarray, before: dict[str, PersonSeen]) -> dict[str, PersonSeen]:
-        """Persons in the path frame, each with its velocity from its previous position in ``before`` (0 when it
-        has none there)."""
+    def persons(self, fp: Footprints, idx: np.ndarray, step: int,
+                offsets: np.ndarray | None = None) -> dict[str, PersonSeen]:
+        """The persons ``idx`` of ``fp`` sighted at SUMO step ``step``, in the path frame (their positions moved by
+        ``offsets`` (n, 2), the sensor's noise, if given), each with its velocity from its sightings (0 at the
+        first)."""
+        self._forget_before(step - self.window_steps)
         if idx.size == 0:
             return {}
         s, l = self.frame.to_path(fp.center_e_m[idx], fp.center_n_m[idx])
         s, l = np.atleast_1d(s), np.atleast_1d(l)
+        if offsets is not None:
+            s, l = s + offsets[:, 0], l + offsets[:, 1]
         out = {}
         for j, i in enumerate(idx):
-            pid, prev = fp.ids[i], before.get(fp.ids[i])
-            vs = (s[j] - prev.s_m) / self.dt_s if prev is not None else 0.0
-            vl = (l[j] - prev.l_m) / self.dt_s if prev is not None else 0.0
+            pid, sj, lj = fp.ids[i], float(s[j]), float(l[j])
+            hist = self._history.setdefault(pid, [])
+            hist.append((step, sj, lj))
+            vs, vl = self._velocity(hist)
             # SUMO reports a person's footprint aligned with its heading; in the path frame its extent along s
             # is its width when it walks across the road. The larger side bounds both ways.
             size = float(max(fp.length_m[i], fp.width_m[i]))
-            out[pid] = PersonSeen(pid, float(s[j]), float(l[j]), size, size, float(vs), float(vl),
-                                  bool(fp.crosswalk_idx[i] >= 0))
+            out[pid] = PersonSeen(pid, sj, lj, size, size, vs, vl, bool(fp.crosswalk_idx[i] >= 0))
         return out
+
+    def _velocity(self, hist: list[tuple[int, float, float]]) -> tuple[float, float]:
+        if len(hist) < 2:
+            return 0.0, 0.0
+        if self.least_squares and len(hist) > 2:
+            h = np.asarray(hist)
+            t = (h[:, 0] - h[:, 0].mean()) * self.dt_s
+            den = float(t @ t)
+            return float(t @ (h[:, 1] - h[:, 1].mean())) / den, float(t @ (h[:, 2] - h[:, 2].mean())) / den
+        (k0, s0, l0), (k1, s1, l1) = hist[-2], hist[-1]
+        dt = (k1 - k0) * self.dt_s
+        return (s1 - s0) / dt, (l1 - l0) / dt
+
+    def _forget_before(self, step: int) -> None:
+        """Drop the sightings older than ``step`` (and the persons left with none)."""
+        for pid in list(self._history):
+            hist = [h for h in self._history[pid] if h[0] >= step]
+            if hist:
+                self._history[pid] = hist
+            else:
+                del self._history[pid]
 
     def know(self, known: dict[str, KnownPedestrian], t_s: float, obs: Observation | None,
              seen: dict[str, PersonSeen], on_crosswalk: dict[str, int],

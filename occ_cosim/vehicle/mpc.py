@@ -385,9 +385,11 @@ class LateralMpc:
 
     # -- solve ------------------------------------------------------------------------------------------------------
     def solve(self, t_s: float, x: VehicleState, delta_applied_rad: float, ux_nodes: np.ndarray | None = None,
-              obstacles: list[PathBox] | tuple = ()) -> MpcResult:
+              obstacles: list[PathBox] | tuple = (), keep_clear: list[PathBox] | tuple = ()) -> MpcResult:
         """One MPC step from the plant state ``x`` with the steer now applied.
-        ``ux_nodes``: the speed expected at each node (n_steps + 1 values; default: the current speed throughout)."""
+        ``ux_nodes``: the speed expected at each node (n_steps + 1 values; default: the current speed throughout).
+        ``keep_clear``: boxes that bound the envelope like obstacles but are never a reason to stop (``blocked_s_m``):
+        the persons beside the car (its speed is the stops' business)."""
         t0 = time.perf_counter()
         p, v, lay, n_nodes = self.p, self.vehicle, self.layout, self.n_steps + 1
         dts = self.time_steps(t_s)
@@ -400,7 +402,7 @@ class LateralMpc:
                            ux_min_mps=p.ux_min_mps)
         ux_model = np.maximum(ux_nodes, p.ux_min_mps)  # each node's speed in the linear model
         t_rel = t_nodes - t_nodes[0]
-        e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles), t_rel)
+        e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles) + list(keep_clear), t_rel)
         if p.solver == "daqp":
             ok, status, delta_plan, e_plan, senv = self._solve_condensed(x, delta_applied_rad, steps, ux_model, dts,
                                                                          e_min, e_max)
