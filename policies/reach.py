@@ -46,6 +46,8 @@ class ReachParams:
     ped_speed_margin: float = 0.25  # a person seen walking may speed up by this fraction (up to v_ped_max_mps)
     t_memory_s: float = 3.0         # a person lost from view is assumed walking on, unseen, this long
     t_react_s: float = 0.2          # the car's reaction time: perception, decision, actuator lag
+    t_latency_s: float = 0.0        # how old what it perceives is (a perception latency): people come nearer meanwhile
+    noise_margin_m: float = 0.0     # a person it sees may be this much nearer than its sighting (position noise)
     a_plan_mps2: float = 4.0        # the braking curve down to the creep speed: firm, well below the 7 limit
     t_buffer_s: float = 0.5         # on the crosswalk, and out of its way, this long before a pedestrian could be
     v_creep_mps: float = 2.0        # never slower than this for an unseen pedestrian
@@ -54,7 +56,8 @@ class ReachParams:
 
     def __post_init__(self) -> None:
         ranges = {"v_ped_max_mps": (0.1, 10.0), "ped_speed_margin": (0.0, 10.0),
-                  "t_memory_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "a_plan_mps2": (0.5, 10.0),
+                  "t_memory_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "t_latency_s": (0.0, 2.0),
+                  "noise_margin_m": (0.0, 2.0), "a_plan_mps2": (0.5, 10.0),
                   "t_buffer_s": (0.0, 10.0), "v_creep_mps": (0.0, 10.0),
                   "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0)}
         for f in fields(self):
@@ -102,14 +105,18 @@ class ReachPolicy(SpeedPolicy):
                 continue  # cleared
             d_near = cw.near_s_m - front
             v = max(obs.speed_mps, 0.0)
-            if d_near < v * p.t_react_s + v * v / (2.0 * car.a_brake_mps2):
+            t_react = p.t_react_s + p.t_latency_s
+            if d_near < v * t_react + v * v / (2.0 * car.a_brake_mps2):
                 # On it, or so close that it could not stop before it even braking at the limit: committed, it
                 # clears it (the loop still brakes for anyone it sees in its path).
                 return SpeedCommand(1.0)
             # Two deadlines: the front bumper on the crosswalk before anyone could step onto it (the yield), and
             # the rear past its far edge before anyone could be in the car's way there (its corridor).
-            need_on_s = time_to_cover(obs.speed_mps, d_near, car.a_go_mps2, car.v_max_mps) + p.t_buffer_s
-            need_s = time_to_cover(obs.speed_mps, cw.far_s_m - rear, car.a_go_mps2, car.v_max_mps) + p.t_buffer_s
+            # What it perceives is t_latency_s old: anyone may have come that much nearer since.
+            need_on_s = (time_to_cover(obs.speed_mps, d_near, car.a_go_mps2, car.v_max_mps) + p.t_buffer_s
+                         + p.t_latency_s)
+            need_s = (time_to_cover(obs.speed_mps, cw.far_s_m - rear, car.a_go_mps2, car.v_max_mps) + p.t_buffer_s
+                      + p.t_latency_s)
             way = self._corridor(obs, cw)
             seen_first = (self._seen_reach_s(sightings, cw.box) < need_on_s
                           or self._seen_reach_s(sightings, way) < need_s)
@@ -121,7 +128,7 @@ class ReachPolicy(SpeedPolicy):
                 return SpeedCommand(1.0, stop_s_m=cw.near_s_m)  # someone it sees could: wait for them
             # Able to stop before the near edge: creep speed from t_react before it, on a braking curve at a_plan.
             # Committed by the near edge at the latest: the cap ends there.
-            return SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cw.near_s_m - p.t_react_s * p.v_creep_mps,
+            return SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cw.near_s_m - t_react * p.v_creep_mps,
                                 cap_decel_mps2=p.a_plan_mps2, cap_end_s_m=cw.near_s_m)
         return SpeedCommand(1.0)
 
@@ -168,7 +175,7 @@ class ReachPolicy(SpeedPolicy):
                     s_m, l_m, age_s = s_m + q.v_s_mps * age_s, l_m + q.v_l_mps * age_s, 0.0
                     if float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box)) > AWAY_GAP_M:
                         continue
-            gap = float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box))
+            gap = max(float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box)) - p.noise_margin_m, 0.0)
             best = min(best, max(gap / v_mps - age_s, 0.0))
         return best
 
