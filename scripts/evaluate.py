@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from occ_cosim.core.atomic import write_text
 from occ_cosim.evaluation.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize
+from occ_cosim.evaluation.pairing import paired_times
 from occ_cosim.viz.batch_figures import draw_rates, rate
 from occ_cosim.world.scenario import OccludedParams, RandomFlowParams
 from occ_cosim.evaluation.workers import Interrupted
@@ -35,43 +34,6 @@ DURATION_S = 30.0  # both families: a careful policy that waits for pedestrians 
 ONCOMING_RATE = 0.05  # oncoming cars per second by default: one every 20 s, a quiet campus road (heavy: 0.3)
 GOAL_RATIO = 1.3  # reach's mean time to goal at most this times the oracle's, paired (stretch: 1.15)
 POMDP_RATIO = 1.5  # the learned POMDP's
-
-
-def _b(v: str) -> bool:
-    return v == "True"
-
-
-def _f(v: str) -> float:
-    return float(v) if v not in ("", None) else math.nan
-
-
-def paired_times(rows: list[dict], policy: str) -> dict:
-    """Time to goal of ``policy`` against the oracle's on the episodes nobody crossed in front of either car."""
-    by = {(r["episode"], r["policy"]): r for r in rows if r["status"] != "failed"}
-    ratios, missed = [], []
-    for (ep, pol), r in by.items():
-        if pol != policy or (ep, "oracle") not in by:
-            continue
-        o = by[(ep, "oracle")]
-        if _b(r["crossed_in_front"]) or _b(o["crossed_in_front"]) or not _b(o["reached_goal"]):
-            continue
-        if not _b(r["reached_goal"]):
-            missed.append(int(r["seed"]))
-            continue
-        ratios.append((_f(r["time_to_goal_s"]) / _f(o["time_to_goal_s"]), int(r["seed"]),
-                       _f(r["time_to_goal_s"]), _f(o["time_to_goal_s"])))
-    if not ratios:
-        return {"n": 0, "not_reached": len(missed), "not_reached_seeds": missed[:5]}
-    q = np.array([x[0] for x in ratios])
-    t_p, t_o = np.array([x[2] for x in ratios]), np.array([x[3] for x in ratios])
-    half = 1.96 * q.std(ddof=1) / math.sqrt(len(q)) if len(q) > 1 else math.nan
-    worst = sorted(ratios, reverse=True)[:3]
-    return {"n": len(q), "mean_ratio": float(q.mean()), "ci95": [float(q.mean() - half), float(q.mean() + half)],
-            "median_ratio": float(np.median(q)), "p90_ratio": float(np.percentile(q, 90)),
-            "ratio_of_means": float(t_p.mean() / t_o.mean()), "mean_time_s": float(t_p.mean()),
-            "oracle_mean_time_s": float(t_o.mean()), "not_reached": len(missed), "not_reached_seeds": missed[:5],
-            "worst": [{"seed": s, "ratio": round(r, 3), "time_s": tp, "oracle_s": to} for r, s, tp, to in worst],
-            "ratios": q.tolist()}
 
 
 def _zero_goal(rows: list[dict], family: str, policy: str, metric: str) -> dict:
@@ -126,12 +88,15 @@ def write_results(out: Path, spec_of: dict, rows_of: dict) -> dict:
         times = {p: paired_times(rows, p) for p in policies if p != "oracle"}
         fam_goals = goals(rows, family, times)
         results["families"][family] = {"episodes": spec.episodes, "seed": spec.seed, "duration_s": spec.duration_s,
+                                       "perception": spec.perception,
                                        "table": table.to_dict(orient="records"),
                                        "paired_time": {p: {k: v for k, v in t.items() if k != "ratios"}
                                                        for p, t in times.items()}}
         results["goals"] += fam_goals
         md += [f"## `{family}`: {spec.episodes} episodes, seeds {spec.seed} to {spec.seed + spec.episodes - 1}, "
-               f"{spec.duration_s:g} s each, {spec.flow.oncoming_rate_per_s:g} oncoming cars per second", ""]
+               f"{spec.duration_s:g} s each, {spec.flow.oncoming_rate_per_s:g} oncoming cars per second"
+               + (f", perception faults {spec.perception} (not the oracle's)" if spec.perception != "none" else ""),
+               ""]
         # The batch's own table: rates with Wilson 95 % intervals, means +- standard deviation (n).
         md += [line for line in (out / family / "summary.md").read_text().splitlines() if line.startswith("|")]
         md += ["", "Time to goal against the oracle's, paired, on the episodes nobody crossed in front of either car:",
@@ -205,6 +170,8 @@ def main(argv=None) -> int:
                          "traffic-heavy variant: 0.3)")
     ap.add_argument("--run-on", action="store_true",
                     help="run every episode to its duration (default: end at the goal once nobody is on a crosswalk)")
+    ap.add_argument("--perception", default="none", metavar="latency=S,dropout=P,noise=M",
+                    help="perception faults for every policy but the oracle (default none; docs/perception.md)")
     ap.add_argument("--policies", default="", help="policies to add to oracle, baseline, qmdp, reach")
     ap.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
@@ -220,7 +187,7 @@ def main(argv=None) -> int:
         traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate),
                        occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate))
         specs = {f: BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration, **traffic,
-                              site=args.site, route=args.route, run_on=args.run_on)
+                              site=args.site, route=args.route, run_on=args.run_on, perception=args.perception)
                  for f in families}
     except ValueError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)

@@ -25,3 +25,21 @@ def test_the_evaluation_writes_its_tables_goals_and_figures_with_the_traffic_it_
     assert (out / "results.png").stat().st_size > 10_000
     results = json.loads((out / "results.json").read_text())
     assert set(results["families"]) == {"occluded", "random"} and results["goals"]
+
+
+def test_the_robustness_study_writes_a_table_and_a_heat_map_per_policy_against_the_fault_free_oracle(tmp_path):
+    out = tmp_path / "rob"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "robustness.py"), "--episodes", "1", "--seed", "5",
+                           "--duration", "4", "--policies", "reach", "--out", str(out), "--quiet"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    md = (out / "robustness.md").read_text()
+    settings = ["none", "latency=0.1", "latency=0.3", "dropout=0.1", "dropout=0.3", "noise=0.1", "noise=0.3",
+                "latency=0.1,dropout=0.1,noise=0.1"]
+    assert [line.split(" | ")[0].lstrip("| ") for line in md.splitlines() if line.startswith("| ") and
+            " reach " in line] == settings
+    for s in settings:  # the oracle runs once, fault-free; every setting's batch records its faults
+        manifest = json.loads((out / s / "batch.json").read_text())
+        assert manifest.get("perception", "none") == s
+        assert ("oracle" in manifest["policies"]) == (s == "none")
+    assert (out / "robustness.png").stat().st_size > 10_000 and (out / "robustness.csv").is_file()
