@@ -22,7 +22,7 @@ from pathlib import Path
 
 
 from occ_cosim.core.atomic import write_text
-from occ_cosim.evaluation.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch, summarize
+from occ_cosim.evaluation.batch import BatchError, BatchSpec, prepare_out, run_batches, summarize
 from occ_cosim.evaluation.pairing import paired_times
 from occ_cosim.viz.batch_figures import draw_rates, rate
 from occ_cosim.world.scenario import OccludedParams, RandomFlowParams
@@ -199,16 +199,12 @@ def main(argv=None) -> int:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    rows_of = {}
-    for family, spec in specs.items():
-        print(f"{family}: {spec.episodes} episodes x {len(spec.policies)} policies", file=sys.stderr)
-        try:
-            run_batch(spec, args.out / family, args.workers, args.executor, args.ray_address, args.resume,
-                      progress=not args.quiet)
-        except Interrupted as stop:  # SIGINT or SIGTERM: one line, 130 or 143 (docs/metrics.md)
-            print(f"evaluate.py: {family}: {stop}", file=sys.stderr)
-            return stop.exit_status
-        rows_of[family] = read_rows(args.out / family / "episodes.csv")
+    try:
+        rows_of = run_batches(specs, args.out, args.workers, args.executor, args.ray_address, args.resume,
+                              progress=not args.quiet)
+    except Interrupted as stop:  # SIGINT or SIGTERM: one line, 130 or 143 (docs/metrics.md)
+        print(f"evaluate.py: {stop.batch}: {stop}", file=sys.stderr)
+        return stop.exit_status
     write_results(args.out, specs, rows_of)  # a missed goal is a result, not an error: the table says it
     print((args.out / "results.md").read_text())
     return 0

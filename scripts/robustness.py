@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 from occ_cosim.core.atomic import atomic_path, write_text
-from occ_cosim.evaluation.batch import BatchError, BatchSpec, prepare_out, read_rows, run_batch
+from occ_cosim.evaluation.batch import BatchError, BatchSpec, prepare_out, run_batches
 from occ_cosim.evaluation.pairing import paired_times
 from occ_cosim.evaluation.workers import Interrupted
 from occ_cosim.perception.faults import PerceptionFaults
@@ -151,16 +151,12 @@ def main(argv=None) -> int:
     except (ValueError, BatchError) as exc:
         print(f"robustness.py: error: {exc}", file=sys.stderr)
         return 2
-    rows_of = {}
-    for setting, spec in specs.items():
-        print(f"{setting}: {spec.episodes} episodes x {len(spec.policies)} policies", file=sys.stderr)
-        try:
-            run_batch(spec, args.out / setting, args.workers, args.executor, args.ray_address, args.resume,
-                      progress=not args.quiet)
-        except Interrupted as stop:
-            print(f"robustness.py: {setting}: {stop}", file=sys.stderr)
-            return stop.exit_status
-        rows_of[setting] = read_rows(args.out / setting / "episodes.csv")
+    try:
+        rows_of = run_batches(specs, args.out, args.workers, args.executor, args.ray_address, args.resume,
+                              progress=not args.quiet)
+    except Interrupted as stop:  # SIGINT or SIGTERM: one line, 130 or 143
+        print(f"robustness.py: {stop.batch}: {stop}", file=sys.stderr)
+        return stop.exit_status
     records = table(specs, rows_of, policies)
     import pandas as pd
 

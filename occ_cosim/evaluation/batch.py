@@ -433,6 +433,26 @@ def run_batch(spec: BatchSpec, out: Path, workers: int | None = None, executor: 
         return _run(spec, out, workers, executor, progress)
 
 
+def run_batches(specs: dict[str, BatchSpec], out: Path, workers: int | None = None,
+                executor: str = "local", ray_address: str | None = None, resume: bool = False,
+                progress: bool = True) -> dict[str, list[dict]]:
+    """Several batches one after another, batch NAME in ``out / NAME`` (the evaluation's families, the robustness
+    study's fault settings), each announced on stderr; their rows by name. SIGINT or SIGTERM stops at the batch it
+    hits (``Interrupted``, with ``batch`` its name)."""
+    import sys
+
+    rows_of = {}
+    for name, spec in specs.items():
+        print(f"{name}: {spec.episodes} episodes x {len(spec.policies)} policies", file=sys.stderr)
+        try:
+            run_batch(spec, out / name, workers, executor, ray_address, resume, progress=progress)
+        except Interrupted as stop:
+            stop.batch = name
+            raise
+        rows_of[name] = read_rows(out / name / "episodes.csv")
+    return rows_of
+
+
 def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool) -> dict:
     """The batch proper, once the output directory has been checked (and Ray reached)."""
     out.mkdir(parents=True, exist_ok=True)
