@@ -366,21 +366,25 @@ class LateralMpc:
         return np.asarray(dts)
 
     def envelope(self, s_nodes: np.ndarray, e_now_m: float, obstacles: list[PathBox],
-                 t_rel_s: np.ndarray | None = None):
+                 t_rel_s: np.ndarray | None = None, keep_clear: list[PathBox] | tuple = ()):
         """Bounds on the centre of gravity's e at each node, from the road edges and the obstacles' sides; a moving
-        obstacle where it will be at the node's time ``t_rel_s`` from now."""
+        obstacle where it will be at the node's time ``t_rel_s`` from now. A ``keep_clear`` box (a person beside
+        the car) bounds e at most to where the car is now: the plan holds its offset rather than swerve away,
+        which would swing the rear towards the person."""
         p, body = self.p, self.body
         e_min = np.full(len(s_nodes), self.road_e_min)
         e_max = np.full(len(s_nodes), self.road_e_max)
         half_w = 0.5 * body.width_m + p.obstacle_buffer_m
-        for ob in obstacles:
+        for ob, hold in [(ob, False) for ob in obstacles] + [(ob, True) for ob in keep_clear]:
             hit = self._alongside(s_nodes, ob, t_rel_s)
             if not hit.any():
                 continue
             if 0.5 * (ob.l_min + ob.l_max) <= e_now_m:   # on our right: stay left of it
-                e_min = np.where(hit, np.maximum(e_min, ob.l_max + half_w), e_min)
+                bound = min(ob.l_max + half_w, e_now_m) if hold else ob.l_max + half_w
+                e_min = np.where(hit, np.maximum(e_min, bound), e_min)
             else:
-                e_max = np.where(hit, np.minimum(e_max, ob.l_min - half_w), e_max)
+                bound = max(ob.l_min - half_w, e_now_m) if hold else ob.l_min - half_w
+                e_max = np.where(hit, np.minimum(e_max, bound), e_max)
         return e_min, e_max
 
     # -- solve ------------------------------------------------------------------------------------------------------
@@ -388,8 +392,8 @@ class LateralMpc:
               obstacles: list[PathBox] | tuple = (), keep_clear: list[PathBox] | tuple = ()) -> MpcResult:
         """One MPC step from the plant state ``x`` with the steer now applied.
         ``ux_nodes``: the speed expected at each node (n_steps + 1 values; default: the current speed throughout).
-        ``keep_clear``: boxes that bound the envelope like obstacles but are never a reason to stop (``blocked_s_m``):
-        the persons beside the car (its speed is the stops' business)."""
+        ``keep_clear``: boxes that bound the envelope no farther than the car's offset now, and are never a reason to
+        stop (``blocked_s_m``): the persons beside the car (its speed is the stops' business)."""
         t0 = time.perf_counter()
         p, v, lay, n_nodes = self.p, self.vehicle, self.layout, self.n_steps + 1
         dts = self.time_steps(t_s)
@@ -402,7 +406,7 @@ class LateralMpc:
                            ux_min_mps=p.ux_min_mps)
         ux_model = np.maximum(ux_nodes, p.ux_min_mps)  # each node's speed in the linear model
         t_rel = t_nodes - t_nodes[0]
-        e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles) + list(keep_clear), t_rel)
+        e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles), t_rel, keep_clear)
         if p.solver == "daqp":
             ok, status, delta_plan, e_plan, senv = self._solve_condensed(x, delta_applied_rad, steps, ux_model, dts,
                                                                          e_min, e_max)
