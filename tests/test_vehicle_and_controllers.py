@@ -254,7 +254,8 @@ def test_daqp_plans_match_osqp_run_to_a_tight_tolerance_on_qps_recorded_round_th
     calls = []
     solve = mpc_module.LateralMpc.solve
 
-    def record(self, t, x, delta, ux_nodes=None, obstacles=()):
+    def record(self, t, x, delta, ux_nodes=None, obstacles=(), keep_clear=()):
+        assert not keep_clear  # nobody beside the car in the drive sandbox
         calls.append((t, x, delta, None if ux_nodes is None else np.array(ux_nodes), tuple(obstacles)))
         return solve(self, t, x, delta, ux_nodes, obstacles)
 
