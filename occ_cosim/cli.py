@@ -200,15 +200,14 @@ def _loop_config(args: argparse.Namespace, **overrides):
 
 
 def _perception(args: argparse.Namespace):
-    """``--perception``'s faults (one-line error naming the key and its range)."""
+    """``--perception``'s faults (one-line error naming the key and its range; LoopConfig checks the latency
+    against the SUMO step)."""
     from occ_cosim.perception.faults import PerceptionFaults
 
     try:
-        faults = PerceptionFaults.parse(getattr(args, "perception", None) or "none")
-        faults.latency_steps(0.1)  # the loop's SUMO step
+        return PerceptionFaults.parse(getattr(args, "perception", None) or "none")
     except ValueError as exc:
         raise UsageError(f"--{exc}") from None
-    return faults
 
 
 def _drive_cmd(args: argparse.Namespace) -> Work:

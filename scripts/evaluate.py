@@ -20,7 +20,6 @@ import json
 import sys
 from pathlib import Path
 
-
 from occ_cosim.core.atomic import write_text
 from occ_cosim.evaluation.batch import BatchError, BatchSpec, prepare_out, run_batches, summarize
 from occ_cosim.evaluation.pairing import paired_times

@@ -45,7 +45,7 @@ def grid(kind: str) -> list[PerceptionFaults]:
     return one_at_a_time + [PerceptionFaults(0.1, 0.1, 0.1)]
 
 
-def table(specs: dict[str, BatchSpec], rows_of: dict[str, list[dict]], policies: tuple[str, ...]) -> list[dict]:
+def table(rows_of: dict[str, list[dict]], policies: tuple[str, ...]) -> list[dict]:
     """One record per (setting, policy): the measures' rates and intervals, reached_goal, the paired time ratio."""
     oracle = [r for r in rows_of["none"] if r["policy"] == "oracle"]
     out = []
@@ -66,7 +66,8 @@ def table(specs: dict[str, BatchSpec], rows_of: dict[str, list[dict]], policies:
     return out
 
 
-def markdown(records: list[dict], spec: BatchSpec, episodes: int) -> str:
+def markdown(records: list[dict], spec: BatchSpec) -> str:
+    episodes = spec.episodes
     lines = [f"# Robustness: `{spec.scenario}`, {episodes} episodes per setting, seeds {spec.seed} to "
              f"{spec.seed + episodes - 1}", "",
              f"{spec.duration_s:g} s each, {spec.flow.oncoming_rate_per_s:g} oncoming cars per second. Rates with "
@@ -157,11 +158,11 @@ def main(argv=None) -> int:
     except Interrupted as stop:  # SIGINT or SIGTERM: one line, 130 or 143
         print(f"robustness.py: {stop.batch}: {stop}", file=sys.stderr)
         return stop.exit_status
-    records = table(specs, rows_of, policies)
+    records = table(rows_of, policies)
     import pandas as pd
 
     write_text(args.out / "robustness.csv", pd.DataFrame(records).to_csv(index=False))
-    text = markdown(records, specs["none"], args.episodes)
+    text = markdown(records, specs["none"])
     figure(args.out / "robustness.png", records, policies)
     write_text(args.out / "robustness.md", text)
     print(text)

@@ -8,12 +8,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_the_evaluation_writes_its_tables_goals_and_figures_with_the_traffic_it_was_asked_for(tmp_path):
-    out = tmp_path / "ev"
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "--episodes", "2", "--seed", "5",
-                           "--duration", "5", "--oncoming-rate", "0.1", "--out", str(out), "--quiet"],
+def _script(name: str, *args) -> subprocess.CompletedProcess:
+    """A script of scripts/ run as a user runs it; it must succeed."""
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / name), *map(str, args), "--quiet"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_the_evaluation_writes_its_tables_goals_and_figures_with_the_traffic_it_was_asked_for(tmp_path):
+    out = tmp_path / "ev"
+    proc = _script("evaluate.py", "--episodes", 2, "--seed", 5, "--duration", 5, "--oncoming-rate", 0.1, "--out", out)
     md = (out / "results.md").read_text()
     assert proc.stdout.strip() == md.strip()
     assert "## `occluded`: 2 episodes, seeds 5 to 6, 5 s each, 0.1 oncoming cars per second" in md
@@ -29,10 +34,7 @@ def test_the_evaluation_writes_its_tables_goals_and_figures_with_the_traffic_it_
 
 def test_the_robustness_study_writes_a_table_and_a_heat_map_per_policy_against_the_fault_free_oracle(tmp_path):
     out = tmp_path / "rob"
-    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "robustness.py"), "--episodes", "1", "--seed", "5",
-                           "--duration", "4", "--policies", "reach", "--out", str(out), "--quiet"],
-                          capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
+    _script("robustness.py", "--episodes", 1, "--seed", 5, "--duration", 4, "--policies", "reach", "--out", out)
     md = (out / "robustness.md").read_text()
     settings = ["none", "latency=0.1", "latency=0.3", "dropout=0.1", "dropout=0.3", "noise=0.1", "noise=0.3",
                 "latency=0.1,dropout=0.1,noise=0.1"]

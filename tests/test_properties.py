@@ -3,6 +3,7 @@ beyond their ranges. Each either gives a scenario that validates (and, for a few
 error at the parameters; never a traceback from deeper down, a failed episode or a half-written run directory."""
 
 import math
+from dataclasses import asdict
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -105,7 +106,7 @@ def test_a_fault_setting_parses_or_is_refused_in_one_line(text):
         assert _one_line(exc).startswith("perception: ")
         return
     assert PerceptionFaults.parse(faults.spec) == faults
-    assert all(math.isfinite(v) for v in faults.as_dict().values())
+    assert all(math.isfinite(v) for v in asdict(faults).values())
 
 
 @settings(max_examples=6, deadline=None,

@@ -92,11 +92,10 @@ class LearnSpec:
         if self.duration_s is None:
             object.__setattr__(self, "duration_s", default_duration_s("occluded"))
         try:
-            faults = PerceptionFaults.parse(self.perception)
-            faults.latency_steps(0.1)  # the loop's SUMO step
+            object.__setattr__(self, "perception", PerceptionFaults.parse(self.perception).spec)
+            self.loop_config()  # the latency against the loop's SUMO step
         except ValueError as exc:
             raise LearnError(str(exc)) from None
-        object.__setattr__(self, "perception", faults.spec)
 
     def loop_config(self):
         from occ_cosim.perception.faults import PerceptionFaults

@@ -24,6 +24,7 @@ from occ_cosim.core.params import check_ranges
 FAULT_KEYS = {"latency": "latency_s", "dropout": "dropout", "noise": "noise_m"}
 RANGES = {"latency_s": (0.0, 2.0), "dropout": (0.0, 0.95), "noise_m": (0.0, 2.0)}
 _SEED_TAG = 0x5E115  # the fault stream's own SeedSequence key, apart from the scenario's draws
+VELOCITY_WINDOW_S = 1.0  # a person's sightings kept for its velocity when they drop out or wander
 
 
 @dataclass(frozen=True)
@@ -70,9 +71,6 @@ class PerceptionFaults:
             kw[FAULT_KEYS[key]] = v
         return cls(**kw)
 
-    def as_dict(self) -> dict:
-        return {"latency_s": self.latency_s, "dropout": self.dropout, "noise_m": self.noise_m}
-
     def latency_steps(self, step_s: float) -> int:
         """The latency in SUMO steps of ``step_s``; a latency that is not a whole number of them is refused."""
         n = self.latency_s / step_s
@@ -118,6 +116,3 @@ def velocity_window_steps(faults: PerceptionFaults, step_s: float) -> int:
     if not (faults.dropout or faults.noise_m):
         return 1
     return max(1, int(math.ceil(VELOCITY_WINDOW_S / step_s - 1e-9)))
-
-
-VELOCITY_WINDOW_S = 1.0

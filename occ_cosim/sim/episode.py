@@ -155,6 +155,7 @@ class Sensed:
     age_s: float = 0.0  # how long ago the observation was made
     beside: tuple[PathBox, ...] = ()  # persons beside the car, for the lateral plan only (SafetyLayer.beside)
     seen_on: dict[str, int] | None = None  # the crosswalk of each person detected on one then (None: on_crosswalk)
+    seen_now: dict[str, PersonSeen] | None = None  # ``seen`` carried on by ``age_s`` (None: seen), for the stops
 
 
 @dataclass(frozen=True)
@@ -213,7 +214,7 @@ class Episode:
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
         self._rec: EpisodeRecorder | None = None  # set by reset(): the episode has started
         faults = self.cfg.perception if not policy.knows_ground_truth else PerceptionFaults()
-        self.faults = faults
+        self.faults = faults  # those this policy sees through (none for a ground-truth one)
         self.tracker = PersonTracker(self.map, self.cfg.sumo_step_s, policy.knows_ground_truth, self.grid,
                                      velocity_window_steps(faults, self.cfg.sumo_step_s), bool(faults.noise_m))
         self.safety = SafetyLayer(self.map, self.body, self.speed.p.a_brake_mps2)
@@ -372,7 +373,9 @@ class Episode:
         seen = self.tracker.persons(fp, seen_idx, step, sensor.offsets(len(seen_idx)))
         fresh = (obs, seen, result, t, {pid: on[pid] for pid in obs.detected_ids})
         obs, seen, result, t_seen, seen_on = sensor.delayed(fresh)
-        return Sensed(obs, obstacles, on, seen, result, age_s=t - t_seen, seen_on=seen_on)
+        age = t - t_seen
+        seen_now = {pid: self.safety.carried_on(q, age) for pid, q in seen.items()} if age > 0.0 else None
+        return Sensed(obs, obstacles, on, seen, result, age_s=age, seen_on=seen_on, seen_now=seen_now)
 
     def keep_clear(self, x: VehicleState, sensed: Sensed, t_s: float) -> Sensed:
         """The persons beside the car its lateral plan keeps clear of, from those seen in the last
@@ -438,7 +441,7 @@ class Episode:
         if gap_s_m is not None:  # an oncoming car would meet it going round the parked vehicle: wait for a gap
             stops.append(gap_s_m)
         last = steering.last if steering.last is not None and not steering.last.fallback else None
-        return stops + self.safety.path_stops(x, sensed.seen, last, sensed.age_s)
+        return stops + self.safety.path_stops(x, sensed.seen if sensed.seen_now is None else sensed.seen_now, last)
 
     def control(self, k: int, t: float, x: VehicleState, decision: SpeedCommand, stops: list[float],
                 obstacles: tuple[PathBox, ...], steering: Steering,

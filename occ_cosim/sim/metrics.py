@@ -270,6 +270,15 @@ def _path_corners(frame, corners: np.ndarray) -> np.ndarray:
     return np.stack([np.asarray(s, dtype=float), np.asarray(l, dtype=float)], axis=-1)
 
 
+def _in_out_s(covered: np.ndarray, ks: np.ndarray, t: np.ndarray, hold_end: dict, dt: float):
+    """For (steps, cells) coverage at log rows ``ks``: per cell the time of the first step covering it and the time
+    its last covering step holds until (the next SUMO step, or the end of the log)."""
+    n = len(t)
+    t_in = t[ks[np.argmax(covered, axis=0)]]
+    ends = np.array([hold_end[int(k)] for k in ks[len(ks) - 1 - np.argmax(covered[::-1], axis=0)]])
+    return t_in, np.where(ends < n, t[np.minimum(ends, n - 1)], t[-1] + dt)
+
+
 def post_encroachment_s(res: EpisodeResult, body: EgoBody) -> float | None:
     """The smallest post-encroachment time over every person and crosswalk: for each cell of the crosswalk that both
     the ego's footprint and the person's (on that crosswalk) covered at SUMO steps, each held to the next step, the
@@ -306,10 +315,7 @@ def post_encroachment_s(res: EpisodeResult, body: EgoBody) -> float | None:
         hit = ego_in.any(axis=0)
         if not hit.any():
             continue
-        ends = np.array([hold_end[int(k)] for k in rows])
-        e_in = t[rows][np.argmax(ego_in, axis=0)]                                 # the first step in each cell
-        last_e = ends[len(rows) - 1 - np.argmax(ego_in[::-1], axis=0)]
-        e_out = np.where(last_e < n, t[np.minimum(last_e, n - 1)], t[-1] + dt)  # the step after the last
+        e_in, e_out = _in_out_s(ego_in, rows, t, hold_end, dt)
         for pid, seq in spans.items():
             seq.sort(key=lambda kq: kq[0])
             ks = np.array([k for k, _ in seq])
@@ -317,11 +323,7 @@ def post_encroachment_s(res: EpisodeResult, body: EgoBody) -> float | None:
             shared = p_in_cells.any(axis=0)
             if not shared.any():
                 continue
-            first = np.argmax(p_in_cells, axis=0)
-            last = len(ks) - 1 - np.argmax(p_in_cells[::-1], axis=0)
-            p_in = t[ks[first]]
-            last_p = np.array([hold_end[int(k)] for k in ks[last]])
-            p_out = np.where(last_p < n, t[np.minimum(last_p, n - 1)], t[-1] + dt)
+            p_in, p_out = _in_out_s(p_in_cells, ks, t, hold_end, dt)
             pet = np.maximum(np.maximum(p_in - e_out, e_in - p_out), 0.0)[shared]
             best = min(best, float(pet.min()))
     return best if math.isfinite(best) else None

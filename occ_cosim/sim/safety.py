@@ -61,7 +61,7 @@ class SafetyLayer:
             age = t_s - t_seen
             if age > BESIDE_MEMORY_S:
                 continue
-            s, l = q.s_m + q.v_s_mps * age, q.l_m + q.v_l_mps * age
+            s, l = q.s_m + q.v_s_mps * age, q.l_m + q.v_l_mps * age  # carried on to now
             hs, hl = 0.5 * q.length_m, 0.5 * q.width_m
             if s + hs < rear - BESIDE_BEHIND_M or s - hs > front + BESIDE_AHEAD_M:
                 continue
@@ -79,15 +79,15 @@ class SafetyLayer:
             out.append(PathBox(s - hs, s + hs, l_lo, l_hi))
         return tuple(out)
 
-    def path_stops(self, x: VehicleState, seen: dict[str, PersonSeen], plan: MpcResult | None,
-                   age_s: float = 0.0) -> list[float]:
-        """A stop short of every person seen in the car's path or walking into it (``in_path``); sightings
-        ``age_s`` old (a perception latency) are first carried on to now at their velocities."""
+    @staticmethod
+    def carried_on(person: PersonSeen, age_s: float) -> PersonSeen:
+        """A sighting ``age_s`` old carried on to now at its velocity (with a perception latency)."""
+        return replace(person, s_m=person.s_m + person.v_s_mps * age_s, l_m=person.l_m + person.v_l_mps * age_s)
+
+    def path_stops(self, x: VehicleState, seen: dict[str, PersonSeen], plan: MpcResult | None) -> list[float]:
+        """A stop short of every person seen in the car's path or walking into it (``in_path``)."""
         stops = []
         for person in seen.values():
-            if age_s > 0.0:
-                person = replace(person, s_m=person.s_m + person.v_s_mps * age_s,
-                                 l_m=person.l_m + person.v_l_mps * age_s)
             s_stop = self.in_path(x, person, plan)
             if s_stop is not None:
                 stops.append(s_stop)
