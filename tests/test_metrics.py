@@ -13,6 +13,7 @@ from occ_cosim.core.geometry import PathBox, box_corners
 from occ_cosim.sim.metrics import A_STOP_MPS2, T_REACT_S, crosswalk_intervals, episode_metrics, person_distances
 from occ_cosim.core.params import EgoBody
 from occ_cosim.world.site import default_map
+from occ_cosim.world.sumo_world import CollisionReport
 
 MAP = default_map()
 BODY = EgoBody()
@@ -122,6 +123,17 @@ def test_person_distance_is_footprint_to_footprint_and_zero_is_a_collision():
     assert m["min_person_distance_m"] == pytest.approx(0.3, abs=1e-9) and not m["collision"]
     m = episode_metrics(_result(s, np.zeros(100), tracks=[beside, ahead, hit]))
     assert m["min_person_distance_m"] == 0.0 and m["collision"]
+
+
+def test_a_collision_sumo_reports_without_touching_footprints_is_recorded_but_is_no_collision():
+    """SUMO's junction check draws the ego in the opposing lane the wrong way round (docs/metrics.md)."""
+    s = np.full(100, 10.0)
+    ahead = _person_track(10, 10.0 + BODY.cg_to_front_m + 0.5 + 0.25, 0.0)
+    res = _result(s, np.zeros(100), tracks=[ahead])
+    res.sumo_collisions = [CollisionReport(0.1, "ego", "p", "crossing", True)]
+    m = episode_metrics(res)
+    assert m["collision_sumo_reported"] and not m["collision"]
+    assert m["min_person_distance_m"] == pytest.approx(0.5, abs=1e-9)
 
 
 def test_mpc_failures_count_the_failed_solves_only():

@@ -257,3 +257,16 @@ def test_the_car_never_sweeps_a_person_beside_it_returning_to_its_lane():
     assert not m["collision"] and m["min_person_distance_m"] > 0.2
     assert m["reached_goal"]
 
+
+
+def test_a_car_under_way_on_the_crosswalk_clears_it_rather_than_stop_in_a_walking_persons_way():
+    # The oracle's one person collision in the traffic batch (random seed 20440061 at 0.1 oncoming cars per second):
+    # round the parked vehicle in the opposing lane and under way on the crosswalk at 1.8 m/s, it braked for a
+    # pedestrian who stepped on from the right and walked towards its way, stopped short of the person but on the
+    # crosswalk, and the pedestrian walked into its right side. It now clears the crosswalk.
+    from occ_cosim.world.scenario import RandomFlowParams
+
+    scenario = make_scenario("random", seed=20440061, flow_params=RandomFlowParams(oncoming_rate_per_s=0.1))
+    res, m = simulate(scenario, "oracle", LoopConfig(duration_s=30.0))
+    assert not m["collision"] and m["min_person_distance_m"] > 0.3
+    assert m["reached_goal"] and not m["deadlock"]

@@ -396,6 +396,9 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
     log, roadmap = res.log, res.roadmap
     goal_s_m = roadmap.goal_s_m
     t, dt = log["t_s"], float(log["t_s"][1] - log["t_s"][0]) if len(log["t_s"]) > 1 else 0.01
+    # SUMO's own report is kept for reference but is not the collision: with the ego in the opposing lane SUMO maps
+    # it onto that lane, which runs the other way, and its junction check draws the body from the front bumper
+    # along the lane, ahead of the car (docs/metrics.md, "collision").
     sumo_hit = any(c.collider == EGO_ID and c.victim_is_person for c in res.sumo_collisions)
     pd = person_distances(res, body)
     overlap = bool(np.any(pd <= 0.0))
@@ -424,7 +427,7 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
         "scenario": sc.name if sc is not None else None,
         "policy": res.policy,
         "seed": seed if seed is not None else (sc.seed if sc is not None else None),
-        "collision": bool(sumo_hit or overlap),
+        "collision": overlap,
         "collision_sumo_reported": bool(sumo_hit),
         "collision_vehicle": vehicle_clearance is not None and vehicle_clearance <= 0.0,
         "yield_violation": yield_violation,

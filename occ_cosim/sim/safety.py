@@ -98,7 +98,9 @@ class SafetyLayer:
         walks (at its estimated velocity) into it before the car has passed it and the car can still stop short of
         it; None otherwise. The corridor is the ego's width plus a margin about its planned lateral offset at the
         person's station. A car that can no longer stop short of a person about to step into its way drives on:
-        stopping in the person's way would only have the person walk into it."""
+        stopping in the person's way would only have the person walk into it. So does a car under way on the
+        crosswalk a person walks along towards its way: SUMO's persons walk the crosswalk's whole width, and stopping
+        on it would have them walk into the car's side."""
         body = self.body
         front = x.s_m + body.cg_to_front_m
         s_near = person.s_m - 0.5 * person.length_m - IN_PATH_CLEARANCE_M
@@ -118,7 +120,17 @@ class SafetyLayer:
         l_then = person.l_m + person.v_l_mps * t_pass
         if max(person.l_m, l_then) < e - half or min(person.l_m, l_then) > e + half:
             return None
+        if person.on_crosswalk and self._clearing(x, front, person.s_m):
+            return None  # a car standing on the crosswalk has the persons walk into it: clear it instead
         return s_near
+
+    def _clearing(self, x: VehicleState, front_m: float, s_m: float) -> bool:
+        """Whether the car is under way on the crosswalk at station s: its front bumper past the near edge, where the
+        crosswalk stops no longer hold it (``crosswalk_stops``)."""
+        for cw in self.map.crosswalks:
+            if cw.box.s_min <= s_m <= cw.box.s_max:
+                return front_m > cw.near_s_m + 0.5 or (front_m > cw.near_s_m and x.ux_mps >= 0.5)
+        return False
 
     def _plan_e_at(self, plan: MpcResult, s_m: float) -> float:
         """The plan's lateral offset at station s, remembered until the plan or the station changes (both change
