@@ -111,7 +111,7 @@ def test_reach_drives_the_moved_copy_as_it_drives_fremont(fremont_elsewhere, tmp
 
 def test_a_network_the_model_cannot_take_is_one_line_naming_it(tmp_path):
     no_crossing = write_fremont_copy(tmp_path / "nx", drop_crossing=True, name="nocross")
-    cases = [(("--site", "atlantis"), "site must be one of fremont"),
+    cases = [(("--site", "atlantis"), "site must be one of arterial, fremont, parking"),
              (("--site", tmp_path / "missing.net.xml"), "no network file"),
              (("--site", no_crossing), "the route has no crosswalk"),
              (("--site", network.net_file("fremont"), "--route", "wb_approach,nowhere"), "route: no edge 'nowhere'"),
@@ -154,3 +154,60 @@ def test_a_run_from_before_sites_is_fremonts():
     from occ_cosim.world.site import recorded_site
 
     assert recorded_site({"scenario": "hidden", "policy": "oracle"}) is load_site("fremont")
+
+
+def test_the_parking_street_and_the_arterial_are_understood_lane_by_lane():
+    """The shipped multi-lane and parking-lane sites, as `site --describe` prints them: every lane's kind, side and
+    number, the ego's own lane on l = 0, the next lane and the opposing lane beside the centre line."""
+    parking, arterial = load_site("parking").map, load_site("arterial").map
+    assert parking.lanes_per_direction == {"ego": 1, "opposing": 1} and parking.next_lane is None
+    assert {(ln.side, ln.box.l_min, ln.box.l_max) for ln in parking.parking_lanes} == {
+        ("right", -4.15, -1.75), ("left", 5.25, 7.65)}
+    assert (parking.ego_lane.l_min, parking.ego_lane.l_max, parking.speed_limit_mps) == (-1.75, 1.75, 8.33)
+    assert arterial.lanes_per_direction == {"ego": 2, "opposing": 2} and not arterial.parking_lanes
+    assert (arterial.ego_lane.l_min, arterial.ego_lane.l_max) == (-1.75, 1.75)
+    assert (arterial.next_lane.l_min, arterial.next_lane.l_max) == (1.75, 5.25)
+    assert (arterial.opposing_lane.l_min, arterial.opposing_lane.l_max) == (5.25, 8.75)
+    assert (arterial.road.l_min, arterial.road.l_max, arterial.speed_limit_mps) == (-1.75, 12.25, 13.89)
+    assert arterial.ego_route == ("eb_approach", "eb_exit") and arterial.opposing_route == ("wb_approach", "wb_exit")
+    proc = cli("site", "arterial", "--describe")
+    assert proc.returncode == 0, proc.stderr
+    lanes = json.loads(proc.stdout)["lanes"]
+    assert sorted((ln["side"], ln["number"]) for ln in lanes if ln["kind"] == "car") == [
+        ("ego", 0), ("ego", 0), ("ego", 1), ("ego", 1), ("opposing", 0), ("opposing", 0), ("opposing", 1),
+        ("opposing", 1)]
+    proc = cli("site", "parking", "--describe")
+    assert {ln["kind"] for ln in json.loads(proc.stdout)["lanes"]} == {"car", "parking", "sidewalk"}
+
+
+def test_parked_rows_fill_the_parking_lanes_clear_of_the_crosswalk_and_sumo_holds_them_there():
+    """On the parking street the random and occluded families draw rows of cars, vans and buses in both parking
+    lanes (the occluder in the right one); SUMO holds every one of them where the scenario puts it."""
+    from occ_cosim.world.scenario import make_scenario
+    from occ_cosim.world.sumo_world import SumoWorld, start_pose
+
+    site = load_site("parking")
+    m = site.map
+    sc = make_scenario("occluded", 0, roadmap=m)
+    kerb = next(ln.box for ln in m.parking_lanes if ln.side == "right")
+    assert kerb.l_min <= sc.parked.l_min and sc.parked.s_max <= m.crosswalk.near_s_m
+    rows = sc.also_parked
+    assert {pv.id.split(".")[0] for pv in rows} == {"row_left", "row_right"} and len(rows) > 10
+    for pv in rows:
+        lane = next(ln.box for ln in m.parking_lanes if ln.box.s_min <= pv.box.center[0] <= ln.box.s_max
+                    and ln.box.l_min <= pv.box.center[1] <= ln.box.l_max)
+        # Its kerb side in the parking lane; a bus, wider than the lane, stands out into the car lane.
+        if lane.l_max < 0.0:
+            assert lane.l_min <= pv.box.l_min and pv.box.l_max <= lane.l_max + (0.3 if pv.kind == "bus" else 0.0)
+        else:
+            assert pv.box.l_max <= lane.l_max and pv.box.l_min >= lane.l_min - (0.3 if pv.kind == "bus" else 0.0)
+        assert pv.box.s_max <= m.crosswalk.near_s_m - 1.0 or pv.box.s_min >= m.crosswalk.far_s_m + 1.0
+    assert make_scenario("occluded", 0, roadmap=m) == sc  # reproducible from its seed
+    with SumoWorld(sc, start_pose(m.frame, sc.ego_start_s_m), roadmap=m) as world:
+        described = world.describe()
+    held = {d["id"]: d for d in described["other_parked_vehicles"]}
+    assert set(held) == {pv.id for pv in rows}
+    for pv in rows:
+        d = held[pv.id]
+        assert abs(d["s_min"] - pv.box.s_min) < 0.05 and abs(d["l_min"] - pv.box.l_min) < 0.05, (pv, d)
+    assert abs(described["parked_vehicle"]["l_min"] - sc.parked.l_min) < 0.05

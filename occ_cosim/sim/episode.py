@@ -479,9 +479,8 @@ class Episode:
 
     # -- obstacles ----------------------------------------------------------------------------------------------------
     def _scenario_obstacles(self) -> tuple[PathBox, ...]:
-        """Without SUMO, the scenario's parked vehicle is the only obstacle."""
-        parked = self.scenario.parked if self.scenario is not None else None
-        return (parked,) if parked is not None else ()
+        """Without SUMO, the scenario's parked vehicles are the only obstacles."""
+        return tuple(pv.box for pv in self.scenario.parked_vehicles) if self.scenario is not None else ()
 
     def _vehicle_obstacles(self, fp: Footprints) -> tuple[PathBox, ...]:
         """Every vehicle SUMO holds, as a path-frame box at its current pose moving along s at its speed's

@@ -92,9 +92,15 @@ def draw_map(ax, roadmap, s_lo: float, s_hi: float) -> None:
     walk_l = (min([road.l_min] + [w.box.l_min for w in roadmap.sidewalks]),
               max([road.l_max] + [w.box.l_max for w in roadmap.sidewalks]))
     ax.fill(*path_poly(frame, s_lo, s_hi, *walk_l).T, color="0.8", zorder=0)  # sidewalks (and the kerb gaps)
+    for ln in roadmap.parking_lanes:  # kerbside parking, where the lane runs in the drawn stretch
+        lo, hi = max(s_lo, ln.box.s_min), min(s_hi, ln.box.s_max)
+        if lo < hi:
+            ax.fill(*path_poly(frame, lo, hi, ln.box.l_min, ln.box.l_max).T, color="0.55", zorder=0)
     ax.fill(*path_poly(frame, s_lo, s_hi, road.l_min, road.l_max).T, color="0.35", zorder=0)
-    ax.plot(*path_poly(frame, s_lo, s_hi, roadmap.ego_lane.l_max, roadmap.ego_lane.l_max)[:2].T, color="w",
-            ls="--", lw=0.8, zorder=1)
+    ego_side = max(ln.box.l_max for ln in roadmap.car_lanes("ego"))
+    for l_line in sorted({ln.box.l_max for ln in roadmap.lanes if ln.kind == "car"} - {road.l_max}):
+        ax.plot(*path_poly(frame, s_lo, s_hi, l_line, l_line)[:2].T, color="w", lw=0.8, zorder=1,
+                ls="-" if abs(l_line - ego_side) < 1e-6 and roadmap.lanes_per_direction["ego"] > 1 else "--")
     for cw in roadmap.crosswalks:
         ax.fill(*path_poly(frame, cw.box.s_min, cw.box.s_max, *walk_l).T, facecolor="none", edgecolor="w",
                 hatch="///", lw=0.5, zorder=1)
@@ -139,13 +145,19 @@ def _draw_actors(ax, res, t_show: float) -> None:
         p = res.parked
         ax.fill(*path_poly(res.roadmap.frame, p.s_min, p.s_max, p.l_min, p.l_max).T, color="gold",
                 label="parked vehicle")
+    also = res.scenario.also_parked if res.scenario is not None else ()
+    for j, pv in enumerate(also):
+        b = pv.box
+        ax.fill(*path_poly(res.roadmap.frame, b.s_min, b.s_max, b.l_min, b.l_max).T, color="goldenrod",
+                label="other parked vehicles" if j == 0 else None)
     if res.person_tracks:
         track = min(res.person_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
         for j, c in enumerate(track["corners"]):
             ax.fill(*c.T, color="orangered", label="pedestrian" if j == 0 else None)
     if res.vehicle_tracks:  # the other vehicles then (the parked one is drawn above)
         track = min(res.vehicle_tracks, key=lambda tr: abs(tr["t_s"] - t_show))
-        others = [c for vid, c in zip(track["ids"], track["corners"]) if vid != "parked"]
+        standing = {"parked"} | {pv.id for pv in also}
+        others = [c for vid, c in zip(track["ids"], track["corners"]) if vid not in standing]
         for j, c in enumerate(others):
             ax.fill(*c.T, facecolor="none", edgecolor="darkorange", lw=1.5,
                     label=f"other vehicle at t = {t_show:.1f} s" if j == 0 else None)

@@ -29,7 +29,7 @@ WINDOW_SIZE = (1200, 800)         # pixels; a screenshot is the view inside it, 
 VIEW_MARGIN_M = 5.0               # round the crosswalk and the ego's path
 SPEED_FACTOR_RANGE = (0.1, 1000.0)
 SCREENSHOT_WAIT_S = 10.0          # sumo-gui writes the file while it draws the step; wait this long for it at most
-VEHICLE_TYPES = ("ego", "parked", "car")  # the run's vehicle types, in vtypes.add.xml
+VEHICLE_TYPES = ("ego", "parked", "parked_car", "parked_van", "parked_bus", "car")  # vtypes.add.xml's
 PERSON_TYPE = "ped"
 _PNG_END = b"IEND\xaeB`\x82"      # the last chunk of a complete PNG
 

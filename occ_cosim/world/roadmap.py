@@ -37,8 +37,10 @@ def _r(v: float) -> float:
 
 @dataclass(frozen=True, eq=False)
 class Lane:
-    """One SUMO lane in the path frame. ``kind`` is ``car`` or ``sidewalk``; ``side`` is ``ego`` or ``opposing``
-    for car lanes (travelling towards +s or -s) and ``right`` or ``left`` of the ego for sidewalks."""
+    """One SUMO lane in the path frame. ``kind`` is ``car``, ``parking`` or ``sidewalk``; ``side`` is ``ego`` or
+    ``opposing`` for car lanes (travelling towards +s or -s) and ``right`` or ``left`` of the ego for sidewalks and
+    parking lanes. ``number`` counts a car lane's place in its direction from the kerb: 0 is the rightmost lane as
+    its traffic drives (the ego's own lane on its side), 1 the next one to the left, ...; ``index`` is SUMO's."""
 
     id: str
     edge: str
@@ -48,6 +50,8 @@ class Lane:
     shape_en: tuple[tuple[float, float], ...]
     width_m: float
     speed_mps: float = 0.0
+    number: int = 0
+    index: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,18 +87,39 @@ class RoadMap:
         return min(ln.speed_mps for ln in self.car_lanes("ego"))
 
     # -- what the rest of the program asks --------------------------------------------------------------------------
-    def car_lanes(self, side: str) -> tuple[Lane, ...]:
-        """Car lanes travelling the ego's way (``ego``) or towards it (``opposing``), in the order they drive them."""
-        lanes = [ln for ln in self.lanes if ln.kind == "car" and ln.side == side]
-        return tuple(sorted(lanes, key=lambda ln: ln.box.s_min, reverse=(side == "opposing")))
+    def car_lanes(self, side: str, number: int | None = None) -> tuple[Lane, ...]:
+        """Car lanes travelling the ego's way (``ego``) or towards it (``opposing``), in the order they drive them;
+        only those of lane ``number`` (``Lane.number``) if given."""
+        lanes = [ln for ln in self.lanes if ln.kind == "car" and ln.side == side
+                 and (number is None or ln.number == number)]
+        return tuple(sorted(lanes, key=lambda ln: (ln.box.s_min, ln.number), reverse=(side == "opposing")))
+
+    @functools.cached_property
+    def lanes_per_direction(self) -> dict[str, int]:
+        """How many car lanes each direction has (the most along the route)."""
+        return {side: 1 + max((ln.number for ln in self.lanes if ln.kind == "car" and ln.side == side), default=-1)
+                for side in ("ego", "opposing")}
 
     @functools.cached_property
     def ego_lane(self) -> PathBox:
-        return _union(ln.box for ln in self.car_lanes("ego"))
+        """The ego's own lane: the rightmost car lane of its direction, along the whole route."""
+        return _union(ln.box for ln in self.car_lanes("ego", 0))
+
+    @functools.cached_property
+    def next_lane(self) -> PathBox | None:
+        """The lane left of the ego's in its own direction (None on a road with one lane each way)."""
+        lanes = self.car_lanes("ego", 1)
+        return _union(ln.box for ln in lanes) if lanes else None
 
     @functools.cached_property
     def opposing_lane(self) -> PathBox:
-        return _union(ln.box for ln in self.car_lanes("opposing"))
+        """The opposing direction's lane next to the centre line: where the ego goes round a parked vehicle on a
+        road with one lane each way, and where the cars that meet it come from."""
+        return _union(ln.box for ln in self.car_lanes("opposing", self.lanes_per_direction["opposing"] - 1))
+
+    @functools.cached_property
+    def parking_lanes(self) -> tuple[Lane, ...]:
+        return tuple(ln for ln in self.lanes if ln.kind == "parking")
 
     @functools.cached_property
     def road(self) -> PathBox:
@@ -107,11 +132,11 @@ class RoadMap:
 
     @property
     def ego_route(self) -> tuple[str, ...]:
-        return tuple(ln.edge for ln in self.car_lanes("ego"))
+        return tuple(ln.edge for ln in self.car_lanes("ego", 0))
 
     @property
     def opposing_route(self) -> tuple[str, ...]:
-        return tuple(ln.edge for ln in self.car_lanes("opposing"))
+        return tuple(ln.edge for ln in self.car_lanes("opposing", 0))
 
     def next_crosswalk(self, front_s_m: float, length_m: float) -> Crosswalk | None:
         """The first crosswalk a car with its front bumper at ``front_s_m`` has not cleared (its rear not past the
@@ -122,6 +147,14 @@ class RoadMap:
     def crosswalk(self) -> Crosswalk:
         """The first crosswalk on the path (the study's scene has one)."""
         return min(self.crosswalks, key=lambda c: c.near_s_m)
+
+    def lane_at(self, s_m: float, l_m: float) -> Lane | None:
+        """The car or parking lane holding the point (s, l), or None."""
+        for ln in self.lanes:
+            b = ln.box
+            if ln.kind != "sidewalk" and b.s_min <= s_m <= b.s_max and b.l_min <= l_m <= b.l_max:
+                return ln
+        return None
 
     def on_road(self, s_m: float, l_m: float) -> bool:
         r = self.road
@@ -153,6 +186,9 @@ def _union(boxes) -> PathBox:
 
 
 ROAD_HALF_WIDTH_M = 30.0  # a lane farther than this from the path's line belongs to another street
+# A lane that no car may drive in, which is not a sidewalk, and which the parked vehicles' class (custom1, the
+# "parked" vType) or SUMO's delivery class may use, is a kerbside parking lane.
+PARKING_CLASSES = ("custom1", "delivery")
 
 
 def load_map(net_file: Path, frame: PathFrame, goal_s_m: float = DEFAULT_GOAL_S_M,
@@ -173,6 +209,7 @@ def load_map(net_file: Path, frame: PathFrame, goal_s_m: float = DEFAULT_GOAL_S_
             continue
         if function == "crossing" and not {e.getID() for e in edge.getCrossingEdges()} & along:
             continue
+        car_number = {ln.getIndex(): n for n, ln in enumerate(ln for ln in edge.getLanes() if ln.allows("passenger"))}
         for lane in edge.getLanes():
             shape = np.asarray(lane.getShape(), dtype=float)
             s, l = frame.to_path(shape[:, 0], shape[:, 1])
@@ -194,10 +231,12 @@ def load_map(net_file: Path, frame: PathFrame, goal_s_m: float = DEFAULT_GOAL_S_
                 kind, side = "car", ("ego" if direction > 0 else "opposing")
             elif lane.allows("pedestrian"):
                 kind, side = "sidewalk", ("right" if l_mid < 0 else "left")
+            elif any(lane.allows(c) for c in PARKING_CLASSES):
+                kind, side = "parking", ("right" if l_mid < 0 else "left")
             else:
                 continue
             lanes.append(Lane(lane.getID(), edge.getID(), kind, side, box, tuple(map(tuple, shape)), lane.getWidth(),
-                              lane.getSpeed()))
+                              lane.getSpeed(), car_number.get(lane.getIndex(), 0), lane.getIndex()))
     roadmap = RoadMap(frame, tuple(lanes), tuple(sorted(crosswalks, key=lambda c: c.near_s_m)), float(goal_s_m),
                       net_file)
     _check(roadmap)

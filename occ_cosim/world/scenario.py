@@ -88,6 +88,48 @@ def _check_seed(seed) -> None:
         raise ScenarioError(f"seed must be an integer in [0, {2**31 - 1}] (got {seed!r})")
 
 
+# Parked vehicles' kinds: the SUMO vehicle type each is drawn with (sumo_net/vtypes.add.xml) and the size ranges
+# (length, width) a parked row draws them from.
+PARKED_TYPES = {"car": "parked_car", "van": "parked_van", "bus": "parked_bus"}
+PARKED_SIZE_M = {"car": ((2.5, 6.5), (1.4, 2.3)), "van": ((4.5, 7.5), (1.8, 2.6)), "bus": ((8.0, 13.0), (2.3, 2.6))}
+
+
+def parked_kind(box: PathBox) -> str:
+    """How a footprint is drawn (the occluder's kind, by its size): a car up to 6.5 m, a bus from 8 m, else a van."""
+    return "car" if box.length_m <= 6.5 else "bus" if box.length_m >= 8.0 else "van"
+
+
+@dataclass(frozen=True)
+class ParkedVehicle:
+    """A vehicle standing still for the whole run: its footprint in the path frame and its ``kind`` (``car``,
+    ``van`` or ``bus``: its size range and how sumo-gui draws it). It faces the way of the lane it stands in
+    (``RoadMap.lane_at``): the ego's on the ego's half of the road, the other way on the far half."""
+
+    id: str
+    box: PathBox
+    kind: str = "car"
+
+    def __post_init__(self) -> None:
+        if self.kind not in PARKED_TYPES:
+            raise ScenarioError(f"parked {self.id}: kind must be one of {', '.join(PARKED_TYPES)} (got {self.kind!r})")
+        _check_range(f"parked {self.id}: length_m", self.box.length_m, 2.5, 13.0)
+        _check_range(f"parked {self.id}: width_m", self.box.width_m, 1.4, 2.6)
+
+    def check_on(self, roadmap: RoadMap) -> None:
+        """On the road or a parking lane, clear of every crosswalk."""
+        b, road = self.box, roadmap.road
+        kerbs = [road] + [ln.box for ln in roadmap.parking_lanes]
+        l_lo, l_hi = min(k.l_min for k in kerbs), max(k.l_max for k in kerbs)
+        _check_range(f"parked {self.id}: s_min", b.s_min, road.s_min, road.s_max)
+        _check_range(f"parked {self.id}: s_max", b.s_max, b.s_min, road.s_max)
+        _check_range(f"parked {self.id}: l_min", b.l_min, l_lo, l_hi)
+        _check_range(f"parked {self.id}: l_max", b.l_max, b.l_min, l_hi)
+        for cw in roadmap.crosswalks:
+            if b.s_max > cw.near_s_m and b.s_min < cw.far_s_m:
+                raise ScenarioError(f"parked {self.id}: it may not stand on crosswalk {cw.id} (s in [{cw.near_s_m:g}, "
+                                    f"{cw.far_s_m:g}]; got s in [{b.s_min:g}, {b.s_max:g}])")
+
+
 @dataclass(frozen=True)
 class StandingPedestrian:
     """A pedestrian standing still on the crossing for the whole run (the study's assumption)."""
@@ -353,11 +395,15 @@ class Scenario:
     ego_start_speed_mps: float = 0.0  # (the study's: at rest at s = 0)
     emerging: tuple[EmergingPedestrian, ...] = ()   # the occluded family's plan: walkers from behind the occluder
     occluded_params: OccludedParams | None = None
+    # Other parked vehicles (rows in the parking lanes, vans and buses on either side); ``parked`` is the one the
+    # scene is about (the occluder before the crosswalk on the ego's side).
+    also_parked: tuple[ParkedVehicle, ...] = ()
 
     def __post_init__(self) -> None:
         _check_seed(self.seed)
         _check_range("ego_start_speed_mps", self.ego_start_speed_mps, 0.0, 20.0)
-        ids = [p.id for p in self.standing] + [w.id for w in self.walkers] + [c.id for c in self.traffic]
+        ids = ([p.id for p in self.standing] + [w.id for w in self.walkers] + [c.id for c in self.traffic]
+               + [v.id for v in self.also_parked])
         if len(set(ids)) != len(ids) or any(i in ("ego", "parked") for i in ids):
             raise ScenarioError("actor ids must be unique and not 'ego' or 'parked'")
         walkers = {w.id for w in self.walkers}
@@ -375,15 +421,30 @@ class Scenario:
                 raise ScenarioError(f"parked vehicle: s_max must be <= {cw.near_s_m:g} (the crosswalk's near "
                                     f"edge), it may not overlap the crosswalk (got {p.s_max:g})")
             _check_range("parked vehicle: s_min", p.s_min, 3.0, cw.near_s_m)
-            _check_range("parked vehicle: l_min", p.l_min, lane.l_min, lane.l_max)
-            _check_range("parked vehicle: l_max", p.l_max, lane.l_min, lane.l_max)
-        for actor in self.standing + self.walkers:
+            # In the ego lane, or from the right parking lane (where the site has one) into it.
+            kerb = min([lane.l_min] + [ln.box.l_min for ln in roadmap.parking_lanes if ln.side == "right"])
+            _check_range("parked vehicle: l_min", p.l_min, kerb, lane.l_max)
+            _check_range("parked vehicle: l_max", p.l_max, p.l_min, lane.l_max)
+        for actor in self.standing + self.walkers + self.also_parked:
             actor.check_on(roadmap)
+        boxes = [v.box for v in self.parked_vehicles]
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                if a.s_min < b.s_max and b.s_min < a.s_max and a.l_min < b.l_max and b.l_min < a.l_max:
+                    raise ScenarioError(f"parked vehicles may not overlap (s in [{a.s_min:g}, {a.s_max:g}] and "
+                                        f"[{b.s_min:g}, {b.s_max:g}])")
         return self
 
     @property
     def persons(self) -> tuple:
         return self.standing + self.walkers
+
+    @property
+    def parked_vehicles(self) -> tuple[ParkedVehicle, ...]:
+        """Every parked vehicle: the occluder (id ``parked``) first, then the others."""
+        occluder = ((ParkedVehicle("parked", self.parked, parked_kind(self.parked)),) if self.parked is not None
+                    else ())
+        return occluder + self.also_parked
 
 
 @dataclass(frozen=True)
@@ -458,14 +519,73 @@ def occluded_family(seed: int, roadmap: RoadMap, flow_params, occluded_params: O
 
 def _draw_parked(rng: np.random.Generator, params, roadmap: RoadMap) -> PathBox:
     """The parked vehicle of a random or occluded draw: size, gap before the crosswalk and kerb offset from
-    ``params``' (min, max) ranges, on the ego lane."""
+    ``params``' (min, max) ranges, on the ego lane (in the right parking lane where the site has one, its kerb
+    offset from the parking lane's kerb: a wide one stands out into the ego lane)."""
     cw, lane = roadmap.crosswalk.box, roadmap.ego_lane
     length = rng.uniform(*params.occluder_length_m)
     width = rng.uniform(*params.occluder_width_m)
     gap = rng.uniform(*params.occluder_gap_m)
-    l_min = lane.l_min + rng.uniform(*params.occluder_kerb_offset_m)
     s_max = cw.s_min - gap
+    kerb = next((ln.box for ln in roadmap.parking_lanes if ln.side == "right"
+                 and ln.box.s_min <= s_max - length and s_max <= ln.box.s_max), None)
+    if kerb is not None:
+        l_min = kerb.l_min + rng.uniform(*params.occluder_kerb_offset_m)
+        return PathBox(s_max - length, s_max, l_min, min(l_min + width, lane.l_max))
+    l_min = lane.l_min + rng.uniform(*params.occluder_kerb_offset_m)
     return PathBox(s_max - length, s_max, l_min, min(l_min + width, lane.l_max))
+
+
+# Parked rows (docs/scenarios.md, "Parked rows"): on a site with kerbside parking lanes, the random and occluded
+# families fill each parking lane with cars, vans and now and then a bus, front to rear with gaps, leaving the
+# crosswalks and ROW_CLEAR_M beside them free (and the occluder's place); the draws come after all the others, so
+# a site without parking lanes draws the same scenario as before.
+ROW_KINDS = (("car", 0.80, (4.0, 5.0), (1.7, 1.9)), ("van", 0.15, (5.0, 6.5), (1.9, 2.2)),
+             ("bus", 0.05, (10.0, 12.0), (2.45, 2.55)))
+ROW_GAP_M = (0.8, 3.0)           # between parked vehicles
+ROW_SPACE_PROBABILITY = 0.15     # now and then an empty space instead
+ROW_SPACE_M = (5.0, 10.0)
+ROW_CLEAR_M = 1.0                # kept free beside each crosswalk and each end of the lane
+ROW_KERB_OFFSET_M = (0.1, 0.3)   # parking lane's kerb to the vehicle's kerb side
+
+
+def _draw_rows(rng: np.random.Generator, roadmap: RoadMap, occluder: PathBox | None) -> tuple[ParkedVehicle, ...]:
+    """The parked rows of every parking lane of the map (none without one)."""
+    out = []
+    for ln in sorted(roadmap.parking_lanes, key=lambda ln: (ln.side, ln.box.s_min)):
+        lo, hi = ln.box.s_min + ROW_CLEAR_M, ln.box.s_max - ROW_CLEAR_M
+        blocked = [(cw.near_s_m - ROW_CLEAR_M, cw.far_s_m + ROW_CLEAR_M) for cw in roadmap.crosswalks]
+        if occluder is not None and ln.box.l_min <= occluder.center[1] <= ln.box.l_max:
+            blocked.append((occluder.s_min - ROW_GAP_M[0], occluder.s_max + ROW_GAP_M[0]))
+        s = lo
+        while True:
+            if rng.random() < ROW_SPACE_PROBABILITY:
+                s += rng.uniform(*ROW_SPACE_M)
+            u, acc = rng.random(), 0.0
+            kind, length_r, width_r = ROW_KINDS[-1][0], ROW_KINDS[-1][2], ROW_KINDS[-1][3]
+            for k, share, lr, wr in ROW_KINDS:
+                acc += share
+                if u < acc:
+                    kind, length_r, width_r = k, lr, wr
+                    break
+            length, width = float(rng.uniform(*length_r)), float(rng.uniform(*width_r))
+            # Kerb offset: within the lane where the vehicle fits (a bus, wider than the lane, stands out).
+            offset = max(0.05, min(float(rng.uniform(*ROW_KERB_OFFSET_M)), ln.box.width_m - width))
+            gap = float(rng.uniform(*ROW_GAP_M))
+            if s + length > hi:
+                break
+            clash = next((b for b in blocked if s < b[1] and b[0] < s + length), None)
+            if clash is not None:
+                s = clash[1]
+                continue
+            if ln.side == "right":
+                l_min = ln.box.l_min + offset
+                box = PathBox(s, s + length, l_min, l_min + width)
+            else:
+                l_max = ln.box.l_max - offset
+                box = PathBox(s, s + length, l_max - width, l_max)
+            out.append(ParkedVehicle(f"row_{ln.side}.{len(out)}", box, kind))
+            s += length + gap
+    return tuple(out)
 
 
 def sample_random(seed: int, params: RandomFlowParams, roadmap: RoadMap | None = None) -> Scenario:
@@ -477,7 +597,9 @@ def sample_random(seed: int, params: RandomFlowParams, roadmap: RoadMap | None =
     parked = _draw_parked(rng, params, roadmap)
     walkers = _flow_walkers(rng, params, cw)
     oncoming = _oncoming_cars(rng, params)
-    return Scenario("random", seed, parked=parked, walkers=walkers, traffic=oncoming, flow_params=params)
+    rows = _draw_rows(rng, roadmap, parked)
+    return Scenario("random", seed, parked=parked, walkers=walkers, traffic=oncoming, flow_params=params,
+                    also_parked=rows)
 
 
 def _flow_walkers(rng: np.random.Generator, params: RandomFlowParams, cw: PathBox) -> tuple[WalkingPedestrian, ...]:
@@ -576,8 +698,10 @@ def sample_occluded(seed: int, params: OccludedParams, roadmap: RoadMap | None =
     flow = p.flow_params()
     walkers = tuple(walkers) + _flow_walkers(rng, flow, cw)
     oncoming = _oncoming_cars(rng, flow)
+    rows = _draw_rows(rng, roadmap, parked)
     return Scenario("occluded", seed, parked=parked, walkers=walkers, traffic=oncoming, flow_params=flow,
-                    ego_start_s_m=ego_s, ego_start_speed_mps=ego_speed, emerging=tuple(plan), occluded_params=p)
+                    ego_start_s_m=ego_s, ego_start_speed_mps=ego_speed, emerging=tuple(plan), occluded_params=p,
+                    also_parked=rows)
 
 
 def _emerging_walker(rng: np.random.Generator, k: int, p: OccludedParams, roadmap: RoadMap, parked: PathBox,

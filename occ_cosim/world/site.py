@@ -76,8 +76,9 @@ class Site:
             "frame": {"origin_en_m": [self.frame.origin_e_m, self.frame.origin_n_m],
                       "dir_en": [self.frame.dir_e, self.frame.dir_n], "heading_rad": self.frame.heading_rad},
             "goal_s_m": m.goal_s_m, "speed_limit_mps": m.speed_limit_mps, "road": box(m.road),
-            "lanes": [{"id": ln.id, "kind": ln.kind, "side": ln.side, "width_m": ln.width_m, **box(ln.box)}
-                      for ln in m.lanes],
+            "lanes_per_direction": m.lanes_per_direction,
+            "lanes": [{"id": ln.id, "kind": ln.kind, "side": ln.side, "number": ln.number, "width_m": ln.width_m,
+                       **box(ln.box)} for ln in m.lanes],
             "crosswalks": [{"id": c.id, **box(c.box)} for c in m.crosswalks],
             "grid": asdict(self.grid),
         }

@@ -25,7 +25,7 @@ from occ_cosim.core.geometry import PathFrame, box_corners, heading_unit, psi_to
 from occ_cosim.core.params import EgoBody
 from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
-from occ_cosim.world.scenario import Scenario, StandingPedestrian
+from occ_cosim.world.scenario import PARKED_TYPES, Scenario, StandingPedestrian
 
 EGO_ID = "ego"
 # Two SUMO steps insert the actors before the loop starts, so SUMO's clock (and its FCD) runs this many steps
@@ -185,16 +185,8 @@ class SumoWorld:
         t.route.add(_ROUTE_EGO, list(self.map.ego_route))
         t.route.add(_ROUTE_OPPOSING, list(self.map.opposing_route))
         sc = self.scenario
-        if sc.parked is not None:
-            p = sc.parked
-            first = self.map.car_lanes("ego")[0]
-            t.vehicle.add(PARKED_ID, _ROUTE_EGO, typeID="parked", depart="now",
-                          departPos=f"{self.map.lane_position(first, p.s_max):.4f}", departSpeed="0")
-            t.vehicle.setLength(PARKED_ID, p.length_m)
-            t.vehicle.setWidth(PARKED_ID, p.width_m)
-            t.vehicle.setSpeedMode(PARKED_ID, 0)
-            t.vehicle.setLaneChangeMode(PARKED_ID, 0)
-            t.vehicle.setSpeed(PARKED_ID, 0.0)  # stays on the ego lane for good: it blocks SUMO traffic there
+        for pv in sc.parked_vehicles:
+            self._add_parked(pv)
         for ped in sc.standing:
             self._add_standing(ped)
         for w in sc.walkers:
@@ -222,14 +214,43 @@ class SumoWorld:
             t.vehicle.setMaxSpeed(car.id, max(car.speed_mps, 0.1))
         self._insert_ego(self._initial_ego)
         self._traci.simulationStep()  # the first of the SETUP_STEPS
-        if sc.parked is not None:
-            # Shift the parked vehicle sideways to its exact place; with speed 0 it stays there.
-            self._move_vehicle(PARKED_ID, *self.frame.to_world(sc.parked.s_max, sc.parked.center[1]),
-                               self.frame.heading_rad)
+        for pv in sc.parked_vehicles:
+            # Shift each parked vehicle sideways to its exact place; with speed 0 it stays there.
+            ahead = self._parked_lane(pv)[1]
+            self._move_vehicle(pv.id, *self.frame.to_world(pv.box.s_max if ahead else pv.box.s_min, pv.box.center[1]),
+                               self.frame.heading_rad if ahead else self.frame.heading_rad + math.pi)
         for ped in sc.standing:
             self._hold_standing(ped)
         self._traci.simulationStep()  # the second
         self._collect_collisions()
+
+    def _parked_lane(self, pv) -> tuple:
+        """The lane a parked vehicle stands in (its centre's; the ego lane if it is on none) and whether it faces
+        the ego's way (+s: a car lane of the ego's direction, or the right parking lane)."""
+        lane = self.map.lane_at(pv.box.s_max, pv.box.center[1]) or self.map.car_lanes("ego", 0)[0]
+        return lane, lane.side in ("ego", "right")
+
+    def _add_parked(self, pv) -> None:
+        """A parked vehicle on its lane's edge (custom1, the parked types' class, may stand on a car lane and on a
+        parking lane), its front at its place, held at speed 0: it stays there, and blocks SUMO traffic in a car
+        lane."""
+        t = self._traci
+        lane, ahead = self._parked_lane(pv)
+        if pv.id == PARKED_ID:  # the occluder: on the ego's route, as it always was
+            route, type_id = _ROUTE_EGO, "parked"
+            first = self.map.car_lanes("ego", 0)[0]
+            lane = first if lane.kind == "car" and lane.side == "ego" else lane
+        else:
+            route, type_id = f"route_{pv.id}", PARKED_TYPES[pv.kind]
+            t.route.add(route, [lane.edge])
+        pos = self.map.lane_position(lane, pv.box.s_max if ahead else pv.box.s_min)
+        extra = {} if pv.id == PARKED_ID and lane.kind == "car" else {"departLane": str(lane.index)}
+        t.vehicle.add(pv.id, route, typeID=type_id, depart="now", departPos=f"{pos:.4f}", departSpeed="0", **extra)
+        t.vehicle.setLength(pv.id, pv.box.length_m)
+        t.vehicle.setWidth(pv.id, pv.box.width_m)
+        t.vehicle.setSpeedMode(pv.id, 0)
+        t.vehicle.setLaneChangeMode(pv.id, 0)
+        t.vehicle.setSpeed(pv.id, 0.0)
 
     def _add_standing(self, ped: StandingPedestrian) -> None:
         t = self._traci
@@ -423,19 +444,22 @@ class SumoWorld:
         """The scenario as SUMO holds it, in the path frame (read back from SUMO, not from the scenario)."""
         lanes = self.lane_boxes()
         fp = self.footprints()
-        parked = None
+        parked, standing = None, []
+        also = {pv.id: pv for pv in self.scenario.also_parked}
         persons = []
         s, l = self.frame.to_path(fp.center_e_m, fp.center_n_m)
         s, l = np.atleast_1d(s), np.atleast_1d(l)
         for k, aid in enumerate(fp.ids):
             if aid == PARKED_ID:
                 parked = _box_dict(self.frame, fp.corners()[k])
+            elif aid in also:
+                standing.append({"id": aid, "kind": also[aid].kind, **_box_dict(self.frame, fp.corners()[k])})
             elif fp.kind[k] == KIND_PERSON:
                 persons.append({"id": aid, "s": round(float(s[k]), 4), "l": round(float(l[k]), 4)})
         vehicles = []
         v_s = fp.speed_along_mps(self.frame.heading_rad)
         for k, aid in enumerate(fp.ids):
-            if fp.kind[k] == KIND_VEHICLE and aid != PARKED_ID:
+            if fp.kind[k] == KIND_VEHICLE and aid != PARKED_ID and aid not in also:
                 vehicles.append({"id": aid, "s": round(float(s[k]), 4), "l": round(float(l[k]), 4),
                                  "v_s_mps": round(float(v_s[k]), 4)})
         walkers = {w.id: w for w in self.scenario.walkers}
@@ -457,6 +481,7 @@ class SumoWorld:
             "time_s": round(self.time_s, 3),
             "crosswalk": lanes.pop(self.map.crosswalk.id),
             "parked_vehicle": parked,
+            "other_parked_vehicles": standing,
             # Where the loop starts the ego (its centre of gravity, on the ego lane's centre, heading along the road):
             # the scenario's, not read back (SUMO has driven it on at its speed for the second loading step).
             "ego_start": {"s": round(self.scenario.ego_start_s_m, 4), "l": 0.0,
