@@ -109,6 +109,27 @@ def test_the_front_bumper_on_the_crosswalk_while_a_person_is_on_it_is_a_yield_vi
     assert not episode_metrics(_result(s, ped_on=~on_cw))["yield_violation"]  # a person there only before/after
 
 
+def test_a_yield_violation_is_on_the_crosswalk_the_person_is_on():
+    """On a road with two crosswalks, the front bumper on the first while a person is on the second is none."""
+    from dataclasses import replace
+
+    first = MAP.crosswalk
+    shifted = PathBox(first.box.s_min + 20.0, first.box.s_max + 20.0, first.box.l_min, first.box.l_max)
+    second = replace(first, id="second", box=shifted)
+    two = replace(MAP, crosswalks=(first, second))
+    s = np.linspace(0.0, 30.0, 300)  # the front bumper never reaches the second
+    front = s + BODY.cg_to_front_m
+    on_first = np.flatnonzero((front >= first.near_s_m) & (front <= first.far_s_m))
+    k = int(on_first[len(on_first) // 2])
+    person = _person_track(k, shifted.center[0], 0.0)  # on the second crosswalk while the front is on the first
+    res = _result(s, tracks=[person])
+    res.roadmap = two
+    person["crosswalk_idx"] = np.array([1])
+    assert not episode_metrics(res)["yield_violation"]
+    person["corners"], person["crosswalk_idx"] = _person_track(k, first.box.center[0], 0.0)["corners"], np.array([0])
+    assert episode_metrics(res)["yield_violation"]
+
+
 def test_person_distance_is_footprint_to_footprint_and_zero_is_a_collision():
     s = np.full(100, 10.0)
     # A 0.5 m person 2 m to the left of the car's side: centre at l = 0.925 + 2 + 0.25, beside the body's centre.

@@ -211,3 +211,43 @@ def test_parked_rows_fill_the_parking_lanes_clear_of_the_crosswalk_and_sumo_hold
         d = held[pv.id]
         assert abs(d["s_min"] - pv.box.s_min) < 0.05 and abs(d["l_min"] - pv.box.l_min) < 0.05, (pv, d)
     assert abs(described["parked_vehicle"]["l_min"] - sc.parked.l_min) < 0.05
+
+
+def _three_lane_network(out_dir):
+    """A network of the test's own: three lanes the ego's way, one the other, two prioritised crosswalks."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "three.nod.xml").write_text(
+        '<nodes><node id="w" x="-40" y="8.75"/><node id="x1" x="25.5" y="8.75"/>'
+        '<node id="x2" x="45" y="8.75"/><node id="e" x="100" y="8.75"/></nodes>')
+    edges = "".join(f'<edge id="{i}" from="{a}" to="{b}" numLanes="{n}" speed="10" width="3.5" sidewalkWidth="2"/>'
+                    for i, a, b, n in (("eb0", "w", "x1", 3), ("eb1", "x1", "x2", 3), ("eb2", "x2", "e", 3),
+                                       ("wb0", "e", "x2", 1), ("wb1", "x2", "x1", 1), ("wb2", "x1", "w", 1)))
+    (out_dir / "three.edg.xml").write_text(f"<edges>{edges}</edges>")
+    (out_dir / "three.con.xml").write_text(
+        '<connections><crossing node="x1" edges="eb0 wb2" priority="true" width="3"/>'
+        '<crossing node="x2" edges="eb1 wb1" priority="true" width="3"/></connections>')
+    return network.build("three", sources_dir=out_dir)
+
+
+def test_reach_crosses_both_crosswalks_of_a_three_lane_road_of_its_own_to_the_goal(tmp_path):
+    """The issue's own network: the map reads three ego lanes, one opposing, two crosswalks; reach goes round the
+    study's parked vehicle, passes the first crosswalk, stops before the second for a pedestrian crossing it and
+    reaches the goal."""
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.world.scenario import Scenario, WalkingPedestrian, study_scene
+
+    site = load_site(str(_three_lane_network(tmp_path)))
+    m = site.map
+    assert m.lanes_per_direction == {"ego": 3, "opposing": 1}
+    assert [(c.near_s_m, c.far_s_m) for c in m.crosswalks] == [(24.0, 27.0), (43.5, 46.5)]
+    walker = WalkingPedestrian("w", 2.0, "right", 41.5, 49.0, 1.2)  # over the second crosswalk, on it from 5.7 s
+    sc = Scenario("two_crossings", parked=study_scene(m).parked, walkers=(walker,))
+    res, metrics = simulate(sc, "reach", LoopConfig(duration_s=30.0), site=site)
+    assert metrics["reached_goal"] and not metrics["collision"] and not metrics["failed_to_yield"]
+    assert not metrics["yield_violation"] and not metrics["deadlock"] and metrics["persons_on_crosswalk"] == 1
+    log = res.log
+    waiting = (log["Ux_mps"] < 0.05) & (log["t_s"] > 1.0)
+    assert waiting.any()
+    assert 41.0 < log["front_s_m"][waiting].min() and log["front_s_m"][waiting].max() < 43.5  # before the second
+    assert log["front_s_m"][waiting].min() > m.crosswalks[0].far_s_m  # past the first

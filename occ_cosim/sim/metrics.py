@@ -95,10 +95,10 @@ def could_stop_before(v_mps: float, d_m: float) -> bool:
 
 
 def _sumo_steps(res: EpisodeResult, n: int) -> tuple[np.ndarray, dict[int, dict]]:
-    """The log rows of the SUMO steps known from the tracks (a SUMO step with nobody leaves a vehicle track only), and
-    the persons' track at each row."""
+    """The log rows of the SUMO steps known from the tracks and the grid's frames (a SUMO step with nobody leaves a
+    vehicle track or a grid frame only), and the persons' track at each row."""
     persons = {int(tr["k"]): tr for tr in res.person_tracks}
-    ks = sorted(set(persons) | {int(tr["k"]) for tr in res.vehicle_tracks})
+    ks = sorted(set(persons) | {int(tr["k"]) for tr in res.vehicle_tracks} | {int(g["k"]) for g in res.grid_frames})
     return np.array([k for k in ks if 0 <= k < n], dtype=int), persons
 
 
@@ -403,11 +403,14 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
     pd = person_distances(res, body)
     overlap = bool(np.any(pd <= 0.0))
     front = log["front_s_m"]
-    in_cw = np.zeros(len(front), dtype=bool)
-    for cw in roadmap.crosswalks:  # the front bumper on a crosswalk
-        in_cw |= (front >= cw.box.s_min) & (front <= cw.box.s_max)
-    yield_violation = bool(np.any(in_cw & (log["ped_on_crosswalk"] > 0.5)))
     intervals = crosswalk_intervals(res, body)
+    # The front bumper on a crosswalk while a person is on that crosswalk (from the tracks; a log without them: on
+    # any crosswalk, its ped_on_crosswalk).
+    front_on = [(front >= cw.box.s_min) & (front <= cw.box.s_max) for cw in roadmap.crosswalks]
+    if res.person_tracks:
+        yield_violation = any(bool(front_on[iv.crosswalk][iv.k_on:iv.k_off].any()) for iv in intervals)
+    else:
+        yield_violation = bool(np.any(np.any(front_on, axis=0) & (log["ped_on_crosswalk"] > 0.5)))
     reached = np.flatnonzero(log["s_m"] >= goal_s_m)
     time_to_goal = float(t[reached[0]]) if reached.size else None
     # Deadlock: a run of stopped steps longer than DEADLOCK_S with no reason to wait (docs/metrics.md).

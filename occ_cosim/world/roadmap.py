@@ -156,6 +156,10 @@ class RoadMap:
                 return ln
         return None
 
+    def crosswalk_at(self, s_m: float) -> Crosswalk:
+        """The crosswalk holding station ``s_m``, or the nearest one."""
+        return min(self.crosswalks, key=lambda c: max(c.near_s_m - s_m, s_m - c.far_s_m, 0.0))
+
     def on_road(self, s_m: float, l_m: float) -> bool:
         r = self.road
         return r.s_min <= s_m <= r.s_max and r.l_min <= l_m <= r.l_max

@@ -145,7 +145,7 @@ class StandingPedestrian:
         _check_range(f"pedestrian {self.id}: width_m", self.width_m, 0.2, 1.5)
 
     def check_on(self, roadmap: RoadMap) -> None:
-        cw = roadmap.crosswalk
+        cw = roadmap.crosswalk_at(self.s_m)  # on any crosswalk of the route (the study's: the first)
         _check_range(f"pedestrian {self.id}: s_m", self.s_m, cw.box.s_min + 0.5 * self.length_m,
                      cw.box.s_max - 0.5 * self.length_m)
         _check_range(f"pedestrian {self.id}: l_m", self.l_m, cw.box.l_min, cw.box.l_max)

@@ -258,7 +258,7 @@ class SumoWorld:
         t.vehicletype.copy("ped_scripted", tid)
         t.vehicletype.setLength(tid, ped.length_m)
         t.vehicletype.setWidth(tid, ped.width_m)
-        near = self.map.crosswalk.near_s_m
+        near = self.map.crosswalk_at(ped.s_m).near_s_m
         edge, pos = sidewalk_edge_pos(self.map, "right", near - 1.0)
         end_edge, end_pos = sidewalk_edge_pos(self.map, "left", near - 2.0)
         t.person.add(ped.id, edge, pos, depart=0.0, typeID=tid)
@@ -272,8 +272,8 @@ class SumoWorld:
         ce, cn = self.frame.to_world(ped.s_m, ped.l_m)
         fe, fn = heading_unit(psi)
         t = self._traci
-        t.person.moveToXY(ped.id, self.map.crosswalk.edge, ce + 0.5 * ped.length_m * fe, cn + 0.5 * ped.length_m * fn,
-                          angle=psi_to_sumo_angle_deg(psi), keepRoute=2)
+        t.person.moveToXY(ped.id, self.map.crosswalk_at(ped.s_m).edge, ce + 0.5 * ped.length_m * fe,
+                          cn + 0.5 * ped.length_m * fn, angle=psi_to_sumo_angle_deg(psi), keepRoute=2)
         t.person.setSpeed(ped.id, 0.0)
 
     def _insert_ego(self, ego: EgoPose) -> None:
