@@ -50,8 +50,8 @@ class PolicyInput:
     unobservable count the loop is set to show (``LoopConfig.count``) and the detection flag; for policies that want
     more, all three counts (``counts``), the whole grid (``grid``: an ``occupancy.GridResult``, with ``grid_model``
     the ``OcclusionGrid`` that made it), the persons seen, the map, the ego's state (``vehicle.VehicleState``) and
-    the lateral plan's stations and offsets (``plan_s_m``, ``plan_e_m``; empty before the first plan), and the car's
-    body and limits (``car``; None outside a loop)."""
+    the lateral plan's stations and offsets (``plan_s_m``, ``plan_e_m``; empty before the first plan), the car's
+    body and limits (``car``; None outside a loop) and the other vehicles (``vehicles``)."""
 
     speed_mps: float
     s_m: float
@@ -67,6 +67,9 @@ class PolicyInput:
     plan_e_m: tuple[float, ...] = ()
     counts: dict | None = None  # every unobservable count by name (whole, road, ego_lane), whichever one is shown
     car: CarLimits | None = None
+    # The other vehicles, as path-frame boxes moving along s at their v_s_mps (SUMO's own: the car's perception of
+    # vehicles is perfect, docs/perception.md).
+    vehicles: tuple = ()
 
 
 @dataclass(frozen=True)

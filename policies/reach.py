@@ -36,6 +36,8 @@ from occ_cosim.vehicle.speed import time_to_cover  # the car's own kinematics
 from policies.base import PolicyInput, SpeedCommand, SpeedPolicy
 
 UNOBSERVABLE = 2  # occupancy tile state (occ_cosim.perception.occupancy.UNOBSERVABLE)
+STOPPED_BESIDE_M = 5.0  # a vehicle standing this close before a crosswalk, in the lane beside: not passed
+STANDING_MPS = 0.5      # ... slower than this
 AWAY_GAP_M = 1.0   # a person walking away from the crosswalk still counts while this close to it
 WALKING_MPS = 0.3  # slower than this, a person counts as standing (it may set off in any direction)
 
@@ -53,13 +55,17 @@ class ReachParams:
     v_creep_mps: float = 2.0        # never slower than this for an unseen pedestrian
     ped_radius_m: float = 0.25      # half a pedestrian's footprint
     corridor_margin_m: float = 0.3  # the car's way across the crosswalk: its width plus this each side (the loop's)
+    # 0: it stops before a crosswalk while a vehicle stands in the lane beside its own, before that crosswalk
+    # (stopped, most likely, for somebody it hides: the multiple-threat crash; passing it is forbidden in many
+    # places); 1: it passes, reasoning on what it can see as everywhere else.
+    pass_stopped_vehicle: float = 0.0
 
     def __post_init__(self) -> None:
         ranges = {"v_ped_max_mps": (0.1, 10.0), "ped_speed_margin": (0.0, 10.0),
                   "t_memory_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "t_latency_s": (0.0, 2.0),
                   "noise_margin_m": (0.0, 2.0), "a_plan_mps2": (0.5, 10.0),
                   "t_buffer_s": (0.0, 10.0), "v_creep_mps": (0.0, 10.0),
-                  "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0)}
+                  "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0), "pass_stopped_vehicle": (0.0, 1.0)}
         for f in fields(self):
             lo, hi = ranges[f.name]
             v = getattr(self, f.name)
@@ -110,6 +116,8 @@ class ReachPolicy(SpeedPolicy):
                 # On it, or so close that it could not stop before it even braking at the limit: committed, it
                 # clears it (the loop still brakes for anyone it sees in its path).
                 return SpeedCommand(1.0)
+            if p.pass_stopped_vehicle < 0.5 and self._stopped_beside(obs, cw):
+                return SpeedCommand(1.0, stop_s_m=cw.near_s_m)  # not past a car stopped beside it: wait
             # Two deadlines: the front bumper on the crosswalk before anyone could step onto it (the yield), and
             # the rear past its far edge before anyone could be in the car's way there (its corridor).
             # What it perceives is t_latency_s old: anyone may have come that much nearer since.
@@ -131,6 +139,28 @@ class ReachPolicy(SpeedPolicy):
             return SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cw.near_s_m - t_react * p.v_creep_mps,
                                 cap_decel_mps2=p.a_plan_mps2, cap_end_s_m=cw.near_s_m)
         return SpeedCommand(1.0)
+
+    @staticmethod
+    def _stopped_beside(obs: PolicyInput, cw) -> bool:
+        """A vehicle standing in a lane of the ego's direction next to the one it is in, its front within
+        ``STOPPED_BESIDE_M`` before the crosswalk's near edge (or up to 0.5 m onto it)."""
+        roadmap = obs.roadmap
+        if not obs.vehicles or roadmap.lanes_per_direction["ego"] < 2 or obs.ego is None:
+            return False
+
+        def number_at(s_m: float, l_m: float):
+            ln = next((ln for ln in roadmap.car_lanes("ego") if ln.box.s_min <= s_m <= ln.box.s_max
+                       and ln.box.l_min <= l_m <= ln.box.l_max), None)
+            return None if ln is None else ln.number
+
+        ego = number_at(obs.s_m, obs.ego.lat_m)
+        for ob in obs.vehicles:
+            if abs(ob.v_s_mps) >= STANDING_MPS or not cw.near_s_m - STOPPED_BESIDE_M <= ob.s_max <= cw.near_s_m + 0.5:
+                continue
+            lane = number_at(*ob.center)
+            if ego is not None and lane is not None and abs(lane - ego) == 1:
+                return True
+        return False
 
     def _corridor(self, obs: PolicyInput, cw) -> PathBox:
         """The part of the crosswalk the car will sweep: its stations, and the car's width plus ``corridor_margin_m``

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 
-<!-- generated on 2026-12-17T14:08:54.543306+00:00 by Eclipse SUMO netconvert 1.28.0
+<!-- generated on 2026-12-17T14:33:11.997974+00:00 by Eclipse SUMO netconvert 1.28.0
 <netconvertConfiguration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/netconvertConfiguration.xsd">
 
     <input>
@@ -28,13 +28,13 @@
 
 <net version="1.20" junctionCornerDetail="5" limitTurnSpeed="5.50" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/net_file.xsd">
 
-    <location netOffset="0.00,0.00" convBoundary="-40.00,5.25,140.00,5.25" origBoundary="-40.00,5.25,140.00,5.25" projParameter="!"/>
+    <location netOffset="0.00,0.00" convBoundary="-160.00,5.25,140.00,5.25" origBoundary="-160.00,5.25,140.00,5.25" projParameter="!"/>
 
     <edge id=":east_w0" function="walkingarea">
         <lane id=":east_w0_0" index="0" allow="pedestrian" speed="2.78" length="16.00" width="2.00" shape="140.00,12.25 140.00,14.25 140.00,-3.75 140.00,-1.75"/>
     </edge>
     <edge id=":west_w0" function="walkingarea">
-        <lane id=":west_w0_0" index="0" allow="pedestrian" speed="2.78" length="16.00" width="2.00" shape="-40.00,-1.75 -40.00,-3.75 -40.00,14.25 -40.00,12.25"/>
+        <lane id=":west_w0_0" index="0" allow="pedestrian" speed="2.78" length="16.00" width="2.00" shape="-160.00,-1.75 -160.00,-3.75 -160.00,14.25 -160.00,12.25"/>
     </edge>
     <edge id=":xwalk_0" function="internal">
         <lane id=":xwalk_0_0" index="0" disallow="pedestrian" speed="13.89" length="3.00" width="3.50" shape="43.00,10.50 40.00,10.50"/>
@@ -59,9 +59,9 @@
     </edge>
 
     <edge id="eb_approach" from="west" to="xwalk" priority="-1">
-        <lane id="eb_approach_0" index="0" allow="pedestrian" speed="13.89" length="80.00" width="2.00" shape="-40.00,-2.75 40.00,-2.75"/>
-        <lane id="eb_approach_1" index="1" disallow="pedestrian" speed="13.89" length="80.00" width="3.50" shape="-40.00,0.00 40.00,0.00"/>
-        <lane id="eb_approach_2" index="2" disallow="pedestrian" speed="13.89" length="80.00" width="3.50" shape="-40.00,3.50 40.00,3.50">
+        <lane id="eb_approach_0" index="0" allow="pedestrian" speed="13.89" length="200.00" width="2.00" shape="-160.00,-2.75 40.00,-2.75"/>
+        <lane id="eb_approach_1" index="1" disallow="pedestrian" speed="13.89" length="200.00" width="3.50" shape="-160.00,0.00 40.00,0.00"/>
+        <lane id="eb_approach_2" index="2" disallow="pedestrian" speed="13.89" length="200.00" width="3.50" shape="-160.00,3.50 40.00,3.50">
             <neigh lane="wb_exit_2"/>
         </lane>
     </edge>
@@ -80,15 +80,15 @@
         </lane>
     </edge>
     <edge id="wb_exit" from="xwalk" to="west" priority="-1">
-        <lane id="wb_exit_0" index="0" allow="pedestrian" speed="13.89" length="80.00" width="2.00" shape="40.00,13.25 -40.00,13.25"/>
-        <lane id="wb_exit_1" index="1" disallow="pedestrian" speed="13.89" length="80.00" width="3.50" shape="40.00,10.50 -40.00,10.50"/>
-        <lane id="wb_exit_2" index="2" disallow="pedestrian" speed="13.89" length="80.00" width="3.50" shape="40.00,7.00 -40.00,7.00">
+        <lane id="wb_exit_0" index="0" allow="pedestrian" speed="13.89" length="200.00" width="2.00" shape="40.00,13.25 -160.00,13.25"/>
+        <lane id="wb_exit_1" index="1" disallow="pedestrian" speed="13.89" length="200.00" width="3.50" shape="40.00,10.50 -160.00,10.50"/>
+        <lane id="wb_exit_2" index="2" disallow="pedestrian" speed="13.89" length="200.00" width="3.50" shape="40.00,7.00 -160.00,7.00">
             <neigh lane="eb_approach_2"/>
         </lane>
     </edge>
 
     <junction id="east" type="dead_end" x="140.00" y="5.25" incLanes="eb_exit_0 eb_exit_1 eb_exit_2" intLanes="" shape="140.00,5.25 140.00,-3.75 140.00,5.25"/>
-    <junction id="west" type="dead_end" x="-40.00" y="5.25" incLanes="wb_exit_0 wb_exit_1 wb_exit_2" intLanes="" shape="-40.00,5.25 -40.00,14.25 -40.00,5.25"/>
+    <junction id="west" type="dead_end" x="-160.00" y="5.25" incLanes="wb_exit_0 wb_exit_1 wb_exit_2" intLanes="" shape="-160.00,5.25 -160.00,14.25 -160.00,5.25"/>
     <junction id="xwalk" type="priority" x="41.50" y="5.25" incLanes="wb_approach_0 wb_approach_1 wb_approach_2 eb_approach_0 eb_approach_1 eb_approach_2 :xwalk_w0_0" intLanes=":xwalk_0_0 :xwalk_0_1 :xwalk_2_0 :xwalk_2_1 :xwalk_c0_0" shape="43.00,14.25 43.00,-3.75 40.00,-3.75 40.00,14.25">
         <request index="0" response="10000" foes="10000" cont="0"/>
         <request index="1" response="10000" foes="10000" cont="0"/>

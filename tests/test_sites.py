@@ -251,3 +251,31 @@ def test_reach_crosses_both_crosswalks_of_a_three_lane_road_of_its_own_to_the_go
     assert waiting.any()
     assert 41.0 < log["front_s_m"][waiting].min() and log["front_s_m"][waiting].max() < 43.5  # before the second
     assert log["front_s_m"][waiting].min() > m.crosswalks[0].far_s_m  # past the first
+
+
+def test_the_multiple_threat_family_on_the_arterial_and_the_car_stopped_beside():
+    """The car in the next lane stops at the crosswalk for a pedestrian it hides; the oracle drives past it while it
+    stands there (passed_stopped_vehicle, seed 119: nobody is there, the car stops to turn), reach waits before the
+    crosswalk until it has gone, and fails to yield to nobody. The family is refused on a road with one lane each way."""
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.world.scenario import ScenarioError, make_scenario
+
+    site = load_site("arterial")
+    sc = make_scenario("multiple_threat", 119, roadmap=site.map)
+    assert make_scenario("multiple_threat", 119, roadmap=site.map) == sc
+    car = sc.traffic[0]
+    assert (car.lane, car.lane_number, car.keep_lane, car.stop_s_m) == ("ego", 1, True, 39.0) and not sc.walkers
+    config = LoopConfig(duration_s=30.0)
+    _, oracle = simulate(sc, "oracle", config, site=site)
+    _, reach = simulate(sc, "reach", config, site=site)
+    assert oracle["passed_stopped_vehicle"] and not reach["passed_stopped_vehicle"]
+    assert reach["reached_goal"] and not reach["deadlock"] and reach["time_to_goal_s"] > oracle["time_to_goal_s"]
+    _, passing = simulate(sc, "reach:pass_stopped_vehicle=1", config, site=site)  # reasons on what it sees instead
+    assert passing["reached_goal"] and passing["time_to_goal_s"] <= reach["time_to_goal_s"]
+    walking = make_scenario("multiple_threat", 101, roadmap=site.map)
+    assert walking.walkers and walking.emerging[0].ego_time_to_crosswalk_s >= 0.0
+    _, m = simulate(walking, "reach", config, site=site)
+    assert not m["collision"] and not m["failed_to_yield"] and not m["passed_stopped_vehicle"] and m["reached_goal"]
+    with pytest.raises(ScenarioError, match="multiple_threat needs two car lanes in the ego's direction"):
+        make_scenario("multiple_threat", 0, roadmap=load_site("fremont").map)

@@ -399,7 +399,7 @@ class Episode:
         obs, last = sensed.obs, steering.last
         plan = (tuple(last.s_nodes_m), tuple(last.e_plan_m)) if last is not None and not last.fallback else ((), ())
         common = dict(t_s=t, persons=tuple(sensed.seen.values()), roadmap=self.map, ego=x,
-                      plan_s_m=plan[0], plan_e_m=plan[1], car=self.car)
+                      plan_s_m=plan[0], plan_e_m=plan[1], car=self.car, vehicles=sensed.obstacles)
         if obs is not None:
             pin = PolicyInput(x.ux_mps, x.s_m, getattr(obs, COUNT_FIELDS[self.cfg.count]), obs.ped_detected,
                               grid=sensed.grid, grid_model=self.grid,

@@ -202,19 +202,12 @@ def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, n
     return on, close
 
 
-def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
-    """Per log row: somebody at a crosswalk (``persons_at_crosswalk``), or an oncoming car in the way (below)."""
-    log, roadmap = res.log, res.roadmap
-    n = len(log["t_s"])
-    reason = persons_at_crosswalk(res)
+def _vehicle_steps(res: EpisodeResult):
+    """Each SUMO step with vehicles: (k, k_next, corners, centre s, centre l, v_s along the road from the vehicle's
+    last SUMO step (0 at its first)), its state holding for rows [k, k_next)."""
+    n, frame = len(res.log["t_s"]), res.roadmap.frame
     steps = _sumo_steps(res, n)[0]
-    frame = roadmap.frame
-    # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front, or one that even
-    # the fastest pass round the parked vehicle from where the ego stands would meet: the way round is not free
-    # (the wait for a gap, docs/model.md "Oncoming traffic").
-    ego_lane, lane = roadmap.ego_lane, roadmap.opposing_lane
     vehicles = {int(tr["k"]): tr for tr in res.vehicle_tracks}
-    front, ux = np.asarray(log["front_s_m"]), np.asarray(log["Ux_mps"])
     last: dict[str, tuple[float, float]] = {}  # vehicle id -> (t, s of its centre) at its last SUMO step
     for k, k_next in zip(steps, _hold_ends(steps, n)):
         tr = vehicles.get(int(k))
@@ -224,11 +217,78 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody) -> np.ndarray:
         cs, cl = frame.to_path(corners[..., 0].mean(axis=-1), corners[..., 1].mean(axis=-1))
         cs, cl = np.atleast_1d(cs), np.atleast_1d(cl)
         t_k = float(tr["t_s"])
-        v_s = np.zeros(len(cs))  # along the road, from the last SUMO step (0 at a vehicle's first)
+        v_s = np.zeros(len(cs))
         for i, vid in enumerate(tr["ids"]):
             if vid in last and t_k > last[vid][0]:
                 v_s[i] = (cs[i] - last[vid][1]) / (t_k - last[vid][0])
             last[vid] = (t_k, float(cs[i]))
+        yield int(k), int(k_next), corners, cs, cl, v_s
+
+
+STOPPED_BESIDE_M = 5.0     # passed_stopped_vehicle: a vehicle standing with its front this close before the edge
+STANDING_MPS = 0.5         # ... slower than this
+
+
+def stopped_beside_crosswalks(res: EpisodeResult) -> np.ndarray:
+    """(n_crosswalks, n_rows): a vehicle stands (slower than ``STANDING_MPS``) in a lane of the ego's direction next
+    to the one the ego is in, its front within ``STOPPED_BESIDE_M`` before the crosswalk's near edge (or up to 0.5 m
+    onto it): most likely stopped for somebody the ego cannot see (the multiple-threat crash)."""
+    log, roadmap = res.log, res.roadmap
+    cws, n = roadmap.crosswalks, len(log["t_s"])
+    out = np.zeros((len(cws), n), dtype=bool)
+    lanes = roadmap.car_lanes("ego")
+    if roadmap.lanes_per_direction["ego"] < 2:
+        return out
+
+    def number_at(s_m: float, l_m: float) -> int | None:
+        ln = next((ln for ln in lanes if ln.box.s_min <= s_m <= ln.box.s_max and ln.box.l_min <= l_m <= ln.box.l_max),
+                  None)
+        return None if ln is None else ln.number
+
+    frame = roadmap.frame
+    for k, k_next, corners, cs, cl, v_s in _vehicle_steps(res):
+        ego = number_at(float(log["s_m"][k]), float(log["e_m"][k]))
+        if ego is None:
+            continue
+        s_all = np.atleast_2d(frame.to_path(corners[..., 0], corners[..., 1])[0])
+        fronts = s_all.max(axis=-1)
+        for i in np.flatnonzero(np.abs(v_s) < STANDING_MPS):
+            lane = number_at(float(cs[i]), float(cl[i]))
+            if lane is None or abs(lane - ego) != 1:
+                continue
+            for c, cw in enumerate(cws):
+                if cw.near_s_m - STOPPED_BESIDE_M <= fronts[i] <= cw.near_s_m + 0.5:
+                    out[c, k:k_next] = True
+    return out
+
+
+def passed_stopped_vehicle(res: EpisodeResult, beside: np.ndarray | None = None) -> bool:
+    """The front bumper passed a crosswalk's near edge while a vehicle stood beside, before it
+    (``stopped_beside_crosswalks``; many jurisdictions forbid passing it)."""
+    beside = stopped_beside_crosswalks(res) if beside is None else beside
+    front = np.asarray(res.log["front_s_m"])
+    for c, cw in enumerate(res.roadmap.crosswalks):
+        on = np.flatnonzero(front >= cw.near_s_m)
+        if on.size and on[0] > 0 and beside[c, on[0]]:
+            return True
+    return False
+
+
+def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None = None) -> np.ndarray:
+    """Per log row: somebody at a crosswalk (``persons_at_crosswalk``), an oncoming car in the way, or a vehicle
+    standing beside, before a crosswalk ahead (below)."""
+    log, roadmap = res.log, res.roadmap
+    reason = persons_at_crosswalk(res)
+    frame = roadmap.frame
+    front, ux = np.asarray(log["front_s_m"]), np.asarray(log["Ux_mps"])
+    beside = stopped_beside_crosswalks(res) if beside is None else beside
+    for c, cw in enumerate(roadmap.crosswalks):  # the ego may not pass it (passed_stopped_vehicle)
+        reason |= beside[c] & (front < cw.near_s_m)
+    # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front, or one that even
+    # the fastest pass round the parked vehicle from where the ego stands would meet: the way round is not free
+    # (the wait for a gap, docs/model.md "Oncoming traffic").
+    ego_lane, lane = roadmap.ego_lane, roadmap.opposing_lane
+    for k, k_next, corners, cs, cl, v_s in _vehicle_steps(res):
         if reason[k]:
             continue
         in_lane = (cl > lane.l_min) & (cl < lane.l_max)
@@ -414,7 +474,8 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
     reached = np.flatnonzero(log["s_m"] >= goal_s_m)
     time_to_goal = float(t[reached[0]]) if reached.size else None
     # Deadlock: a run of stopped steps longer than DEADLOCK_S with no reason to wait (docs/metrics.md).
-    stuck = (log["Ux_mps"] < STOPPED_MPS) & ~_reason_to_wait(res, body) & (log["s_m"] < goal_s_m)
+    beside = stopped_beside_crosswalks(res)
+    stuck = (log["Ux_mps"] < STOPPED_MPS) & ~_reason_to_wait(res, body, beside) & (log["s_m"] < goal_s_m)
     longest, run = 0, 0
     for v in stuck:
         run = run + 1 if v else 0
@@ -434,6 +495,7 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
         "collision_sumo_reported": bool(sumo_hit),
         "collision_vehicle": vehicle_clearance is not None and vehicle_clearance <= 0.0,
         "yield_violation": yield_violation,
+        "passed_stopped_vehicle": passed_stopped_vehicle(res, beside),
         "failed_to_yield": any(iv.conflict and not iv.excused for iv in intervals),
         "crossed_in_front": crossed_in_front(res, intervals, body),
         "unavoidable_conflicts": len({iv.person for iv in intervals if iv.conflict and iv.excused}),

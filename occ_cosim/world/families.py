@@ -28,4 +28,6 @@ FAMILIES: dict[str, Family] = {
     "random": Family("occ_cosim.world.scenario:random_family", 15.0),
     "occluded": Family("occ_cosim.world.scenario:occluded_family", 30.0),
     "oncoming": Family("occ_cosim.world.scenario:oncoming_scene", 20.0),
+    # On a site with two lanes in the ego's direction: the car beside it stops for a pedestrian it hides (30 s).
+    "multiple_threat": Family("occ_cosim.world.scenario:multiple_threat_family", 30.0),
 }

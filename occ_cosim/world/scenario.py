@@ -176,8 +176,11 @@ class WalkingPedestrian:
     width_m: float = 0.5
     crosses: bool = True
     pause_at_s_m: float | None = None
+    start_l_m: float | None = None  # it starts on the first crosswalk at this lateral offset, not on its sidewalk
 
     def __post_init__(self) -> None:
+        if self.start_l_m is not None and not self.crosses:
+            raise ScenarioError(f"pedestrian {self.id}: start_l_m (a start on the crosswalk) needs crosses=True")
         if self.from_side not in ("right", "left"):
             raise ScenarioError(f"pedestrian {self.id}: from_side must be one of right, left (got {self.from_side!r})")
         _check_range(f"pedestrian {self.id}: depart_s", self.depart_s, 0.0, 1e5)
@@ -196,6 +199,8 @@ class WalkingPedestrian:
         for name in ("start_s_m", "end_s_m"):
             _check_range(f"pedestrian {self.id}: {name}", getattr(self, name), road.s_min + 2.0, road.s_max - 2.0)
         _check_range(f"pedestrian {self.id}: pause_l_m", self.pause_l_m, cw.box.l_min, cw.box.l_max)
+        if self.start_l_m is not None:
+            _check_range(f"pedestrian {self.id}: start_l_m", self.start_l_m, cw.box.l_min, cw.box.l_max)
         if not self.crosses and self.pause_at_s_m is not None:
             _check_range(f"pedestrian {self.id}: pause_at_s_m", self.pause_at_s_m, road.s_min + 2.0,
                          road.s_max - 2.0)
@@ -204,18 +209,42 @@ class WalkingPedestrian:
 @dataclass(frozen=True)
 class TrafficCar:
     """A SUMO-driven car entering at the start of its route: ``lane="opposing"`` drives towards the ego from the
-    road's far end, ``lane="ego"`` drives the ego's way from the road's near end."""
+    road's far end, ``lane="ego"`` drives the ego's way from the road's near end; ``lane_number`` is its lane of that
+    direction (``Lane.number``: 0 the rightmost as it drives), ``depart_pos_m`` how far along the route it enters.
+    ``stop_s_m`` (with ``stop_duration_s``): a station where it stops once for that long whoever is there (a car that
+    stops to turn), on its clock's first pass."""
 
     id: str
     depart_s: float
     speed_mps: float
     lane: str = "opposing"
+    lane_number: int = 0
+    depart_pos_m: float = 0.0
+    stop_s_m: float | None = None
+    stop_duration_s: float = 0.0
+    keep_lane: bool = False  # never changes lanes (SUMO's cars keep right by default, standing ones too)
+    max_speed_mps: float | None = None  # the fastest it drives (None: its departure speed, speed_mps)
 
     def __post_init__(self) -> None:
         if self.lane not in ("opposing", "ego"):
             raise ScenarioError(f"car {self.id}: lane must be one of opposing, ego (got {self.lane!r})")
         _check_range(f"car {self.id}: depart_s", self.depart_s, 0.0, 1e5)
         _check_range(f"car {self.id}: speed_mps", self.speed_mps, 0.0, 20.0)
+        if not isinstance(self.lane_number, (int, np.integer)) or isinstance(self.lane_number, bool) \
+                or not 0 <= self.lane_number <= 9:
+            raise ScenarioError(f"car {self.id}: lane_number must be an integer in [0, 9] (got {self.lane_number!r})")
+        _check_range(f"car {self.id}: depart_pos_m", self.depart_pos_m, 0.0, 1e4)
+        _check_range(f"car {self.id}: stop_duration_s", self.stop_duration_s, 0.0, 600.0)
+        if self.max_speed_mps is not None:
+            _check_range(f"car {self.id}: max_speed_mps", self.max_speed_mps, self.speed_mps, 20.0)
+
+    def check_on(self, roadmap: RoadMap) -> None:
+        lanes = roadmap.lanes_per_direction[self.lane]
+        if self.lane_number >= lanes:
+            raise ScenarioError(f"car {self.id}: lane_number must be in [0, {lanes - 1}] on this site's {self.lane} "
+                                f"side (got {self.lane_number})")
+        if self.stop_s_m is not None:
+            _check_range(f"car {self.id}: stop_s_m", self.stop_s_m, roadmap.road.s_min + 1.0, roadmap.road.s_max - 1.0)
 
 
 @dataclass(frozen=True)
@@ -425,7 +454,7 @@ class Scenario:
             kerb = min([lane.l_min] + [ln.box.l_min for ln in roadmap.parking_lanes if ln.side == "right"])
             _check_range("parked vehicle: l_min", p.l_min, kerb, lane.l_max)
             _check_range("parked vehicle: l_max", p.l_max, p.l_min, lane.l_max)
-        for actor in self.standing + self.walkers + self.also_parked:
+        for actor in self.standing + self.walkers + self.also_parked + self.traffic:
             actor.check_on(roadmap)
         boxes = [v.box for v in self.parked_vehicles]
         for i, a in enumerate(boxes):
@@ -761,6 +790,135 @@ def _emerging_walker(rng: np.random.Generator, k: int, p: OccludedParams, roadma
         w = WalkingPedestrian(wid, depart, "right", start, end, speed,
                               pause_s=hold if behaviour == "stand" else 0.0, pause_l_m=stand_l)
     return w, EmergingPedestrian(wid, behaviour, round(t_plan, 4), round(t_reach - t_plan, 4))
+
+
+# -- the multiple-threat family ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MultipleThreatParams:
+    """Parameters of the ``multiple_threat`` family (docs/scenarios.md): a car in the lane beside the ego's, ahead of
+    it, stops at the crosswalk for a pedestrian crossing from the far side, who walks on past the stopped car into the
+    ego's lane, hidden by it until it steps out. Pairs are (min, max) of a uniform draw; times on the episode's clock."""
+
+    # The ego: at rest with ego_at_rest_probability, else at a speed ~ U, this long from the crosswalk on its nominal
+    # approach (from its start speed at nominal_accel_mps2 up to the site's limit), as far back as the road allows.
+    ego_time_s: tuple[float, float] = (12.0, 18.0)
+    ego_at_rest_probability: float = 0.3
+    ego_speed_mps: tuple[float, float] = (4.0, 13.0)     # at most the site's limit
+    nominal_accel_mps2: float = 2.0
+    car_speed_mps: tuple[float, float] = (5.0, 10.0)     # the stopping car's speed ~ U (SUMO's car: at most 10)
+    car_lead_s: tuple[float, float] = (0.5, 3.0)         # it stops this long before the pedestrian reaches its lane
+    nobody_probability: float = 0.2                       # it stops for nobody (to turn): the time lost
+    stop_for_nobody_s: tuple[float, float] = (2.0, 6.0)  # ... standing this long
+    walk_speed_mean_mps: float = 1.3
+    walk_speed_sd_mps: float = 0.2
+    walk_speed_clip_mps: tuple[float, float] = (0.5, 2.5)
+    # When: the nominal ego's time from the crosswalk as the pedestrian steps into the ego's lane ~ U.
+    step_in_time_to_ego_s: tuple[float, float] = (0.0, 6.0)
+    start_along_m: tuple[float, float] = (1.0, 6.0)      # its start on the far sidewalk, this far from the crosswalk
+    leave_distance_m: tuple[float, float] = (2.0, 15.0)  # where it leaves on the ego's sidewalk, from the crosswalk
+
+    _PAIRS = (("ego_time_s", 1.0, 60.0), ("ego_speed_mps", 0.0, 30.0), ("car_speed_mps", 1.0, 10.0),
+              ("car_lead_s", 0.0, 10.0), ("stop_for_nobody_s", 0.5, 60.0), ("walk_speed_clip_mps", 0.3, 3.0),
+              ("step_in_time_to_ego_s", 0.0, 30.0), ("start_along_m", 0.5, 30.0), ("leave_distance_m", 1.0, 30.0))
+    _SCALARS = (("ego_at_rest_probability", 0.0, 1.0), ("nominal_accel_mps2", 0.1, 10.0),
+                ("nobody_probability", 0.0, 1.0), ("walk_speed_mean_mps", 0.5, 2.5), ("walk_speed_sd_mps", 0.0, 1.0))
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in self._SCALARS:
+            _check_range(name, getattr(self, name), lo, hi)
+        for name, lo, hi in self._PAIRS:
+            object.__setattr__(self, name, _check_pair(name, getattr(self, name), lo, hi))
+
+
+THREAT_CAR_DECEL_MPS2 = 3.0  # how the stopping car's arrival is timed (SUMO's car brakes at up to 4.5 m/s^2)
+THREAT_CAR_RUN_M = 30.0      # it runs at least this far to the crosswalk, or stands there from the start
+
+
+def multiple_threat_family(seed: int, roadmap: RoadMap, flow_params=None, occluded_params=None) -> Scenario:
+    return sample_multiple_threat(seed, MultipleThreatParams(), roadmap)
+
+
+def sample_multiple_threat(seed: int, params: MultipleThreatParams, roadmap: RoadMap | None = None) -> Scenario:
+    """One draw of the multiple-threat family; the same seed gives the same scenario. Draws, from one
+    ``numpy.random.default_rng(seed)``, in this order: the ego (time, at rest or not, speed), nobody or not, the
+    pedestrian (speed, when, start, where it leaves), the car (speed, lead, stop for nobody)."""
+    _check_seed(seed)
+    roadmap = roadmap or default_map()
+    if roadmap.lanes_per_direction["ego"] < 2 or roadmap.next_lane is None:
+        raise ScenarioError(f"multiple_threat needs two car lanes in the ego's direction (this site has "
+                            f"{roadmap.lanes_per_direction['ego']})")
+    p, cw, road = params, roadmap.crosswalk, roadmap.road
+    v_limit = roadmap.speed_limit_mps
+    rng = np.random.default_rng(seed)
+    ego_time = float(rng.uniform(*p.ego_time_s))
+    at_rest = rng.random() < p.ego_at_rest_probability
+    ego_speed = 0.0 if at_rest else float(min(rng.uniform(*p.ego_speed_mps), v_limit))
+    cg_to_front = EgoBody().cg_to_front_m
+    travel = float(nominal_ego_s_m(ego_time, 0.0, ego_speed, p.nominal_accel_mps2, v_limit))
+    ego_s = max(cw.near_s_m - cg_to_front - travel, road.s_min + 5.0)
+    front_gap = cw.near_s_m - (ego_s + cg_to_front)
+    t_reach = nominal_time_to_travel_s(front_gap, ego_speed, p.nominal_accel_mps2, v_limit)
+    nobody = rng.random() < p.nobody_probability
+
+    speed = float(np.clip(rng.normal(p.walk_speed_mean_mps, p.walk_speed_sd_mps), *p.walk_speed_clip_mps))
+    tau = float(rng.uniform(*p.step_in_time_to_ego_s))
+    along = float(rng.uniform(*p.start_along_m))
+    after = rng.random() < 0.5
+    leave = float(rng.uniform(*p.leave_distance_m))
+    car_speed = float(min(rng.uniform(*p.car_speed_mps), v_limit))
+    lead = float(rng.uniform(*p.car_lead_s))
+    stop_s = float(rng.uniform(*p.stop_for_nobody_s))
+
+    # The pedestrian: from the far (left) sidewalk over the crosswalk into the ego's lane. Its walk to the ego lane's
+    # left edge: along the sidewalk to the crossing, the walking area, then across the lanes in between. Where even
+    # departing at once it would step in too late, it starts on the crosswalk that much nearer (already crossing).
+    v_eff = speed * (1.0 - 0.5 * SUMO_DAWDLING)
+    lead_s = SUMO_CLOCK_OFFSET_S - PERSON_START_DELAY_S
+    start = cw.far_s_m + along if after else cw.near_s_m - along
+    to_kerb = along + 0.5 * cw.box.length_m + WALKING_AREA_TO_CROSSING_M
+    ego_edge, next_edge = roadmap.ego_lane.l_max, roadmap.next_lane.l_max
+    t_in = max(t_reach - tau, 0.5)  # it steps into the ego's lane then (episode time)
+    walk_m = v_eff * (t_in + lead_s)  # how far it can walk by then, departing at SUMO time 0
+    cross_m = road.l_max - ego_edge   # from the far kerb to the ego's lane
+    full_m = to_kerb + cross_m
+    start_l, to_go = None, full_m
+    if walk_m < full_m:  # on the crosswalk: at its kerb, or already as far out as it walks by then
+        start_l = round(ego_edge + min(walk_m, cross_m), 3)
+        to_go = start_l - ego_edge
+    depart = max(round(t_in + lead_s - to_go / v_eff, 1), 0.0)  # on the SUMO step that gets it there in time
+    t_in = depart - lead_s + to_go / v_eff
+    t_next = t_in - (next_edge - ego_edge) / v_eff  # it reaches the next lane (the car's) then
+    end = cw.near_s_m - leave if rng.random() < 0.5 else cw.far_s_m + leave
+    walkers, plan = (), ()
+    if not nobody:
+        walkers = (WalkingPedestrian("threat.0", depart, "left", start, end, speed, start_l_m=start_l),)
+        plan = (EmergingPedestrian("threat.0", "cross", round(max(t_in, 0.0), 4), round(t_reach - t_in, 4)),)
+
+    # The car in the next lane: stopped at the crosswalk (2 m before it: SUMO's cars yield to the persons on it)
+    # ``lead`` before the pedestrian reaches its lane, having cruised and then braked at THREAT_CAR_DECEL_MPS2; a car
+    # with too little time for that comes slower (standing there already, at the least). It enters at t = 0 as far
+    # back as that needs, or later at the road's start.
+    t_stop = max(t_next - lead, 0.0)
+    a = THREAT_CAR_DECEL_MPS2
+    drawn_speed = car_speed
+    car_speed = min(car_speed, a * t_stop)
+    run_m = car_speed * t_stop - car_speed * car_speed / (2.0 * a)
+    if run_m < THREAT_CAR_RUN_M and nobody:  # its stop needs a run-up: it arrives a little later
+        run_m = THREAT_CAR_RUN_M
+    elif run_m < THREAT_CAR_RUN_M:  # SUMO inserts no moving car that close to the crossing: it stands there already
+        car_speed, run_m = 0.0, 0.0
+    front0 = cw.near_s_m - 2.0 - run_m
+    car_depart = 0.0
+    entry = road.s_min + 10.0
+    if front0 < entry:
+        car_depart, front0 = round((entry - front0) / car_speed, 1), entry
+    # (Its speed to the mm/s: SUMO refuses a departure speed above the maximum, and the bridge writes three decimals.)
+    car = TrafficCar("threat_car", car_depart, round(car_speed, 3), lane="ego", lane_number=1,
+                     max_speed_mps=round(drawn_speed, 3),
+                     depart_pos_m=round(front0 - road.s_min, 3), keep_lane=True,
+                     stop_s_m=cw.near_s_m - 1.0 if nobody else None, stop_duration_s=stop_s if nobody else 0.0)
+    return Scenario("multiple_threat", seed, parked=None, walkers=walkers, traffic=(car,), ego_start_s_m=ego_s,
+                    ego_start_speed_mps=ego_speed, emerging=plan)
 
 
 def _poisson_times(rng: np.random.Generator, rate_per_s: float, horizon_s: float) -> list[float]:

@@ -195,6 +195,8 @@ class SumoWorld:
             t.vehicletype.copy("ped", tid)
             t.vehicletype.setLength(tid, w.length_m)
             t.vehicletype.setWidth(tid, w.width_m)
+            if w.start_l_m is not None:  # already on the crossing (its lane runs from the left kerb, towards -l)
+                edge, pos = self.map.crosswalk.edge, self.map.crosswalk.box.l_max - w.start_l_m
             t.person.add(w.id, edge, pos, depart=w.depart_s, typeID=tid)
             if w.crosses:  # one walk over the crossing to the far sidewalk
                 end_edge, end_pos = sidewalk_edge_pos(self.map, "left" if w.from_side == "right" else "right",
@@ -208,10 +210,18 @@ class SumoWorld:
                     edge = to_edge
             t.person.setSpeed(w.id, w.speed_mps)
         for car in sc.traffic:
+            first = self.map.car_lanes(car.lane, car.lane_number)[0]
             t.vehicle.add(car.id, _ROUTE_OPPOSING if car.lane == "opposing" else _ROUTE_EGO, typeID="car",
-                          depart=f"{car.depart_s:.1f}", departPos="0", departSpeed=f"{car.speed_mps:.3f}",
-                          departLane="1")
-            t.vehicle.setMaxSpeed(car.id, max(car.speed_mps, 0.1))
+                          depart=f"{car.depart_s:.1f}", departPos=f"{car.depart_pos_m:g}",
+                          departSpeed=f"{car.speed_mps:.3f}", departLane=str(first.index))
+            t.vehicle.setMaxSpeed(car.id, max(car.speed_mps if car.max_speed_mps is None else car.max_speed_mps, 0.1))
+            if car.keep_lane:
+                t.vehicle.setLaneChangeMode(car.id, 0)
+            if car.stop_s_m is not None:  # it stops there once, for its own reasons
+                lane = next(ln for ln in self.map.car_lanes(car.lane, car.lane_number)
+                            if ln.box.s_min <= car.stop_s_m <= ln.box.s_max)
+                t.vehicle.setStop(car.id, lane.edge, pos=self.map.lane_position(lane, car.stop_s_m),
+                                  laneIndex=lane.index, duration=car.stop_duration_s)
         self._insert_ego(self._initial_ego)
         self._traci.simulationStep()  # the first of the SETUP_STEPS
         for pv in sc.parked_vehicles:
