@@ -55,14 +55,16 @@ def _ratio_goal(times: dict, family: str, policy: str, limit: float) -> list[dic
 
 def goals(rows: list[dict], family: str, times: dict) -> list[dict]:
     """The evaluation goals: reach yields to everyone it could have yielded to, collides with nobody and nothing,
-    never deadlocks, and loses little time against the oracle; the oracle never fails to yield. On ``occluded``,
+    never deadlocks, never passes a vehicle stopped beside it before a crosswalk, and loses little time against the
+    oracle; the oracle never fails to yield. On ``occluded``,
     the learned POMDP's goals for every ``pomdp`` policy evaluated: no deadlock, failed_to_yield below the
     baseline's (their intervals apart), mean time to goal within POMDP_RATIO times the oracle's."""
     out = [_zero_goal(rows, family, policy, metric)
            for policy, metric in (("reach", "failed_to_yield"), ("reach", "collision"), ("reach", "collision_vehicle"),
-                                  ("reach", "deadlock"), ("oracle", "failed_to_yield"))]
+                                  ("reach", "deadlock"), ("reach", "passed_stopped_vehicle"),
+                                  ("oracle", "failed_to_yield"))]
     out += _ratio_goal(times, family, "reach", GOAL_RATIO)
-    if family != "occluded":
+    if family.split("/")[-1] != "occluded":  # a family's name, or SITE/FAMILY with --sites
         return out
     base = rate(rows, "baseline", "failed_to_yield")
     for policy in sorted({r["policy"] for r in rows if r["policy"].split(":")[0] == "pomdp"}):
@@ -92,7 +94,9 @@ def write_results(out: Path, spec_of: dict, rows_of: dict) -> dict:
                                        "paired_time": {p: {k: v for k, v in t.items() if k != "ratios"}
                                                        for p, t in times.items()}}
         results["goals"] += fam_goals
-        md += [f"## `{family}`: {spec.episodes} episodes, seeds {spec.seed} to {spec.seed + spec.episodes - 1}, "
+        where = f" on `{spec.site}`" if "/" in family else ""
+        md += [f"## `{family.split('/')[-1]}`{where}: {spec.episodes} episodes, seeds {spec.seed} to "
+               f"{spec.seed + spec.episodes - 1}, "
                f"{spec.duration_s:g} s each, {spec.flow.oncoming_rate_per_s:g} oncoming cars per second"
                + (f", perception faults {spec.perception} (not the oracle's)" if spec.perception != "none" else ""),
                ""]
@@ -146,7 +150,7 @@ def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
             ax.tick_params(axis="x", labelrotation=15, labelsize=8)
         ax.axhline(1.0, color="0.5", lw=0.8)
         ax.axhline(GOAL_RATIO, color="tab:red", lw=0.8, ls="--", label=f"goal {GOAL_RATIO} (reach)")
-        if family == "occluded" and any(p.split(":")[0] == "pomdp" for p in policies):
+        if family.split("/")[-1] == "occluded" and any(p.split(":")[0] == "pomdp" for p in policies):
             ax.axhline(POMDP_RATIO, color="tab:purple", lw=0.8, ls=":", label=f"goal {POMDP_RATIO} (pomdp)")
         ax.set_ylabel("time to goal / oracle's (paired)")
         ax.set_title(f"{family}: time lost where nobody crossed in front", fontsize=10)
@@ -154,6 +158,13 @@ def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
         ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     save_fig(fig, path)
+
+
+def family_fits(family: str, site: str) -> bool:
+    """Whether a site can hold a family (the multiple-threat family needs two lanes in the ego's direction)."""
+    from occ_cosim.world.site import check_site_arg
+
+    return family != "multiple_threat" or check_site_arg(site).map.lanes_per_direction["ego"] >= 2
 
 
 def main(argv=None) -> int:
@@ -178,16 +189,27 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", action="store_true", help="continue the family batches of an earlier run")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     ap.add_argument("--site", default="fremont", help="the site (default fremont)")
+    ap.add_argument("--sites", default=None,
+                    help="comma-separated sites to evaluate one after another (results per site and family, batches "
+                         "in OUT/SITE/FAMILY); a family a site cannot hold (multiple_threat on a road with one lane "
+                         "each way) is left out there")
     ap.add_argument("--route", help="FROM_EDGE,TO_EDGE through a network file")
     args = ap.parse_args(argv)
     extra = tuple(p for p in args.policies.split(",") if p and p not in POLICIES)
     families = tuple(f for f in args.families.split(",") if f)
+    sites = [s for s in (args.sites or "").split(",") if s]
     try:
         traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate),
                        occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate))
-        specs = {f: BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration, **traffic,
-                              site=args.site, route=args.route, run_on=args.run_on, perception=args.perception)
-                 for f in families}
+        specs = {}
+        for site in sites or [args.site]:
+            for f in families:
+                if sites and not family_fits(f, site):
+                    print(f"evaluate.py: {site}: {f} left out (the site cannot hold it)", file=sys.stderr)
+                    continue
+                key = f"{site}/{f}" if sites else f
+                specs[key] = BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration, **traffic,
+                                       site=site, route=args.route, run_on=args.run_on, perception=args.perception)
     except ValueError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2

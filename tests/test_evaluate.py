@@ -32,6 +32,23 @@ def test_the_evaluation_writes_its_tables_goals_and_figures_with_the_traffic_it_
     assert set(results["families"]) == {"occluded", "random"} and results["goals"]
 
 
+def test_the_evaluation_across_sites_writes_results_per_site_and_family_and_leaves_out_what_a_site_cannot_hold(
+        tmp_path):
+    out = tmp_path / "sites"
+    proc = _script("evaluate.py", "--episodes", 1, "--seed", 5, "--duration", 4, "--oncoming-rate", 0,
+                   "--sites", "parking,arterial", "--families", "occluded,multiple_threat", "--out", out)
+    assert "parking: multiple_threat left out" in proc.stderr
+    md = (out / "results.md").read_text()
+    for site, family in (("parking", "occluded"), ("arterial", "occluded"), ("arterial", "multiple_threat")):
+        assert f"## `{family}` on `{site}`: 1 episodes" in md
+        manifest = json.loads((out / site / family / "batch.json").read_text())
+        assert (manifest["site"], manifest["scenario"]) == (site, family)
+    assert not (out / "parking" / "multiple_threat").exists()
+    assert "| arterial/multiple_threat | reach | passed_stopped_vehicle = 0" in md
+    assert set(json.loads((out / "results.json").read_text())["families"]) == {
+        "parking/occluded", "arterial/occluded", "arterial/multiple_threat"}
+
+
 def test_the_robustness_study_writes_a_table_and_a_heat_map_per_policy_against_the_fault_free_oracle(tmp_path):
     out = tmp_path / "rob"
     _script("robustness.py", "--episodes", 1, "--seed", 5, "--duration", 4, "--policies", "reach", "--out", out)
