@@ -404,7 +404,7 @@ def _bench_cmd(args: argparse.Namespace) -> Work:
 
 
 # -- the parser: argument groups several commands share, then one function per command ---------------------------------
-SCENARIO_HELP = "empty, hidden, exposed, random, occluded or oncoming"
+SCENARIO_HELP = "empty, hidden, exposed, random, occluded, oncoming or multiple_threat (two lanes the ego's way)"
 
 
 def _site_args(p: argparse.ArgumentParser) -> None:
