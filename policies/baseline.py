@@ -34,20 +34,60 @@ class BaselinePolicy(SpeedPolicy):
     (tests/test_baseline_default.py recomputes the count from the real grid). Another count (``count=road`` or
     ``count=ego_lane``) has its own reference count (2130, 1537 tiles) and needs ``count_max`` set to twice it.
 
-    The study's literal setting stays available: ``baseline:count_max=1800`` (``STUDY_COUNT_MAX``)."""
+    The study's literal setting stays available: ``baseline:count_max=1800`` (``STUDY_COUNT_MAX``).
+
+    **On any site** the rule is applied to the site's own grid and scene: without ``count_max`` the policy takes, at
+    its first decision, ``site_count_max``: 6528 x the whole-grid count at the study's start pose in the study's scene
+    placed on the site (``study_scene``), over the same count on Fremont Road, both from the scene's footprints
+    (Fremont's: 3273 tiles; SUMO, placing the parked vehicle a few centimetres off, gives the 3264 above). On Fremont
+    the ratio is 1: count_max stays 6528."""
 
     name = "baseline"
     settings = {"count_max": float, "n_bins": int}
 
-    def __init__(self, count_max: float = CALIBRATED_COUNT_MAX, n_bins: int = 10) -> None:
-        if not (math.isfinite(count_max) and count_max > 0):
+    def __init__(self, count_max: float | None = None, n_bins: int = 10) -> None:
+        if count_max is not None and not (math.isfinite(count_max) and count_max > 0):
             raise ValueError(f"count_max must be > 0 (got {count_max!r})")
         if not (isinstance(n_bins, int) and n_bins >= 2):
             raise ValueError(f"n_bins must be an integer >= 2 (got {n_bins!r})")
-        self.count_max, self.n_bins = float(count_max), n_bins
+        self._per_site = count_max is None
+        self.count_max, self.n_bins = float(CALIBRATED_COUNT_MAX if count_max is None else count_max), n_bins
 
     def bin(self, n_unobservable: float) -> int:
         return int(min(max(math.floor(n_unobservable * self.n_bins / self.count_max), 0), self.n_bins - 1))
 
     def scale(self, obs: PolicyInput) -> float:
+        if self._per_site and obs.grid_model is not None and obs.roadmap is not None:
+            self.count_max, self._per_site = site_count_max(obs.grid_model, obs.roadmap), False
         return (self.n_bins - 1 - self.bin(obs.n_unobservable)) / (self.n_bins - 1)
+
+
+def reference_count(grid_model, roadmap) -> int:
+    """The whole-grid unobservable count from the study's start pose with the study's parked vehicle, both placed on
+    the site as the study's scene is (``occ_cosim.world.scenario.study_scene``: at the study's distances from the
+    first crosswalk; the pose on the ego lane's centre, along the road, 19.5 m before the crosswalk's near edge: s = l
+    = 0 on Fremont Road), from the parked vehicle's footprint alone."""
+    from occ_cosim.world.footprints import KIND_VEHICLE, Footprints
+    from occ_cosim.world.scenario import STUDY_NEAR_EDGE_S_M, study_scene
+
+    p = study_scene(roadmap).parked
+    fp = Footprints.from_path(roadmap, ["parked"], [KIND_VEHICLE], [p.center[0]], [p.center[1]], [p.length_m],
+                              [p.width_m])
+    e, n = roadmap.frame.to_world(roadmap.crosswalk.near_s_m - STUDY_NEAR_EDGE_S_M, 0.0)
+    return int(grid_model.compute(e, n, roadmap.frame.heading_rad, fp).observation.n_unobservable)
+
+
+_SITE_COUNT_MAX: dict = {}
+
+
+def site_count_max(grid_model, roadmap) -> float:
+    """``CALIBRATED_COUNT_MAX`` scaled to a site's grid and scene (the class docstring); computed once per site."""
+    key = (str(roadmap.net_file), roadmap.frame, grid_model.spec)
+    if key not in _SITE_COUNT_MAX:
+        from occ_cosim.perception.occupancy import OcclusionGrid
+        from occ_cosim.world.site import default_map
+
+        fremont = default_map()
+        ref = reference_count(OcclusionGrid(None, fremont), fremont)
+        _SITE_COUNT_MAX[key] = CALIBRATED_COUNT_MAX * reference_count(grid_model, roadmap) / ref
+    return _SITE_COUNT_MAX[key]

@@ -60,3 +60,19 @@ def test_the_default_baseline_stops_for_the_exposed_pedestrian_like_the_oracle()
 def test_the_studys_literal_range_is_still_available_and_never_moves():
     res, m = simulate(make_scenario("hidden"), "baseline:count_max=1800")
     assert np.all(res.log["scale"] == 0.0) and res.log["Ux_mps"].max() < 0.1
+
+
+def test_on_any_site_the_rule_is_applied_to_its_grid_and_scene():
+    """Without count_max the baseline takes the rule on the site's own grid and scene at its first decision: on
+    Fremont Road 6528 exactly; on the shipped sites (the same scene at the same distances) too; on a finer grid in
+    proportion to its tiles."""
+    from policies.baseline import site_count_max
+    from occ_cosim.world.site import load_site
+
+    for name in ("fremont", "parking", "arterial"):
+        site = load_site(name)
+        assert site_count_max(OcclusionGrid(site.grid, site.map), site.map) == CALIBRATED_COUNT_MAX
+    fine = OcclusionGrid(GridSpec(n_ahead=280, n_lateral=64, tiles_per_m=4.0))
+    assert abs(site_count_max(fine, fine.map) / CALIBRATED_COUNT_MAX - 16.0 / 9.0) < 0.05
+    res, m = simulate(make_scenario("exposed"), "baseline")
+    assert m["yield_violation"] is False and res.log["scale"][0] == 4.0 / 9.0  # the start view's middle bin
