@@ -53,14 +53,16 @@ def _family_params(args: argparse.Namespace, scenario: str) -> tuple[RandomFlowP
     """The random and occluded families' parameters: --ped-rate and --oncoming-rate set the occluded family's flows
     for ``occluded`` and the random family's otherwise; each flag's default is the family's own (random: 0.05
     pedestrians/s per sidewalk; occluded: 0.01; oncoming cars: none)."""
-    ped, oncoming = args.ped_rate, args.oncoming_rate
+    ped, oncoming, same = args.ped_rate, args.oncoming_rate, getattr(args, "same_way_rate", None) or 0.0
     if scenario == "occluded":
         return RANDOM_DEFAULTS, OccludedParams(
             flow_ped_rate_per_s=OCCLUDED_DEFAULTS.flow_ped_rate_per_s if ped is None else ped,
-            oncoming_rate_per_s=OCCLUDED_DEFAULTS.oncoming_rate_per_s if oncoming is None else oncoming)
+            oncoming_rate_per_s=OCCLUDED_DEFAULTS.oncoming_rate_per_s if oncoming is None else oncoming,
+            same_way_rate_per_s=same)
     return RandomFlowParams(
         ped_rate_per_s=RANDOM_DEFAULTS.ped_rate_per_s if ped is None else ped,
-        oncoming_rate_per_s=RANDOM_DEFAULTS.oncoming_rate_per_s if oncoming is None else oncoming), OCCLUDED_DEFAULTS
+        oncoming_rate_per_s=RANDOM_DEFAULTS.oncoming_rate_per_s if oncoming is None else oncoming,
+        same_way_rate_per_s=same), OCCLUDED_DEFAULTS
 
 
 def _duration(args: argparse.Namespace, scenario: str | None) -> float:
@@ -417,6 +419,8 @@ def _site_args(p: argparse.ArgumentParser) -> None:
 def _flow_args(p: argparse.ArgumentParser, families: str = "random and occluded families'") -> None:
     p.add_argument("--ped-rate", type=float, help=f"the {families} pedestrian flow (see scenario)")
     p.add_argument("--oncoming-rate", type=float, help=f"the {families} oncoming cars (see scenario)")
+    p.add_argument("--same-way-rate", type=float,
+                   help=f"the {families} cars driving the ego's way in each lane beside its own (default 0)")
 
 
 def _loop_args(p: argparse.ArgumentParser, duration_help: str) -> None:
@@ -468,6 +472,9 @@ def _add_scenario(sub) -> None:
                         f"{OCCLUDED_DEFAULTS.flow_ped_rate_per_s:g} for occluded)")
     p.add_argument("--oncoming-rate", type=float,
                    help="random and occluded families: oncoming cars per second (Poisson; default 0: none)")
+    p.add_argument("--same-way-rate", type=float,
+                   help="random and occluded families: cars per second driving the ego's way in each lane beside "
+                        "its own (a road with two lanes its way; default 0: none)")
     _site_args(p)
     p.set_defaults(func=_scenario_cmd)
 

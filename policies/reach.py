@@ -142,8 +142,8 @@ class ReachPolicy(SpeedPolicy):
 
     @staticmethod
     def _stopped_beside(obs: PolicyInput, cw) -> bool:
-        """A vehicle standing in a lane of the ego's direction next to the one it is in, its front within
-        ``STOPPED_BESIDE_M`` before the crosswalk's near edge (or up to 0.5 m onto it)."""
+        """A vehicle standing in a lane of the ego's direction next to the one it is in, beside or ahead of it, its
+        front within ``STOPPED_BESIDE_M`` before the crosswalk's near edge (or up to 0.5 m onto it)."""
         roadmap = obs.roadmap
         if not obs.vehicles or roadmap.lanes_per_direction["ego"] < 2 or obs.ego is None:
             return False
@@ -154,9 +154,12 @@ class ReachPolicy(SpeedPolicy):
             return None if ln is None else ln.number
 
         ego = number_at(obs.s_m, obs.ego.lat_m)
+        rear = obs.s_m + obs.car.body.cg_to_front_m - obs.car.body.length_m
         for ob in obs.vehicles:
             if abs(ob.v_s_mps) >= STANDING_MPS or not cw.near_s_m - STOPPED_BESIDE_M <= ob.s_max <= cw.near_s_m + 0.5:
                 continue
+            if ob.s_max <= rear:
+                continue  # behind the car (one waiting for it to pull out, say): it hides nothing ahead
             lane = number_at(*ob.center)
             if ego is not None and lane is not None and abs(lane - ego) == 1:
                 return True

@@ -178,6 +178,9 @@ def main(argv=None) -> int:
     ap.add_argument("--oncoming-rate", type=float, default=ONCOMING_RATE,
                     help=f"oncoming cars per second in both families (default {ONCOMING_RATE:g}; 0: none; the "
                          "traffic-heavy variant: 0.3)")
+    ap.add_argument("--same-way-rate", type=float, default=0.0,
+                    help="cars per second driving the ego's way in each lane beside its own (a multi-lane site; "
+                         "default 0)")
     ap.add_argument("--run-on", action="store_true",
                     help="run every episode to its duration (default: end at the goal once nobody is on a crosswalk)")
     ap.add_argument("--perception", default="none", metavar="latency=S,dropout=P,noise=M",
@@ -199,8 +202,10 @@ def main(argv=None) -> int:
     families = tuple(f for f in args.families.split(",") if f)
     sites = [s for s in (args.sites or "").split(",") if s]
     try:
-        traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate),
-                       occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate))
+        traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate,
+                                             same_way_rate_per_s=args.same_way_rate),
+                       occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate,
+                                               same_way_rate_per_s=args.same_way_rate))
         specs = {}
         for site in sites or [args.site]:
             for f in families:

@@ -279,3 +279,20 @@ def test_the_multiple_threat_family_on_the_arterial_and_the_car_stopped_beside()
     assert not m["collision"] and not m["failed_to_yield"] and not m["passed_stopped_vehicle"] and m["reached_goal"]
     with pytest.raises(ScenarioError, match="multiple_threat needs two car lanes in the ego's direction"):
         make_scenario("multiple_threat", 0, roadmap=load_site("fremont").map)
+
+
+def test_traffic_the_egos_way_in_the_next_lane_brakes_for_it_going_round_the_parked_vehicle():
+    """On the arterial with cars in the next lane (occluded seed 303 at 0.15 cars/s): the ego goes round the parked
+    vehicle in that lane and stops there for the crosswalk; before SUMO's cars were made to brake for it (SUMO maps
+    the ego onto the lane its centre is in) one drove into its side. The gap rule waits for the next lane's cars;
+    the parked vehicle beside the ego is no stopped car to wait behind."""
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.world.scenario import OccludedParams, make_scenario
+
+    site = load_site("arterial")
+    sc = make_scenario("occluded", 303, roadmap=site.map, occluded_params=OccludedParams(same_way_rate_per_s=0.15))
+    assert any(c.lane == "ego" and c.lane_number == 1 and c.keep_lane for c in sc.traffic)
+    res, m = simulate(sc, "reach", LoopConfig(duration_s=30.0), site=site)
+    assert not m["collision_vehicle"] and m["min_vehicle_clearance_m"] > 0.2 and not m["collision"]
+    assert not m["passed_stopped_vehicle"] and m["peak_abs_e_m"] > 1.5  # it did go round in the next lane

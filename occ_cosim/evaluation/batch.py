@@ -124,6 +124,9 @@ class BatchSpec:
             del d["occluded"]
         if d["perception"] == "none":  # perfect perception: as the manifests written before the option
             del d["perception"]
+        for params in (d["flow"], d.get("occluded", {})):  # no traffic the ego's way: as before the option
+            if params.get("same_way_rate_per_s") == 0.0:
+                del params["same_way_rate_per_s"]
         return {"format": 1, **without_default_site(d)}
 
     @classmethod

@@ -156,6 +156,7 @@ class Sensed:
     beside: tuple[PathBox, ...] = ()  # persons beside the car, for the lateral plan only (SafetyLayer.beside)
     seen_on: dict[str, int] | None = None  # the crosswalk of each person detected on one then (None: on_crosswalk)
     seen_now: dict[str, PersonSeen] | None = None  # ``seen`` carried on by ``age_s`` (None: seen), for the stops
+    traffic: tuple[PathBox, ...] = ()  # the obstacles that are traffic, not parked (the policy's ``vehicles``)
 
 
 @dataclass(frozen=True)
@@ -218,6 +219,7 @@ class Episode:
         self.tracker = PersonTracker(self.map, self.cfg.sumo_step_s, policy.knows_ground_truth, self.grid,
                                      velocity_window_steps(faults, self.cfg.sumo_step_s), bool(faults.noise_m))
         self.safety = SafetyLayer(self.map, self.body, self.speed.p.a_brake_mps2)
+        self._parked_ids = frozenset(pv.id for pv in scenario.parked_vehicles) if scenario is not None else frozenset()
 
     # -- the loop, steppable -------------------------------------------------------------------------------------------
     # reset() starts the episode and takes the first perception step; step() runs one decision period: the decision
@@ -343,6 +345,7 @@ class Episode:
         idx = np.flatnonzero(fp.kind == KIND_PERSON)
         on = {fp.ids[i]: int(fp.crosswalk_idx[i]) for i in idx if fp.crosswalk_idx[i] >= 0}
         obstacles, step = self._vehicle_obstacles(fp), k // self._every_sumo
+        traffic = self._traffic(fp, obstacles)
         if self.policy.knows_ground_truth:
             sensed = Sensed(result.observation, obstacles, on, self.tracker.persons(fp, idx, step), result)
         elif self._sensor is None:
@@ -353,7 +356,7 @@ class Episode:
         else:
             sensed = self._sense_faulty(fp, idx, step, t, result, obstacles, on)
         self.timing["perception"] += time.perf_counter() - c1
-        return sensed
+        return replace(sensed, traffic=traffic) if traffic else sensed
 
     def _sense_faulty(self, fp: Footprints, idx: np.ndarray, step: int, t: float, result: GridResult,
                       obstacles: tuple[PathBox, ...], on: dict[str, int]) -> Sensed:
@@ -399,7 +402,7 @@ class Episode:
         obs, last = sensed.obs, steering.last
         plan = (tuple(last.s_nodes_m), tuple(last.e_plan_m)) if last is not None and not last.fallback else ((), ())
         common = dict(t_s=t, persons=tuple(sensed.seen.values()), roadmap=self.map, ego=x,
-                      plan_s_m=plan[0], plan_e_m=plan[1], car=self.car, vehicles=sensed.obstacles)
+                      plan_s_m=plan[0], plan_e_m=plan[1], car=self.car, vehicles=sensed.traffic)
         if obs is not None:
             pin = PolicyInput(x.ux_mps, x.s_m, getattr(obs, COUNT_FIELDS[self.cfg.count]), obs.ped_detected,
                               grid=sensed.grid, grid_model=self.grid,
@@ -420,8 +423,9 @@ class Episode:
     def wait_for_gap(self, x: VehicleState, sensed: Sensed, decision: SpeedCommand) -> float | None:
         """The stop line behind the parked vehicle while an oncoming car would meet the ego going round it
         (``occ_cosim.vehicle.gap``), judged at every SUMO step under the policy's speed cap."""
+        lane, same_way = self.map.pass_lane
         return gap_stop(x.s_m + self.body.cg_to_front_m, x.lat_m, x.ux_mps, self.body.length_m, sensed.obstacles,
-                        self.map.ego_lane, self.map.opposing_lane, decision, self.gap)
+                        self.map.ego_lane, lane, decision, self.gap, same_way)
 
     def stops(self, x: VehicleState, known: dict[str, KnownPedestrian], sensed: Sensed, decision: SpeedCommand,
               steering: Steering, gap_s_m: float | None = None) -> list[float]:
@@ -481,6 +485,15 @@ class Episode:
     def _scenario_obstacles(self) -> tuple[PathBox, ...]:
         """Without SUMO, the scenario's parked vehicles are the only obstacles."""
         return tuple(pv.box for pv in self.scenario.parked_vehicles) if self.scenario is not None else ()
+
+    def _traffic(self, fp: Footprints, obstacles: tuple[PathBox, ...]) -> tuple[PathBox, ...]:
+        """The obstacles that are traffic, not the scenario's parked vehicles (a classification the car's
+        perception makes; here from SUMO's ids, as every vehicle is SUMO's own)."""
+        if not obstacles or self.scenario is None:
+            return ()
+        parked = self._parked_ids
+        ids = [fp.ids[i] for i in np.flatnonzero(fp.kind == KIND_VEHICLE)]
+        return tuple(ob for vid, ob in zip(ids, obstacles) if vid not in parked)
 
     def _vehicle_obstacles(self, fp: Footprints) -> tuple[PathBox, ...]:
         """Every vehicle SUMO holds, as a path-frame box at its current pose moving along s at its speed's

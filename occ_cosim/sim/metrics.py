@@ -202,7 +202,7 @@ def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, n
     return on, close
 
 
-def _vehicle_steps(res: EpisodeResult):
+def _vehicle_steps(res: EpisodeResult, with_ids: bool = False):
     """Each SUMO step with vehicles: (k, k_next, corners, centre s, centre l, v_s along the road from the vehicle's
     last SUMO step (0 at its first)), its state holding for rows [k, k_next)."""
     n, frame = len(res.log["t_s"]), res.roadmap.frame
@@ -222,7 +222,7 @@ def _vehicle_steps(res: EpisodeResult):
             if vid in last and t_k > last[vid][0]:
                 v_s[i] = (cs[i] - last[vid][1]) / (t_k - last[vid][0])
             last[vid] = (t_k, float(cs[i]))
-        yield int(k), int(k_next), corners, cs, cl, v_s
+        yield (int(k), int(k_next), corners, cs, cl, v_s) + ((tr["ids"],) if with_ids else ())
 
 
 STOPPED_BESIDE_M = 5.0     # passed_stopped_vehicle: a vehicle standing with its front this close before the edge
@@ -231,8 +231,10 @@ STANDING_MPS = 0.5         # ... slower than this
 
 def stopped_beside_crosswalks(res: EpisodeResult) -> np.ndarray:
     """(n_crosswalks, n_rows): a vehicle stands (slower than ``STANDING_MPS``) in a lane of the ego's direction next
-    to the one the ego is in, its front within ``STOPPED_BESIDE_M`` before the crosswalk's near edge (or up to 0.5 m
-    onto it): most likely stopped for somebody the ego cannot see (the multiple-threat crash)."""
+    to the one the ego is in, beside or ahead of it (its front past the ego's rear bumper), its front within
+    ``STOPPED_BESIDE_M`` before the crosswalk's near edge (or up to 0.5 m onto it): most likely stopped for somebody
+    the ego cannot see (the multiple-threat crash). The scenario's parked vehicles are not counted: they stand
+    there anyway (the ego going round one has it beside it)."""
     log, roadmap = res.log, res.roadmap
     cws, n = roadmap.crosswalks, len(log["t_s"])
     out = np.zeros((len(cws), n), dtype=bool)
@@ -245,14 +247,17 @@ def stopped_beside_crosswalks(res: EpisodeResult) -> np.ndarray:
                   None)
         return None if ln is None else ln.number
 
-    frame = roadmap.frame
-    for k, k_next, corners, cs, cl, v_s in _vehicle_steps(res):
+    frame, length = roadmap.frame, EgoBody().length_m
+    parked = {pv.id for pv in res.scenario.parked_vehicles} if res.scenario is not None else set()
+    for k, k_next, corners, cs, cl, v_s, ids in _vehicle_steps(res, with_ids=True):
         ego = number_at(float(log["s_m"][k]), float(log["e_m"][k]))
         if ego is None:
             continue
         s_all = np.atleast_2d(frame.to_path(corners[..., 0], corners[..., 1])[0])
         fronts = s_all.max(axis=-1)
-        for i in np.flatnonzero(np.abs(v_s) < STANDING_MPS):
+        rear = float(log["front_s_m"][k]) - length
+        traffic = np.array([vid not in parked for vid in ids], dtype=bool)  # parked ones stand there anyway
+        for i in np.flatnonzero((np.abs(v_s) < STANDING_MPS) & (fronts > rear) & traffic):  # beside or ahead
             lane = number_at(float(cs[i]), float(cl[i]))
             if lane is None or abs(lane - ego) != 1:
                 continue
@@ -287,20 +292,22 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
     # A car in the opposing lane between the ego's rear and ONCOMING_AHEAD_M ahead of its front, or one that even
     # the fastest pass round the parked vehicle from where the ego stands would meet: the way round is not free
     # (the wait for a gap, docs/model.md "Oncoming traffic").
-    ego_lane, lane = roadmap.ego_lane, roadmap.opposing_lane
+    # On a road with two lanes its way the ego goes round in the next lane: only the fastest pass's conflict with
+    # the cars driving its way there counts (a car ahead in that lane is no reason to wait).
+    ego_lane, (lane, same_way) = roadmap.ego_lane, roadmap.pass_lane
     for k, k_next, corners, cs, cl, v_s in _vehicle_steps(res):
         if reason[k]:
             continue
         in_lane = (cl > lane.l_min) & (cl < lane.l_max)
         ahead = (cs > front[k] - body.length_m) & (cs < front[k] + ONCOMING_AHEAD_M)
-        if (in_lane & ahead).any() or ((ux[k:k_next] < STOPPED_MPS).any() and _fastest_pass_blocked(
-                front[k], body, frame, corners, v_s, ego_lane, lane)):
+        if (not same_way and (in_lane & ahead).any()) or ((ux[k:k_next] < STOPPED_MPS).any() and _fastest_pass_blocked(
+                front[k], body, frame, corners, v_s, ego_lane, lane, same_way)):
             reason[k:k_next] = True
     return reason
 
 
 def _fastest_pass_blocked(front_s_m: float, body: EgoBody, frame, corners: np.ndarray, v_s: np.ndarray,
-                          ego_lane, opposing_lane) -> bool:
+                          ego_lane, opposing_lane, same_way: bool = False) -> bool:
     """Would the fastest pass round the vehicle parked ahead, setting off now from rest (the loop's gap rule under
     the default speed controller, no policy's cap), meet an oncoming car? A pass from no farther back than the gap
     rule's own stop line: a car standing farther back could have driven up to it. Vehicles slower than STOPPED_MPS
@@ -310,7 +317,7 @@ def _fastest_pass_blocked(front_s_m: float, body: EgoBody, frame, corners: np.nd
     if parked is None:
         return False
     start_s_m = max(front_s_m, parked.s_min - _GAP.wait_behind_m)
-    return pass_conflict(start_s_m, 0.0, body.length_m, parked, boxes, opposing_lane, params=_GAP)
+    return pass_conflict(start_s_m, 0.0, body.length_m, parked, boxes, opposing_lane, params=_GAP, same_way=same_way)
 
 
 # -- surrogate safety measures for pedestrians ----------------------------------------------------------------------

@@ -44,10 +44,13 @@ class GapParams:
 
 
 def gap_stop(front_s_m: float, lat_m: float, speed_mps: float, length_m: float, obstacles, ego_lane: PathBox,
-             opposing_lane: PathBox, cap=None, params: GapParams | None = None) -> float | None:
+             opposing_lane: PathBox, cap=None, params: GapParams | None = None,
+             same_way: bool = False) -> float | None:
     """The stop line that makes the ego wait for a gap before going round the nearest vehicle parked in its lane
     ahead, or None when the way round is free (or the ego is past waiting). ``cap`` is the policy's speed cap, if
-    any: anything with a ``SpeedCommand``'s ``v_cap_mps``, ``cap_s_m``, ``cap_decel_mps2`` and ``cap_end_s_m``."""
+    any: anything with a ``SpeedCommand``'s ``v_cap_mps``, ``cap_s_m``, ``cap_decel_mps2`` and ``cap_end_s_m``.
+    ``opposing_lane`` is the lane it goes round in; ``same_way``: the next lane of its own direction (a multi-lane
+    road; ``RoadMap.pass_lane``)."""
     p = params or GapParams()
     pv = parked_ahead(front_s_m, length_m, obstacles, ego_lane, p)
     if pv is None:
@@ -56,7 +59,7 @@ def gap_stop(front_s_m: float, lat_m: float, speed_mps: float, length_m: float, 
     if front_s_m > pv.s_min - p.pull_out_m or (front_s_m > pv.s_min - p.wait_behind_m
                                                 and lat_m - centre > p.committed_lat_m):
         return None  # past its stop line and pulling out, or about to pass it: committed
-    if not pass_conflict(front_s_m, speed_mps, length_m, pv, obstacles, opposing_lane, cap, p):
+    if not pass_conflict(front_s_m, speed_mps, length_m, pv, obstacles, opposing_lane, cap, p, same_way):
         return None
     return max(pv.s_min - p.wait_behind_m, front_s_m)  # or where it is, if already closer
 
@@ -72,11 +75,15 @@ def parked_ahead(front_s_m: float, length_m: float, obstacles, ego_lane: PathBox
 
 
 def pass_conflict(front_s_m: float, speed_mps: float, length_m: float, parked: PathBox, obstacles,
-                  opposing_lane: PathBox, cap=None, params: GapParams | None = None) -> bool:
+                  opposing_lane: PathBox, cap=None, params: GapParams | None = None, same_way: bool = False) -> bool:
     """Would an oncoming car meet the ego going round ``parked``, the ego driving on from here as fast as the speed
     controller lets it (under ``cap``, as in ``gap_stop``)? Without a cap, the fastest pass the car can make: a
-    conflict then is a reason for any policy to wait (``occ_cosim.sim.metrics``, deadlock)."""
+    conflict then is a reason for any policy to wait (``occ_cosim.sim.metrics``, deadlock). With ``same_way`` the
+    lane it passes in (``opposing_lane`` then) is the next one of its own direction, and the cars to let by are
+    those driving its way there (``same_way_conflict``)."""
     p = params or GapParams()
+    if same_way:
+        return same_way_conflict(front_s_m, speed_mps, length_m, parked, obstacles, opposing_lane, cap, p)
     oncoming = [ob for ob in obstacles if ob.v_s_mps < 0.0 and ob.l_max > opposing_lane.l_min
                 and ob.l_min < opposing_lane.l_max]
     if not oncoming:
@@ -85,9 +92,7 @@ def pass_conflict(front_s_m: float, speed_mps: float, length_m: float, parked: P
     # opposing lane (its front between the pull-out point and the merge-back point), or closer to it than
     # t_margin_s at their closing speed, is a conflict.
     t = np.arange(0.0, HORIZON_S, STEP_S)
-    s_ego, v_ego = capped_front_track(front_s_m, speed_mps, p.a_go_mps2, p.v_max_mps, t,
-                                      *((cap.v_cap_mps, cap.cap_s_m, cap.cap_decel_mps2, cap.cap_end_s_m)
-                                        if cap is not None else ()))
+    s_ego, v_ego = _ego_track(front_s_m, speed_mps, t, cap, p)
     band_lo, band_hi = parked.s_min - p.pull_out_m, parked.s_max + p.merge_m + length_m
     for car in oncoming:
         s_car = car.s_min + car.v_s_mps * t  # its front: it drives towards -s
@@ -97,5 +102,35 @@ def pass_conflict(front_s_m: float, speed_mps: float, length_m: float, parked: P
         k = met[0]
         margin = p.t_margin_s * (v_ego[k] - car.v_s_mps)
         if band_lo - margin <= s_ego[k] <= band_hi + margin:
+            return True
+    return False
+
+
+def _ego_track(front_s_m: float, speed_mps: float, t: np.ndarray, cap, p: GapParams):
+    return capped_front_track(front_s_m, speed_mps, p.a_go_mps2, p.v_max_mps, t,
+                              *((cap.v_cap_mps, cap.cap_s_m, cap.cap_decel_mps2, cap.cap_end_s_m)
+                                if cap is not None else ()))
+
+
+def same_way_conflict(front_s_m: float, speed_mps: float, length_m: float, parked: PathBox, obstacles,
+                      next_lane: PathBox, cap=None, params: GapParams | None = None) -> bool:
+    """On a road with two lanes the ego's way: would a car in the next lane be where the ego is while the ego is in
+    that lane going round ``parked`` (its front from ``pull_out_m`` before it to its rear ``merge_m`` past it)? Each
+    car (driving at constant speed, or standing) is predicted along the lane; a conflict is its footprint within
+    ``t_margin_s`` at its own speed of the ego's, front or rear, at any moment the ego is in the lane."""
+    p = params or GapParams()
+    cars = [ob for ob in obstacles if ob.v_s_mps >= 0.0 and ob.l_max > next_lane.l_min and ob.l_min < next_lane.l_max
+            and ob.s_max > front_s_m - length_m - 60.0]
+    if not cars:
+        return False
+    t = np.arange(0.0, HORIZON_S, STEP_S)
+    s_ego, _ = _ego_track(front_s_m, speed_mps, t, cap, p)
+    in_lane = (s_ego >= parked.s_min - p.pull_out_m) & (s_ego - length_m <= parked.s_max + p.merge_m)
+    if not in_lane.any():
+        return False
+    for car in cars:
+        gap = p.t_margin_s * max(car.v_s_mps, 0.0)
+        front, rear = car.s_max + car.v_s_mps * t, car.s_min + car.v_s_mps * t
+        if np.any(in_lane & (front + gap >= s_ego - length_m) & (rear <= s_ego + gap)):
             return True
     return False

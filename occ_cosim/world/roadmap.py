@@ -117,6 +117,12 @@ class RoadMap:
         road with one lane each way, and where the cars that meet it come from."""
         return _union(ln.box for ln in self.car_lanes("opposing", self.lanes_per_direction["opposing"] - 1))
 
+    @property
+    def pass_lane(self) -> tuple[PathBox, bool]:
+        """Where the ego goes round a vehicle parked in its lane, and whether that lane runs its own way: the next
+        lane on a road with two or more lanes its way, else the opposing lane."""
+        return (self.next_lane, True) if self.next_lane is not None else (self.opposing_lane, False)
+
     @functools.cached_property
     def parking_lanes(self) -> tuple[Lane, ...]:
         return tuple(ln for ln in self.lanes if ln.kind == "parking")

@@ -266,9 +266,13 @@ class RandomFlowParams:
     occluder_kerb_offset_m: tuple[float, float] = (0.3, 0.7)  # road edge to occluder's right side
     oncoming_rate_per_s: float = 0.0   # Poisson rate of oncoming cars (0: none)
     oncoming_speed_mps: tuple[float, float] = (7.0, 10.0)
+    # Poisson rate of cars driving the ego's way in each lane beside its own (a road with two or more lanes its way),
+    # entering at the road's start at a speed ~ U[oncoming_speed_mps] (0: none)
+    same_way_rate_per_s: float = 0.0
 
     def __post_init__(self) -> None:
         _check_range("horizon_s", self.horizon_s, 1.0, 3600.0)
+        _check_range("same_way_rate_per_s", self.same_way_rate_per_s, 0.0, 1.0)
         _check_range("ped_rate_per_s", self.ped_rate_per_s, 0.0, 2.0)
         _check_range("walk_speed_mean_mps", self.walk_speed_mean_mps, 0.5, 2.5)
         _check_range("walk_speed_sd_mps", self.walk_speed_sd_mps, 0.0, 1.0)
@@ -333,6 +337,7 @@ class OccludedParams:
     flow_ped_rate_per_s: float = 0.01
     oncoming_rate_per_s: float = 0.0
     oncoming_speed_mps: tuple[float, float] = (7.0, 10.0)
+    same_way_rate_per_s: float = 0.0
 
     _PAIRS = (("occluder_length_m", 2.5, 12.0), ("occluder_width_m", 1.4, 2.6), ("occluder_gap_m", 0.0, 30.0),
               ("occluder_kerb_offset_m", 0.0, 1.0), ("ego_distance_m", 5.0, 100.0), ("ego_speed_mps", 0.0, 20.0),
@@ -345,7 +350,7 @@ class OccludedParams:
                 ("walk_speed_sd_mps", 0.0, 1.0), ("start_before_crosswalk_min_m", 0.0, 10.0),
                 ("wait_before_crosswalk_m", 0.6, 10.0),
                 ("flow_horizon_s", 1.0, 3600.0), ("flow_ped_rate_per_s", 0.0, 2.0),
-                ("oncoming_rate_per_s", 0.0, 1.0))
+                ("oncoming_rate_per_s", 0.0, 1.0), ("same_way_rate_per_s", 0.0, 1.0))
 
     def __post_init__(self) -> None:
         for name, lo, hi in self._SCALARS:
@@ -387,7 +392,8 @@ class OccludedParams:
         return RandomFlowParams(horizon_s=self.flow_horizon_s, ped_rate_per_s=self.flow_ped_rate_per_s,
                                 walk_speed_mean_mps=self.walk_speed_mean_mps,
                                 walk_speed_sd_mps=self.walk_speed_sd_mps, oncoming_rate_per_s=self.oncoming_rate_per_s,
-                                oncoming_speed_mps=self.oncoming_speed_mps)
+                                oncoming_speed_mps=self.oncoming_speed_mps,
+                                same_way_rate_per_s=self.same_way_rate_per_s)
 
 
 @dataclass(frozen=True)
@@ -627,7 +633,8 @@ def sample_random(seed: int, params: RandomFlowParams, roadmap: RoadMap | None =
     walkers = _flow_walkers(rng, params, cw)
     oncoming = _oncoming_cars(rng, params)
     rows = _draw_rows(rng, roadmap, parked)
-    return Scenario("random", seed, parked=parked, walkers=walkers, traffic=oncoming, flow_params=params,
+    same = _same_way_cars(rng, params, roadmap)
+    return Scenario("random", seed, parked=parked, walkers=walkers, traffic=oncoming + same, flow_params=params,
                     also_parked=rows)
 
 
@@ -646,6 +653,17 @@ def _flow_walkers(rng: np.random.Generator, params: RandomFlowParams, cw: PathBo
             walkers.append(WalkingPedestrian(f"ped_{side}.{k}", float(t), side, start, end, speed, pause_s, pause_l))
     walkers.sort(key=lambda w: (w.depart_s, w.id))
     return tuple(walkers)
+
+
+def _same_way_cars(rng: np.random.Generator, params: RandomFlowParams, roadmap: RoadMap) -> tuple[TrafficCar, ...]:
+    """Cars driving the ego's way in each lane beside its own (none on a road with one lane its way), drawn after
+    every other draw; they keep their lane (SUMO's keep-right would bring them into the ego's)."""
+    cars = []
+    for number in range(1, roadmap.lanes_per_direction["ego"]):
+        for k, t in enumerate(_poisson_times(rng, params.same_way_rate_per_s, params.horizon_s)):
+            cars.append(TrafficCar(f"same_{number}.{k}", float(t), round(float(rng.uniform(*params.oncoming_speed_mps)),
+                                   3), lane="ego", lane_number=number, keep_lane=True))
+    return tuple(cars)
 
 
 def _oncoming_cars(rng: np.random.Generator, params: RandomFlowParams) -> tuple[TrafficCar, ...]:
@@ -728,7 +746,8 @@ def sample_occluded(seed: int, params: OccludedParams, roadmap: RoadMap | None =
     walkers = tuple(walkers) + _flow_walkers(rng, flow, cw)
     oncoming = _oncoming_cars(rng, flow)
     rows = _draw_rows(rng, roadmap, parked)
-    return Scenario("occluded", seed, parked=parked, walkers=walkers, traffic=oncoming, flow_params=flow,
+    same = _same_way_cars(rng, flow, roadmap)
+    return Scenario("occluded", seed, parked=parked, walkers=walkers, traffic=oncoming + same, flow_params=flow,
                     ego_start_s_m=ego_s, ego_start_speed_mps=ego_speed, emerging=tuple(plan), occluded_params=p,
                     also_parked=rows)
 

@@ -34,6 +34,7 @@ SETUP_STEPS = 2
 ONCOMING_DECEL_MPS2 = 4.5        # an oncoming car's braking for the ego in its lane (SUMO's default decel)
 ONCOMING_MIN_GAP_M = 8.0         # it stops this far short of the ego: room for the ego to merge back in front
 ONCOMING_LANE_OVERLAP_M = 0.2    # the ego's footprint this far into the opposing lane: in its way
+SAME_WAY_MIN_GAP_M = 2.0         # a car of the ego's direction in the next lane stops this far behind the ego
 PARKED_ID = "parked"
 _ROUTE_EGO = "route_ego"            # the ego's direction
 _ROUTE_OPPOSING = "route_opposing"  # oncoming traffic
@@ -133,6 +134,7 @@ class SumoWorld:
         self._pause_done: set[str] = set()
         self._walkers = {w.id: w for w in scenario.walkers}
         self._oncoming = {c.id for c in scenario.traffic if c.lane == "opposing"}
+        self._same_way = {c.id for c in scenario.traffic if c.lane == "ego" and c.lane_number >= 1}
         self._yielding: set[str] = set()  # oncoming cars the bridge holds back for the ego
         self._person_ids: set[str] = {p.id for p in scenario.persons}
         self._collisions: list[CollisionReport] = []
@@ -310,6 +312,7 @@ class SumoWorld:
             raise SumoWorldError("SumoWorld.step: the simulation is not running")
         self._push_ego(ego)
         self._yield_to_ego(ego)
+        self._same_way_yield(ego)
         self._traci.simulationStep()
         self._apply_pauses()
         new = self._collect_collisions()
@@ -349,6 +352,33 @@ class SumoWorld:
                     continue
             if vid in self._yielding:
                 t.vehicle.setSpeed(vid, -1.0)  # back to SUMO's own driving
+                self._yielding.discard(vid)
+
+    def _same_way_yield(self, ego: EgoPose) -> None:
+        """Cars driving the ego's way in the next lane brake for the ego when its footprint is in their lane ahead
+        of them (going round a parked vehicle on a multi-lane road): SUMO maps the ego onto the lane its centre is in
+        and does not see it in theirs. Each such car behind it gets the speed that stops it ``SAME_WAY_MIN_GAP_M``
+        short of the ego's rear at ``ONCOMING_DECEL_MPS2``; released to SUMO's driving once the ego is out of its
+        lane."""
+        if not self._same_way or self.map.next_lane is None:
+            return
+        t, lane, body = self._traci, self.map.next_lane, self.config.ego_body
+        corners = body.corners(ego.e_m, ego.n_m, ego.psi_rad)
+        es, el = self.frame.to_path(corners[:, 0], corners[:, 1])
+        in_lane = el.max() > lane.l_min + ONCOMING_LANE_OVERLAP_M and el.min() < lane.l_max
+        if not in_lane and not self._yielding:
+            return
+        ego_rear, ego_front = float(es.min()), float(es.max())
+        for vid in sorted(self._same_way & set(t.vehicle.getIDList())):
+            front_s, _ = self.frame.to_path(*t.vehicle.getPosition(vid))  # it drives towards +s: front is its max
+            if in_lane and float(front_s) < ego_front:  # behind the ego, or beside it
+                v = math.sqrt(2.0 * ONCOMING_DECEL_MPS2 * max(ego_rear - float(front_s) - SAME_WAY_MIN_GAP_M, 0.0))
+                if v < t.vehicle.getAllowedSpeed(vid):
+                    t.vehicle.slowDown(vid, v, self.config.step_s)
+                    self._yielding.add(vid)
+                    continue
+            if vid in self._yielding:
+                t.vehicle.setSpeed(vid, -1.0)
                 self._yielding.discard(vid)
 
     def _apply_pauses(self) -> None:
