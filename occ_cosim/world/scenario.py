@@ -904,7 +904,7 @@ def sample_multiple_threat(seed: int, params: MultipleThreatParams, roadmap: Roa
     if walk_m < full_m:  # on the crosswalk: at its kerb, or already as far out as it walks by then
         start_l = round(ego_edge + min(walk_m, cross_m), 3)
         to_go = start_l - ego_edge
-    depart = max(round(t_in + lead_s - to_go / v_eff, 1), 0.0)  # on the SUMO step that gets it there in time
+    depart = max(round(t_in + lead_s - to_go / v_eff, 1), 0.0) + 0.0  # on the SUMO step that gets it there in time
     t_in = depart - lead_s + to_go / v_eff
     t_next = t_in - (next_edge - ego_edge) / v_eff  # it reaches the next lane (the car's) then
     end = cw.near_s_m - leave if rng.random() < 0.5 else cw.far_s_m + leave
