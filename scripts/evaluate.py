@@ -201,6 +201,10 @@ def main(argv=None) -> int:
     extra = tuple(p for p in args.policies.split(",") if p and p not in POLICIES)
     families = tuple(f for f in args.families.split(",") if f)
     sites = [s for s in (args.sites or "").split(",") if s]
+    if sites and args.route:
+        print("evaluate.py: error: --route names edges of one network; with --sites give each network its own site "
+              "file (its route in it)", file=sys.stderr)
+        return 2
     try:
         traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate,
                                              same_way_rate_per_s=args.same_way_rate),

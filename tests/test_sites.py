@@ -296,3 +296,25 @@ def test_traffic_the_egos_way_in_the_next_lane_brakes_for_it_going_round_the_par
     res, m = simulate(sc, "reach", LoopConfig(duration_s=30.0), site=site)
     assert not m["collision_vehicle"] and m["min_vehicle_clearance_m"] > 0.2 and not m["collision"]
     assert not m["passed_stopped_vehicle"] and m["peak_abs_e_m"] > 1.5  # it did go round in the next lane
+
+
+def test_the_next_lane_gap_rule_ignores_the_parked_vehicle_and_sees_cars_far_behind_a_slow_pass():
+    """gap.same_way_conflict on the arterial's lanes: the parked vehicle reaching a millimetre over the lane line is
+    no car to wait for; a car 70 m back at 10 m/s meets a pass capped at 2 m/s; a stop on the crosswalk is refused."""
+    from occ_cosim.core.geometry import PathBox
+    from occ_cosim.vehicle.gap import gap_stop
+    from occ_cosim.world.scenario import Scenario, ScenarioError, TrafficCar
+
+    m = load_site("arterial").map
+    parked = PathBox(10.0, 15.0, -0.75, 1.7501)
+    assert gap_stop(0.0, 0.0, 0.0, 4.5, [parked], m.ego_lane, m.next_lane, same_way=True) is None
+
+    class Cap:
+        v_cap_mps, cap_s_m, cap_decel_mps2, cap_end_s_m = 2.0, None, None, 30.0
+
+    far = PathBox(-75.0, -70.5, 2.6, 4.4, 10.0)
+    assert gap_stop(0.0, 0.0, 0.0, 4.5, [parked, far], m.ego_lane, m.next_lane, Cap(), same_way=True) == 2.0
+    assert gap_stop(0.0, 0.0, 0.0, 4.5, [parked, far], m.ego_lane, m.next_lane, same_way=True) is None  # fast pass
+    with pytest.raises(ScenarioError, match="stop_s_m must be on its lane"):
+        car = TrafficCar("c", 0.0, 5.0, lane="ego", lane_number=1, stop_s_m=41.5)
+        Scenario("x", parked=None, traffic=(car,)).check_on(m)

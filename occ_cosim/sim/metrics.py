@@ -229,7 +229,7 @@ STOPPED_BESIDE_M = 5.0     # passed_stopped_vehicle: a vehicle standing with its
 STANDING_MPS = 0.5         # ... slower than this
 
 
-def stopped_beside_crosswalks(res: EpisodeResult) -> np.ndarray:
+def stopped_beside_crosswalks(res: EpisodeResult, body: EgoBody | None = None) -> np.ndarray:
     """(n_crosswalks, n_rows): a vehicle stands (slower than ``STANDING_MPS``) in a lane of the ego's direction next
     to the one the ego is in, beside or ahead of it (its front past the ego's rear bumper), its front within
     ``STOPPED_BESIDE_M`` before the crosswalk's near edge (or up to 0.5 m onto it): most likely stopped for somebody
@@ -247,7 +247,7 @@ def stopped_beside_crosswalks(res: EpisodeResult) -> np.ndarray:
                   None)
         return None if ln is None else ln.number
 
-    frame, length = roadmap.frame, EgoBody().length_m
+    frame, length = roadmap.frame, (body or EgoBody()).length_m
     parked = {pv.id for pv in res.scenario.parked_vehicles} if res.scenario is not None else set()
     for k, k_next, corners, cs, cl, v_s, ids in _vehicle_steps(res, with_ids=True):
         ego = number_at(float(log["s_m"][k]), float(log["e_m"][k]))
@@ -481,7 +481,7 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
     reached = np.flatnonzero(log["s_m"] >= goal_s_m)
     time_to_goal = float(t[reached[0]]) if reached.size else None
     # Deadlock: a run of stopped steps longer than DEADLOCK_S with no reason to wait (docs/metrics.md).
-    beside = stopped_beside_crosswalks(res)
+    beside = stopped_beside_crosswalks(res, body)
     stuck = (log["Ux_mps"] < STOPPED_MPS) & ~_reason_to_wait(res, body, beside) & (log["s_m"] < goal_s_m)
     longest, run = 0, 0
     for v in stuck:

@@ -119,8 +119,10 @@ def same_way_conflict(front_s_m: float, speed_mps: float, length_m: float, parke
     car (driving at constant speed, or standing) is predicted along the lane; a conflict is its footprint within
     ``t_margin_s`` at its own speed of the ego's, front or rear, at any moment the ego is in the lane."""
     p = params or GapParams()
-    cars = [ob for ob in obstacles if ob.v_s_mps >= 0.0 and ob.l_max > next_lane.l_min and ob.l_min < next_lane.l_max
-            and ob.s_max > front_s_m - length_m - 60.0]
+    # Every car in the lane, however far back (a capped ego's pass lasts long); not the parked vehicle itself, which
+    # may reach over the lane line by a few millimetres.
+    cars = [ob for ob in obstacles if ob is not parked and ob.v_s_mps >= 0.0 and ob.l_max > next_lane.l_min
+            and ob.l_min < next_lane.l_max]
     if not cars:
         return False
     t = np.arange(0.0, HORIZON_S, STEP_S)

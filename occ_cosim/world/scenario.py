@@ -245,6 +245,10 @@ class TrafficCar:
                                 f"side (got {self.lane_number})")
         if self.stop_s_m is not None:
             _check_range(f"car {self.id}: stop_s_m", self.stop_s_m, roadmap.road.s_min + 1.0, roadmap.road.s_max - 1.0)
+            if not any(ln.box.s_min <= self.stop_s_m <= ln.box.s_max
+                       for ln in roadmap.car_lanes(self.lane, self.lane_number)):
+                raise ScenarioError(f"car {self.id}: stop_s_m must be on its lane, not on a junction or crosswalk "
+                                    f"(got {self.stop_s_m:g})")
 
 
 @dataclass(frozen=True)
