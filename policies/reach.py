@@ -32,12 +32,11 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from occ_cosim.core.geometry import PathBox
+from occ_cosim.world.roadmap import STANDING_MPS, STOPPED_BESIDE_M
 from occ_cosim.vehicle.speed import time_to_cover  # the car's own kinematics
 from policies.base import PolicyInput, SpeedCommand, SpeedPolicy
 
 UNOBSERVABLE = 2  # occupancy tile state (occ_cosim.perception.occupancy.UNOBSERVABLE)
-STOPPED_BESIDE_M = 5.0  # a vehicle standing this close before a crosswalk, in the lane beside: not passed
-STANDING_MPS = 0.5      # ... slower than this
 AWAY_GAP_M = 1.0   # a person walking away from the crosswalk still counts while this close to it
 WALKING_MPS = 0.3  # slower than this, a person counts as standing (it may set off in any direction)
 
@@ -147,12 +146,7 @@ class ReachPolicy(SpeedPolicy):
         roadmap = obs.roadmap
         if not obs.vehicles or roadmap.lanes_per_direction["ego"] < 2 or obs.ego is None:
             return False
-
-        def number_at(s_m: float, l_m: float):
-            ln = next((ln for ln in roadmap.car_lanes("ego") if ln.box.s_min <= s_m <= ln.box.s_max
-                       and ln.box.l_min <= l_m <= ln.box.l_max), None)
-            return None if ln is None else ln.number
-
+        number_at = roadmap.ego_lane_number
         ego = number_at(obs.s_m, obs.ego.lat_m)
         rear = obs.s_m + obs.car.body.cg_to_front_m - obs.car.body.length_m
         for ob in obs.vehicles:

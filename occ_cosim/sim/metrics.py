@@ -13,6 +13,7 @@ from occ_cosim.sim.episode import EpisodeResult
 from occ_cosim.vehicle.gap import GapParams, parked_ahead, pass_conflict
 from occ_cosim.core.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_boxes
 from occ_cosim.core.params import EgoBody
+from occ_cosim.world.roadmap import STANDING_MPS, STOPPED_BESIDE_M
 from occ_cosim.world.sumo_world import EGO_ID
 
 DEADLOCK_S = 3.0         # stopped this long with no reason to wait and the goal not reached
@@ -225,8 +226,6 @@ def _vehicle_steps(res: EpisodeResult, with_ids: bool = False):
         yield (int(k), int(k_next), corners, cs, cl, v_s) + ((tr["ids"],) if with_ids else ())
 
 
-STOPPED_BESIDE_M = 5.0     # passed_stopped_vehicle: a vehicle standing with its front this close before the edge
-STANDING_MPS = 0.5         # ... slower than this
 
 
 def stopped_beside_crosswalks(res: EpisodeResult, body: EgoBody | None = None) -> np.ndarray:
@@ -238,15 +237,9 @@ def stopped_beside_crosswalks(res: EpisodeResult, body: EgoBody | None = None) -
     log, roadmap = res.log, res.roadmap
     cws, n = roadmap.crosswalks, len(log["t_s"])
     out = np.zeros((len(cws), n), dtype=bool)
-    lanes = roadmap.car_lanes("ego")
     if roadmap.lanes_per_direction["ego"] < 2:
         return out
-
-    def number_at(s_m: float, l_m: float) -> int | None:
-        ln = next((ln for ln in lanes if ln.box.s_min <= s_m <= ln.box.s_max and ln.box.l_min <= l_m <= ln.box.l_max),
-                  None)
-        return None if ln is None else ln.number
-
+    number_at = roadmap.ego_lane_number
     frame, length = roadmap.frame, (body or EgoBody()).length_m
     parked = {pv.id for pv in res.scenario.parked_vehicles} if res.scenario is not None else set()
     for k, k_next, corners, cs, cl, v_s, ids in _vehicle_steps(res, with_ids=True):

@@ -31,6 +31,12 @@ BESIDE_BEHIND_M = 1.0
 BESIDE_AHEAD_M = 0.5
 
 
+def _held_before(cw, front_m: float, ux_mps: float) -> bool:
+    """A crosswalk's near edge holds the car until its front bumper is past it; a car that came to rest just past it
+    (braking late) holds there. A moving car already on it clears it (the path check still applies)."""
+    return front_m <= cw.near_s_m or (front_m <= cw.near_s_m + 0.5 and ux_mps < 0.5)
+
+
 class SafetyLayer:
     """The stops the loop adds to the policy's command, for a car of ``body`` braking at most ``a_brake_mps2``."""
 
@@ -42,10 +48,8 @@ class SafetyLayer:
         """The near edge of each crosswalk a known pedestrian is on (``known``: id -> KnownPedestrian), while the
         front bumper is short of it."""
         cws, front = self.map.crosswalks, x.s_m + self.body.cg_to_front_m
-        # A crosswalk's near edge is a stop until the front bumper is past it; a car that came to rest just past it
-        # (braking late) holds there. A moving car already on it clears it (the path check still applies).
         return sorted({cw.near_s_m for cw in (cws[k.crosswalk] for k in known.values())
-                       if front <= cw.near_s_m or (front <= cw.near_s_m + 0.5 and x.ux_mps < 0.5)})
+                       if _held_before(cw, front, x.ux_mps)})
 
     def beside(self, x: VehicleState, recent: dict[str, tuple[float, PersonSeen]], t_s: float) -> tuple[PathBox, ...]:
         """The persons beside the car that its lateral plan must keep clear of, as standing boxes for the MPC's
@@ -125,12 +129,10 @@ class SafetyLayer:
         return s_near
 
     def _clearing(self, x: VehicleState, front_m: float, s_m: float) -> bool:
-        """Whether the car is under way on the crosswalk at station s: its front bumper past the near edge, where the
-        crosswalk stops no longer hold it (``crosswalk_stops``)."""
-        for cw in self.map.crosswalks:
-            if cw.box.s_min <= s_m <= cw.box.s_max:
-                return front_m > cw.near_s_m + 0.5 or (front_m > cw.near_s_m and x.ux_mps >= 0.5)
-        return False
+        """Whether the car is under way on the crosswalk at station s: where its stop no longer holds the car
+        (``crosswalk_stops``)."""
+        return any(cw.box.s_min <= s_m <= cw.box.s_max and not _held_before(cw, front_m, x.ux_mps)
+                   for cw in self.map.crosswalks)
 
     def _plan_e_at(self, plan: MpcResult, s_m: float) -> float:
         """The plan's lateral offset at station s, remembered until the plan or the station changes (both change

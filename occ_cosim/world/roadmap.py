@@ -166,6 +166,12 @@ class RoadMap:
         """The crosswalk holding station ``s_m``, or the nearest one."""
         return min(self.crosswalks, key=lambda c: max(c.near_s_m - s_m, s_m - c.far_s_m, 0.0))
 
+    def ego_lane_number(self, s_m: float, l_m: float) -> int | None:
+        """The number (``Lane.number``) of the ego direction's car lane holding the point (s, l), or None."""
+        ln = next((ln for ln in self.car_lanes("ego") if ln.box.s_min <= s_m <= ln.box.s_max
+                   and ln.box.l_min <= l_m <= ln.box.l_max), None)
+        return None if ln is None else ln.number
+
     def on_road(self, s_m: float, l_m: float) -> bool:
         r = self.road
         return r.s_min <= s_m <= r.s_max and r.l_min <= l_m <= r.l_max
@@ -195,6 +201,10 @@ def _union(boxes) -> PathBox:
                    max(b.l_max for b in boxes))
 
 
+# A vehicle standing (slower than STANDING_MPS) beside the ego, its front within STOPPED_BESIDE_M before a crosswalk:
+# stopped, most likely, for somebody it hides (the multiple-threat crash; metrics' passed_stopped_vehicle, reach).
+STOPPED_BESIDE_M = 5.0
+STANDING_MPS = 0.5
 ROAD_HALF_WIDTH_M = 30.0  # a lane farther than this from the path's line belongs to another street
 # A lane that no car may drive in, which is not a sidewalk, and which the parked vehicles' class (custom1, the
 # "parked" vType) or SUMO's delivery class may use, is a kerbside parking lane.

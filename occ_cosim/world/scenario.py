@@ -566,11 +566,8 @@ def _draw_parked(rng: np.random.Generator, params, roadmap: RoadMap) -> PathBox:
     gap = rng.uniform(*params.occluder_gap_m)
     s_max = cw.s_min - gap
     kerb = next((ln.box for ln in roadmap.parking_lanes if ln.side == "right"
-                 and ln.box.s_min <= s_max - length and s_max <= ln.box.s_max), None)
-    if kerb is not None:
-        l_min = kerb.l_min + rng.uniform(*params.occluder_kerb_offset_m)
-        return PathBox(s_max - length, s_max, l_min, min(l_min + width, lane.l_max))
-    l_min = lane.l_min + rng.uniform(*params.occluder_kerb_offset_m)
+                 and ln.box.s_min <= s_max - length and s_max <= ln.box.s_max), lane)
+    l_min = kerb.l_min + rng.uniform(*params.occluder_kerb_offset_m)
     return PathBox(s_max - length, s_max, l_min, min(l_min + width, lane.l_max))
 
 
