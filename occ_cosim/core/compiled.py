@@ -163,6 +163,86 @@ def count_states(tiles, rows, cols_a, cols_b):
 
 
 @numba.njit(cache=True)
+def grid_polygons(center_e, center_n, psi, length, width, sensor_e, sensor_n, heading):
+    """Footprint corners (n, 4, 2) in the grid frame (x ahead of the sensor along ``heading``, y to its left),
+    counter-clockwise (``OcclusionGrid.footprints_in_grid``)."""
+    fe, fn = -math.sin(heading), math.cos(heading)
+    n = center_e.shape[0]
+    out = np.empty((n, 4, 2))
+    corner_a = (1.0, -1.0, -1.0, 1.0)  # front-left, rear-left, rear-right, front-right
+    corner_b = (1.0, 1.0, -1.0, -1.0)
+    for i in range(n):
+        de, dn = center_e[i] - sensor_e, center_n[i] - sensor_n
+        cx, cy = de * fe + dn * fn, dn * fe - de * fn
+        rel = psi[i] - heading
+        cos_r, sin_r = math.cos(rel), math.sin(rel)
+        half_l, half_w = 0.5 * length[i], 0.5 * width[i]
+        for k in range(4):
+            a, b = corner_a[k] * half_l, corner_b[k] * half_w
+            out[i, k, 0] = cx + a * cos_r - b * sin_r
+            out[i, k, 1] = cy + a * sin_r + b * cos_r
+    return out
+
+
+@numba.njit(cache=True)
+def silhouette(polys):
+    """Each footprint's silhouette corners seen from the sensor (the origin): the corners of smallest and largest
+    angle about the footprint's centre (as numpy's argmin and argmax: the first of equals, the first NaN)."""
+    n = polys.shape[0]
+    va, vb = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    two_pi = 2 * math.pi
+    for i in range(n):
+        theta_c = math.atan2(0.5 * (polys[i, 0, 1] + polys[i, 2, 1]), 0.5 * (polys[i, 0, 0] + polys[i, 2, 0]))
+        lo, hi, nan_at = math.inf, -math.inf, -1
+        for k in range(4):
+            rel = math.atan2(polys[i, k, 1], polys[i, k, 0]) - theta_c
+            rel = (rel + math.pi) % two_pi - math.pi
+            if math.isnan(rel):
+                if nan_at < 0:
+                    nan_at = k
+            elif nan_at < 0:
+                if rel < lo:
+                    lo, va[i] = rel, k
+                if rel > hi:
+                    hi, vb[i] = rel, k
+        if nan_at >= 0:
+            va[i] = vb[i] = nan_at
+    return va, vb
+
+
+@numba.njit(cache=True)
+def _count_below(offset, x, v):
+    """numpy's searchsorted(offset + x, v, side="left") for an ascending ``x``."""
+    k = 0
+    for i in range(x.shape[0]):
+        if offset + x[i] < v:
+            k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def observe(center_e, center_n, psi, length, width, candidates, sensor_e, sensor_n, heading, x, n_lateral,
+            tiles_per_m, edge_frac, ahead_m, half_width_m, s0, l0, y, road, lane):
+    """One road-aligned grid from the footprints (``OcclusionGrid.compute``): its tiles, the counts (free, occupied,
+    unobservable; unobservable over the road and over the ego lane: ``road`` and ``lane`` are (s_min, s_max, l_min,
+    l_max), the sensor at path station ``s0`` and offset ``l0``) and which candidates are detected."""
+    polys = grid_polygons(center_e, center_n, psi, length, width, sensor_e, sensor_n, heading)
+    va, vb = silhouette(polys)
+    normals, c, inside = regions(polys, va, vb)
+    n = polys.shape[0]
+    out = tiles(normals, c, n, n if inside else 0, x, n_lateral, tiles_per_m, inside)
+    rows = np.array([_count_below(s0, x, road[0]), _count_below(s0, x, road[1])])
+    road_cols = np.array([_count_below(l0, y, road[2]), _count_below(l0, y, road[3])])
+    lane_cols = np.array([_count_below(l0, y, lane[2]), _count_below(l0, y, lane[3])])
+    counts = count_states(out, rows, road_cols, lane_cols)
+    if inside or candidates.shape[0] == 0:  # a footprint around the sensor hides everything
+        seen = np.zeros(candidates.shape[0], dtype=np.bool_)
+    else:
+        seen = detected(polys, candidates, normals, c, edge_frac, ahead_m, half_width_m)
+    return out, counts, seen
+
+
+@numba.njit(cache=True)
 def box_corners(center_e, center_n, fwd_e, fwd_n, half_length, half_width):
     """Corners (n, 4, 2) of boxes given by centre, unit heading and half sizes, counter-clockwise from the
     front-left corner (front-left, rear-left, rear-right, front-right)."""

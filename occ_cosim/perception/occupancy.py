@@ -24,6 +24,7 @@ ray first meets the person) and in range when it lies in the grid's rectangle.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -164,16 +165,41 @@ class OcclusionGrid:
     # -- everything for one step ------------------------------------------------------------------------------------
     def compute(self, sensor_e_m: float, sensor_n_m: float, ego_psi_rad: float, footprints: Footprints) -> GridResult:
         heading = self.grid_heading(ego_psi_rad)
-        polys = self.footprints_in_grid(sensor_e_m, sensor_n_m, heading, footprints)
-        regions = _Regions(polys) if len(polys) else None
-        tiles = self.tiles(polys, regions)
-        n_free, n_occupied, n_unobs, n_road, n_lane = self._counts(tiles, sensor_e_m, sensor_n_m, heading)
         cand = np.flatnonzero(footprints.kind == KIND_PERSON)
-        seen = self.detected(polys, cand, regions)
+        if self.spec.align == "road":  # the whole step in one compiled call (the same arithmetic as below)
+            tiles, counts, seen = self._observe(sensor_e_m, sensor_n_m, heading, footprints, cand)
+            n_free, n_occupied, n_unobs, n_road, n_lane = (int(v) for v in counts)
+        else:
+            polys = self.footprints_in_grid(sensor_e_m, sensor_n_m, heading, footprints)
+            regions = _Regions(polys) if len(polys) else None
+            tiles = self.tiles(polys, regions)
+            n_free, n_occupied, n_unobs, n_road, n_lane = self._counts(tiles, sensor_e_m, sensor_n_m, heading)
+            seen = self.detected(polys, cand, regions)
         visible = tuple(footprints.ids[k] for k, v in zip(cand, seen) if v)
         ids = tuple(footprints.ids[k] for k, v in zip(cand, seen) if v and footprints.crosswalk_idx[k] >= 0)
         obs = Observation(int(n_free), int(n_occupied), int(n_unobs), n_road, n_lane, bool(ids), ids, visible)
         return GridResult(tiles, obs, sensor_e_m, sensor_n_m, heading)
+
+    def _observe(self, sensor_e_m: float, sensor_n_m: float, heading: float, fp: Footprints, cand: np.ndarray):
+        """``compiled.observe``: tiles, counts (as ``_counts``) and detection (as ``detected``) of a road-aligned
+        grid, footprints to counts in one call."""
+        spec, f = self.spec, self.frame
+        de, dn = sensor_e_m - f.origin_e_m, sensor_n_m - f.origin_n_m  # the sensor in the path frame (to_path)
+        s0, l0 = de * f.dir_e + dn * f.dir_n, de * f.left_e + dn * f.left_n
+        return compiled.observe(fp.center_e_m, fp.center_n_m, fp.psi_rad, fp.length_m, fp.width_m, cand,
+                                float(sensor_e_m), float(sensor_n_m), float(heading), self._x, spec.n_lateral,
+                                spec.tiles_per_m, self._edge_frac, spec.ahead_m, spec.half_width_m, float(s0),
+                                float(l0), self._y, self._road_box, self._lane_box)
+
+    @functools.cached_property
+    def _road_box(self) -> tuple[float, float, float, float]:
+        r = self.map.road
+        return (float(r.s_min), float(r.s_max), float(r.l_min), float(r.l_max))
+
+    @functools.cached_property
+    def _lane_box(self) -> tuple[float, float, float, float]:
+        r = self.map.ego_lane
+        return (float(r.s_min), float(r.s_max), float(r.l_min), float(r.l_max))
 
     def _counts(self, tiles: np.ndarray, sensor_e_m: float, sensor_n_m: float, heading: float):
         """Tiles per state, then the unobservable ones over the drivable road and over the ego lane."""
