@@ -10,15 +10,24 @@ from occ_cosim.world.site import default_map
 from occ_cosim.vehicle.plant import Vehicle, VehicleState
 
 
-def test_vehicle_rk4_step_is_the_python_reference_bit_for_bit():
+def test_vehicle_step_is_the_python_reference_bit_for_bit():
+    """The compiled RK4 step, and the whole motion of a step (coming to rest inside it, the low-speed blend), against
+    plain Python: exactly equal, on every regime (fast, near rest, braking to rest within the step)."""
     rng = np.random.default_rng(11)
     veh = Vehicle()
+    p, regimes = veh.p, set()
     for _ in range(3000):
         x = VehicleState(*(rng.normal(size=8) * [1.0, 0.5, 8.0, 1.0, 50.0, 50.0, 30.0, 2.0]))
         if rng.random() < 0.2:  # near rest, where the slip speed floor and the brake hold act
             x = x._replace(ux_mps=abs(x.ux_mps) * 0.01)
         delta, ax, dt = rng.normal() * 0.3, rng.normal() * 4.0, float(rng.choice([0.01, 0.003, 0.1]))
-        assert veh._rk4(x, delta, ax, dt) == veh.rk4_reference(x, delta, ax, dt)
+        rk4 = VehicleState._make(compiled.vehicle_rk4(np.array(x), delta, ax, dt, veh._packed).tolist())
+        assert rk4 == veh.rk4_reference(x, delta, ax, dt)
+        xn, finite = compiled.vehicle_advance(x, delta, ax, dt, veh._packed, p.kin_blend_low_mps,
+                                              p.kin_blend_high_mps, p.wheelbase_m, p.b_m)
+        assert finite and VehicleState._make(xn) == veh._advance(x, delta, ax, dt)
+        regimes.add("rest" if xn[2] == 0.0 else "blend" if xn[2] < p.kin_blend_high_mps else "dynamic")
+    assert regimes == {"rest", "blend", "dynamic"}
 
 
 def _corners_reference(e, n, psi, length, width):

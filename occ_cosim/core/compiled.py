@@ -297,6 +297,27 @@ def crosswalk_index(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n, b
     return out
 
 
+
+@numba.njit(cache=True)
+def sumo_footprints(rows, origin_e, origin_n, dir_e, dir_n, left_e, left_n, boxes):
+    """Footprints from SUMO's reports (``SumoWorld.footprints``): ``rows`` (n, 6) of front position (E, N), SUMO
+    angle (degrees), length, width, speed. Returns the centres (E, N), the Gerdes headings wrapped to (-pi, pi],
+    the corners (n, 4, 2) and each box's crosswalk (``crosswalk_index``)."""
+    n = rows.shape[0]
+    ce, cn, psi = np.empty(n), np.empty(n), np.empty(n)
+    fwd_e, fwd_n, half_l, half_w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        a = -math.radians(rows[i, 2])
+        fe, fn = -math.sin(a), math.cos(a)
+        # Both vehicles and persons are reported by their front: the body extends `length` behind it.
+        ce[i] = rows[i, 0] - 0.5 * rows[i, 3] * fe
+        cn[i] = rows[i, 1] - 0.5 * rows[i, 3] * fn
+        psi[i] = math.atan2(math.sin(a), math.cos(a))
+        fwd_e[i], fwd_n[i] = -math.sin(psi[i]), math.cos(psi[i])
+        half_l[i], half_w[i] = 0.5 * rows[i, 3], 0.5 * rows[i, 4]
+    corners = box_corners(ce, cn, fwd_e, fwd_n, half_l, half_w)
+    return ce, cn, psi, corners, crosswalk_index(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n, boxes)
+
 # -- the vehicle: the single-track model with Fiala tyres, one RK4 step (occ_cosim.vehicle.plant is the reference) --
 # The parameters, packed in this order (``VehicleParams`` fields, then gravity and the path's heading) by
 # ``vehicle.Vehicle._packed``.
@@ -377,6 +398,32 @@ def vehicle_rk4(x, delta, ax, dt, p):
         out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return out
 
+
+
+@numba.njit(cache=True)
+def vehicle_advance(state, delta, ax, dt, p, blend_low, blend_high, wheelbase, b_m):
+    """``Vehicle.step`` after the actuator limits, for a car not at rest with the brakes on: the RK4 step (up to the
+    instant it comes to rest inside the step, then no reverse and no residual lateral motion), then the low-speed
+    blend towards the kinematic single-track model. Returns the new state as a tuple, and whether it is finite."""
+    x = np.empty(8)
+    for i in range(8):
+        x[i] = state[i]
+    xn = vehicle_rk4(x, delta, ax, dt, p)
+    if xn[2] <= 0.0:  # ux
+        if x[2] > 0.0:
+            xn = vehicle_rk4(x, delta, ax, dt * x[2] / (x[2] - xn[2]), p)
+        xn[2], xn[0], xn[1] = 0.0, 0.0, 0.0
+    w = (xn[2] - blend_low) / (blend_high - blend_low)
+    if w < 1.0:
+        if w < 0.0:
+            w = 0.0
+        r_kin = math.tan(delta) * xn[2] / wheelbase
+        xn[1], xn[0] = w * xn[1] + (1.0 - w) * r_kin, w * xn[0] + (1.0 - w) * r_kin * b_m
+    finite = True
+    for i in range(8):
+        if not math.isfinite(xn[i]):
+            finite = False
+    return (xn[0], xn[1], xn[2], xn[3], xn[4], xn[5], xn[6], xn[7]), finite
 
 # -- the lateral MPC's per-solve data (occ_cosim.vehicle.mpc_model, occ_cosim.vehicle.mpc) ---------------------------
 # Elementwise only: the matrix products of the exponentials stay numpy's (BLAS), whose rounding a loop would not match.

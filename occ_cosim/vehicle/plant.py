@@ -237,12 +237,23 @@ class Vehicle:
         x = self.state
         if x.ux_mps <= 0.0 and ax <= 0.0:
             return  # at rest with the brakes on: nothing moves (steering at standstill turns the wheels only)
-        xn = self._rk4(x, delta, ax, dt_s)
+        # The RK4 step, coming to rest inside it, and the low-speed blend: compiled.vehicle_advance (``_advance``
+        # is the same in Python over ``rk4_reference``, what it is tested against).
+        xn, finite = compiled.vehicle_advance(x, delta, ax, dt_s, self._packed, p.kin_blend_low_mps,
+                                              p.kin_blend_high_mps, p.wheelbase_m, p.b_m)
+        if not finite:
+            self._check(xn, "state")
+        self.state = VehicleState._make(xn)
+
+    def _advance(self, x: VehicleState, delta: float, ax: float, dt_s: float) -> VehicleState:
+        """The step's motion in plain Python (the reference of ``compiled.vehicle_advance``)."""
+        p = self.p
+        xn = self.rk4_reference(x, delta, ax, dt_s)
         if xn.ux_mps <= 0.0:
             # It comes to rest inside the step: integrate only up to that instant (Ux linear in between), so the
             # car never rolls back, then no reverse and no residual lateral motion.
             if x.ux_mps > 0.0:
-                xn = self._rk4(x, delta, ax, dt_s * x.ux_mps / (x.ux_mps - xn.ux_mps))
+                xn = self.rk4_reference(x, delta, ax, dt_s * x.ux_mps / (x.ux_mps - xn.ux_mps))
             xn = xn._replace(ux_mps=0.0, uy_mps=0.0, yaw_rate_radps=0.0)
         # Low-speed blend towards the kinematic single-track model (well defined down to rest).
         w = (xn.ux_mps - p.kin_blend_low_mps) / (p.kin_blend_high_mps - p.kin_blend_low_mps)
@@ -251,12 +262,7 @@ class Vehicle:
             r_kin = math.tan(delta) * xn.ux_mps / p.wheelbase_m
             xn = xn._replace(yaw_rate_radps=w * xn.yaw_rate_radps + (1.0 - w) * r_kin,
                              uy_mps=w * xn.uy_mps + (1.0 - w) * r_kin * p.b_m)
-        self._check(xn, "state")
-        self.state = xn
-
-    def _rk4(self, x: VehicleState, delta: float, ax: float, dt_s: float) -> VehicleState:
-        """One RK4 step, compiled (``compiled.vehicle_rk4``: the same arithmetic as ``rk4_reference``)."""
-        return VehicleState._make(compiled.vehicle_rk4(np.array(x), delta, ax, dt_s, self._packed).tolist())
+        return xn
 
     @functools.cached_property
     def _packed(self) -> np.ndarray:

@@ -90,8 +90,7 @@ def remember_corners(fp: Footprints, corners: np.ndarray) -> np.ndarray:
 def crosswalk_index(roadmap: RoadMap, corners_en: np.ndarray) -> np.ndarray:
     """For each oriented box (n, 4, 2): the index of the first of the map's crosswalks it overlaps, -1 for none
     (separating-axis test in the path frame, where a crosswalk is an axis-aligned box)."""
-    f = roadmap.frame
-    boxes = np.array([[cw.box.s_min, cw.box.s_max, cw.box.l_min, cw.box.l_max] for cw in roadmap.crosswalks],
-                     dtype=float).reshape(-1, 4)
+    f, boxes = roadmap.frame, roadmap.crosswalk_boxes
     return compiled.crosswalk_index(np.ascontiguousarray(corners_en, dtype=float).reshape(-1, 4, 2), f.origin_e_m,
                                     f.origin_n_m, f.dir_e, f.dir_n, f.left_e, f.left_n, boxes)
+

@@ -133,6 +133,14 @@ class RoadMap:
         return _union(ln.box for ln in self.lanes if ln.kind == "car")
 
     @functools.cached_property
+    def crosswalk_boxes(self) -> np.ndarray:
+        """The crosswalks as (k, 4) path-frame boxes (s_min, s_max, l_min, l_max), read-only (the compiled tests)."""
+        boxes = np.array([[cw.box.s_min, cw.box.s_max, cw.box.l_min, cw.box.l_max] for cw in self.crosswalks],
+                         dtype=float).reshape(-1, 4)
+        boxes.setflags(write=False)
+        return boxes
+
+    @functools.cached_property
     def sidewalks(self) -> tuple[Lane, ...]:
         return tuple(ln for ln in self.lanes if ln.kind == "sidewalk")
 

@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from occ_cosim.core import compiled
 from occ_cosim.world import network
-from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, crosswalk_index, remember_corners
-from occ_cosim.core.geometry import PathFrame, box_corners, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
+from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, remember_corners
+from occ_cosim.core.geometry import PathFrame, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
 from occ_cosim.core.params import EgoBody
 from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
@@ -449,16 +450,11 @@ class SumoWorld:
             # A person's velocity comes from its sightings (the loop).
             rows.append((*t.person.getPosition(pid), t.person.getAngle(pid), *size, 0.0))
         arr = np.array(rows, dtype=float).reshape(-1, 6)
-        psi = -np.radians(arr[:, 2])
-        fe, fn = -np.sin(psi), np.cos(psi)
-        # Both vehicles and persons are reported by their front: the body extends `length` behind it.
-        ce = arr[:, 0] - 0.5 * arr[:, 3] * fe
-        cn = arr[:, 1] - 0.5 * arr[:, 3] * fn
-        psi = np.arctan2(np.sin(psi), np.cos(psi))
-        length, width = arr[:, 3].copy(), arr[:, 4].copy()
-        corners = box_corners(ce, cn, psi, length, width)
-        fp = Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, length, width,
-                        crosswalk_index(self.map, corners), arr[:, 5].copy())
+        f = self.frame
+        ce, cn, psi, corners, on_cw = compiled.sumo_footprints(arr, f.origin_e_m, f.origin_n_m, f.dir_e, f.dir_n,
+                                                               f.left_e, f.left_n, self.map.crosswalk_boxes)
+        fp = Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, arr[:, 3].copy(), arr[:, 4].copy(),
+                        on_cw, arr[:, 5].copy())
         remember_corners(fp, corners)
         return fp
 
