@@ -1,5 +1,8 @@
 """occ-cosim: a SUMO co-simulation of an autonomous car at an occluded pedestrian crosswalk."""
 
+import importlib.abc
+import importlib.util
+import sys
 from importlib.metadata import PackageNotFoundError, version
 
 try:
@@ -7,15 +10,42 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
 
-
-# The Gymnasium environment, registered on import as Gymnasium's environment packages do (highway-env): after
+# The Gymnasium environment, registered as Gymnasium's environment packages do (highway-env): after
 # `import occ_cosim`, gymnasium.make("occ_cosim/Crosswalk-v0", ...) builds it (docs/gym.md). Registered by name,
-# so that importing the package imports no more of it than the module asked for.
+# so that importing the package imports no more of it than the module asked for; and only once gymnasium itself is
+# imported, so that a process that never uses it (a run, a batch worker, the CLI) does not pay its 0.2 s import.
+GYM_ENV_ID = "occ_cosim/Crosswalk-v0"
+
+
 def _register_gym_env() -> None:
     import gymnasium
 
-    if "occ_cosim/Crosswalk-v0" not in gymnasium.registry:
-        gymnasium.register(id="occ_cosim/Crosswalk-v0", entry_point="occ_cosim.sim.gym_env:CrosswalkEnv")
+    if GYM_ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=GYM_ENV_ID, entry_point="occ_cosim.sim.gym_env:CrosswalkEnv")
 
 
-_register_gym_env()
+class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):
+    """A one-shot import hook: finds gymnasium as the other finders do and registers the environment once its module
+    has run."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        sys.meta_path.remove(self)  # one shot, and the lookup below must not come back here
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None:
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_and_register(module) -> None:
+            exec_module(module)
+            _register_gym_env()
+
+        spec.loader.exec_module = exec_and_register
+        return spec
+
+
+if "gymnasium" in sys.modules:
+    _register_gym_env()
+elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterAfterGymnasium())

@@ -87,3 +87,19 @@ def test_the_hidden_pedestrian_costs_an_agent_that_does_not_yield():
     with pytest.raises(RuntimeError, match="call reset"):
         env.step(np.array([1.0], np.float64))
     env.close()
+
+
+def test_the_environment_is_registered_whichever_is_imported_first():
+    """Importing occ_cosim does not import gymnasium (a run or a batch worker never pays for it); the environment is
+    registered as soon as gymnasium is imported, before or after occ_cosim, by a plain or a submodule import."""
+    import subprocess
+    import sys
+
+    check = ("import sys; {first}; assert 'gymnasium' not in sys.modules or {gym_first}; {second}; "
+             "import gymnasium; assert 'occ_cosim/Crosswalk-v0' in gymnasium.registry; print('ok')")
+    for first, second, gym_first in (("import occ_cosim", "import gymnasium", False),
+                                     ("import occ_cosim.cli", "import gymnasium.spaces", False),
+                                     ("import gymnasium", "import occ_cosim", True)):
+        code = check.format(first=first, second=second, gym_first=gym_first)
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0 and out.stdout.strip() == "ok", (first, second, out.stderr[-500:])

@@ -318,6 +318,28 @@ def sumo_footprints(rows, origin_e, origin_n, dir_e, dir_n, left_e, left_n, boxe
     corners = box_corners(ce, cn, fwd_e, fwd_n, half_l, half_w)
     return ce, cn, psi, corners, crosswalk_index(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n, boxes)
 
+
+@numba.njit(cache=True)
+def path_bounds(corners, origin_e, origin_n, dir_e, dir_n, left_e, left_n):
+    """(n, 4): each box's (n, 4, 2 world corners) smallest path-frame box: s_min, s_max, l_min, l_max
+    (``geometry.path_boxes``; ``PathFrame.to_path``'s arithmetic)."""
+    n = corners.shape[0]
+    out = np.empty((n, 4))
+    for i in range(n):
+        finite = True
+        for c in range(4):
+            de, dn = corners[i, c, 0] - origin_e, corners[i, c, 1] - origin_n
+            s, l = de * dir_e + dn * dir_n, de * left_e + dn * left_n
+            finite = finite and math.isfinite(s) and math.isfinite(l)
+            if c == 0:
+                out[i, 0], out[i, 1], out[i, 2], out[i, 3] = s, s, l, l
+            else:
+                out[i, 0], out[i, 1] = min(out[i, 0], s), max(out[i, 1], s)
+                out[i, 2], out[i, 3] = min(out[i, 2], l), max(out[i, 3], l)
+        if not finite:  # as numpy's min and max: a NaN corner makes the box NaN (PathBox refuses it)
+            out[i, :] = np.nan
+    return out
+
 # -- the vehicle: the single-track model with Fiala tyres, one RK4 step (occ_cosim.vehicle.plant is the reference) --
 # The parameters, packed in this order (``VehicleParams`` fields, then gravity and the path's heading) by
 # ``vehicle.Vehicle._packed``.

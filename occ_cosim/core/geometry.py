@@ -141,9 +141,10 @@ class PathBox:
 
 def path_boxes(frame: PathFrame, corners_en: np.ndarray, v_s_mps) -> tuple[PathBox, ...]:
     """The smallest path-frame box around each footprint's corners (n, 4, 2), moving along s at its ``v_s_mps``."""
-    s, l = frame.to_path(corners_en[..., 0], corners_en[..., 1])
-    return tuple(PathBox(float(a), float(b), float(c), float(d), float(v)) for a, b, c, d, v in
-                 zip(s.min(axis=1), s.max(axis=1), l.min(axis=1), l.max(axis=1), v_s_mps))
+    f = frame
+    bounds = compiled.path_bounds(np.ascontiguousarray(corners_en, dtype=float).reshape(-1, 4, 2), f.origin_e_m,
+                                  f.origin_n_m, f.dir_e, f.dir_n, f.left_e, f.left_n).tolist()
+    return tuple(PathBox(a, b, c, d, float(v)) for (a, b, c, d), v in zip(bounds, v_s_mps))
 
 
 def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -16,10 +16,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from occ_cosim import GYM_ENV_ID
 from occ_cosim.world.site import DEFAULT_SITE
 from policies.base import SpeedPolicy
 
-ENV_ID = "occ_cosim/Crosswalk-v0"  # registered by occ_cosim/__init__.py
+ENV_ID = GYM_ENV_ID  # registered by occ_cosim/__init__.py once gymnasium is imported
 MAX_PERSONS = 8            # persons seen, nearest first; the rest are left out
 PERSON_FIELDS = ("s_m", "l_m", "v_s_mps", "v_l_mps", "present")
 NO_CROSSWALK_M = 1000.0    # the distance to the next crosswalk when none is ahead
