@@ -101,6 +101,42 @@ def test_the_studys_scene_agrees_with_the_reference_on_the_full_grid(frame):
     assert np.all(margin[disagree] < 1e-9)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_step_is_the_step_by_step_grid_bit_for_bit(seed):
+    """``compute`` on a road-aligned grid (one compiled call, ``compiled.observe``) gives the tiles, counts and
+    detections of the step-by-step path (corners in the grid frame, silhouettes, regions, tiles, counts, detection),
+    on random scenes of vehicles and persons, the sensor sometimes inside a footprint."""
+    from occ_cosim.perception.occupancy import _Regions
+
+    rng = np.random.default_rng(100 + seed)
+    roadmap = default_map()
+    grid, inside_seen = OcclusionGrid(roadmap=roadmap), False
+    for _ in range(40):
+        n = int(rng.integers(0, 12))
+        person = rng.random(n) < 0.5
+        fp = Footprints.from_path(roadmap, [f"a{k}" for k in range(n)], np.where(person, KIND_PERSON, KIND_VEHICLE),
+                                  rng.uniform(-5, 75, n), rng.uniform(-8, 8, n), rng.uniform(0.4, 6, n),
+                                  rng.uniform(0.4, 2.5, n), rng.uniform(-np.pi, np.pi, n))
+        s, l = rng.uniform(-5, 30), rng.uniform(-2, 5)
+        if n and rng.random() < 0.15:  # the sensor inside the first footprint
+            s, l = roadmap.frame.to_path(fp.center_e_m[0], fp.center_n_m[0])
+        pose = start_pose(roadmap.frame, float(s), float(l))
+        got = grid.compute(pose.e_m, pose.n_m, pose.psi_rad, fp)
+        heading = grid.grid_heading(pose.psi_rad)
+        polys = grid.footprints_in_grid(pose.e_m, pose.n_m, heading, fp)
+        regions = _Regions(polys) if n else None
+        inside_seen |= bool(n) and regions.sensor_inside
+        tiles = grid.tiles(polys, regions)
+        assert np.array_equal(got.tiles, tiles)
+        o = got.observation
+        counts = (o.n_free, o.n_occupied, o.n_unobservable, o.n_unobservable_road, o.n_unobservable_ego_lane)
+        assert counts == grid._counts(tiles, pose.e_m, pose.n_m, heading)
+        cand = np.flatnonzero(fp.kind == KIND_PERSON)
+        seen = grid.detected(polys, cand, regions)
+        assert o.visible_ids == tuple(fp.ids[k] for k, v in zip(cand, seen) if v)
+    assert inside_seen
+
+
 def _observe(frame, s, l, persons=("hidden", "exposed"), spec=None):
     grid = OcclusionGrid(spec)
     pose = start_pose(frame, s, l)

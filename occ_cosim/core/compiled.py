@@ -59,6 +59,30 @@ def regions(polys, va_idx, vb_idx):
 def tiles(normals, c, n_shadows, first, x, n_lateral, tiles_per_m, inside):
     """Tile states from the regions ``first`` on (all, or only the footprints when the sensor is inside one):
     per row, each region's interval of columns, counted in difference arrays and summed along the row."""
+    shade, occupy = _intervals(normals, c, n_shadows, first, x, n_lateral, tiles_per_m)
+    out = np.empty((x.shape[0], n_lateral), dtype=np.int8)
+    for i in range(x.shape[0]):
+        s_sum, o_sum = 0, 0
+        for j in range(n_lateral):
+            s_sum += shade[i, j]
+            o_sum += occupy[i, j]
+            out[i, j] = _state(s_sum, o_sum, inside)
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _state(s_sum, o_sum, inside):
+    if inside:
+        return OCCUPIED if o_sum > 0 else UNOBSERVABLE
+    if o_sum > 0:
+        return OCCUPIED
+    return UNOBSERVABLE if s_sum > 0 else FREE
+
+
+@numba.njit(cache=True)
+def _intervals(normals, c, n_shadows, first, x, n_lateral, tiles_per_m):
+    """The regions' intervals of columns per row as difference arrays (n_rows, n_lateral + 1): the shadows', the
+    footprints'."""
     n_rows = x.shape[0]
     centre = 0.5 * (n_lateral - 1)
     n_regions = normals.shape[0]
@@ -89,21 +113,35 @@ def tiles(normals, c, n_shadows, first, x, n_lateral, tiles_per_m, inside):
             target = shade if strict else occupy
             target[i, int(j_lo)] += 1
             target[i, int(j_hi) + 1] -= 1
-    out = np.empty((n_rows, n_lateral), dtype=np.int8)
-    for i in range(n_rows):
+    return shade, occupy
+
+
+@numba.njit(cache=True)
+def tiles_counted(normals, c, n_shadows, first, x, n_lateral, tiles_per_m, inside, rows, cols_a, cols_b):
+    """``tiles`` and ``count_states`` of its result in one pass over the tiles."""
+    shade, occupy = _intervals(normals, c, n_shadows, first, x, n_lateral, tiles_per_m)
+    out = np.empty((x.shape[0], n_lateral), dtype=np.int8)
+    n_free, n_occupied, n_unobs, n_a, n_b = 0, 0, 0, 0, 0
+    for i in range(x.shape[0]):
+        in_rows = rows[0] <= i < rows[1]
         s_sum, o_sum = 0, 0
         for j in range(n_lateral):
             s_sum += shade[i, j]
             o_sum += occupy[i, j]
-            if inside:
-                out[i, j] = OCCUPIED if o_sum > 0 else UNOBSERVABLE
-            elif o_sum > 0:
-                out[i, j] = OCCUPIED
-            elif s_sum > 0:
-                out[i, j] = UNOBSERVABLE
+            v = _state(s_sum, o_sum, inside)
+            out[i, j] = v
+            if v == FREE:
+                n_free += 1
+            elif v == OCCUPIED:
+                n_occupied += 1
             else:
-                out[i, j] = FREE
-    return out
+                n_unobs += 1
+                if in_rows:
+                    if cols_a[0] <= j < cols_a[1]:
+                        n_a += 1
+                    if cols_b[0] <= j < cols_b[1]:
+                        n_b += 1
+    return out, np.array([n_free, n_occupied, n_unobs, n_a, n_b], dtype=np.int64)
 
 
 @numba.njit(cache=True)
@@ -230,11 +268,11 @@ def observe(center_e, center_n, psi, length, width, candidates, sensor_e, sensor
     va, vb = silhouette(polys)
     normals, c, inside = regions(polys, va, vb)
     n = polys.shape[0]
-    out = tiles(normals, c, n, n if inside else 0, x, n_lateral, tiles_per_m, inside)
     rows = np.array([_count_below(s0, x, road[0]), _count_below(s0, x, road[1])])
     road_cols = np.array([_count_below(l0, y, road[2]), _count_below(l0, y, road[3])])
     lane_cols = np.array([_count_below(l0, y, lane[2]), _count_below(l0, y, lane[3])])
-    counts = count_states(out, rows, road_cols, lane_cols)
+    out, counts = tiles_counted(normals, c, n, n if inside else 0, x, n_lateral, tiles_per_m, inside, rows,
+                                road_cols, lane_cols)
     if inside or candidates.shape[0] == 0:  # a footprint around the sensor hides everything
         seen = np.zeros(candidates.shape[0], dtype=np.bool_)
     else:
