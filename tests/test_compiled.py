@@ -198,3 +198,17 @@ def test_the_shifted_warm_start_matches_its_numpy_reference():
         node, col = lay.node_of_var, lay.col_of_var
         ref = (1.0 - w[node]) * plan.z[lay.var_at[idx[node], col]] + w[node] * plan.z[lay.var_at[idx[node] + 1, col]]
         assert np.array_equal(_shifted_primal(lay, plan, t_nodes), ref)
+
+
+def test_the_plans_steer_between_solves_is_numpys_interpolation_bit_for_bit():
+    """``mpc.interp`` (plain Python at every control step) against ``np.interp``: inside, outside, on the nodes, over
+    uneven and nearly coincident node times and steers of every scale."""
+    from occ_cosim.vehicle.mpc import interp
+
+    rng = np.random.default_rng(5)
+    for _ in range(3000):
+        n = int(rng.integers(2, 32))
+        xp = np.cumsum(rng.choice([0.01, 0.02, 0.1, 1e-9], n)) + rng.uniform(-5, 5)
+        fp = rng.normal(size=n) * rng.choice([1e-3, 1.0, 1e3])
+        for x in [*rng.uniform(xp[0] - 0.05, xp[-1] + 0.05, 4), xp[0], xp[-1], xp[n // 2]]:
+            assert interp(float(x), xp.tolist(), fp.tolist()) == float(np.interp(x, xp, fp))

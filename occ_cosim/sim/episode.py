@@ -212,6 +212,7 @@ class Episode:
         self.grid = OcclusionGrid(grid, self.map) if world is not None else None
         self.stop_at_crosswalk = stop_at_crosswalk
         self.decision_period_s = decision_period(policy, self.cfg)
+        self._every_mpc = self.cfg.every(self.cfg.mpc_period_s)
         self.timing = dict.fromkeys(("sumo", "perception", "policy", "mpc", "vehicle"), 0.0)
         self._rec: EpisodeRecorder | None = None  # set by reset(): the episode has started
         faults = self.cfg.perception if not policy.knows_ground_truth else PerceptionFaults()
@@ -459,7 +460,7 @@ class Episode:
                                        brake=fallback, v_cap_mps=decision.v_cap_mps, cap_s_m=decision.cap_s_m,
                                        cap_decel_mps2=decision.cap_decel_mps2, cap_end_s_m=decision.cap_end_s_m)
         solved = False
-        if k % self.cfg.every(self.cfg.mpc_period_s) == 0:
+        if k % self._every_mpc == 0:
             # Held at rest with nothing to drive to: the MPC pauses and the steer is held (Pigeon.jl pauses the X1's
             # MPC while stopped); a stop the MPC itself asked for keeps it solving, so that it can clear it.
             paused = x.ux_mps < self.cfg.pause_mpc_below_mps and v_ref <= 0.0 and steering.blocked_s_m is None

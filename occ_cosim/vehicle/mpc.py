@@ -26,6 +26,7 @@ the result says ``fallback``, so the speed controller brakes.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 import time
@@ -133,6 +134,31 @@ class _Plan:
     delta_rad: np.ndarray
     z: np.ndarray = field(repr=False)
     y: np.ndarray = field(repr=False)
+
+    @functools.cached_property
+    def as_lists(self) -> tuple[list[float], list[float]]:
+        """Its times and steers as Python lists (``interp``, at every control step between solves)."""
+        return self.t_s.tolist(), self.delta_rad.tolist()
+
+
+def interp(x: float, xp: list[float], fp: list[float]) -> float:
+    """``float(np.interp(x, xp, fp))`` for one finite x and an ascending xp, in plain Python: numpy's own arithmetic
+    (its slope, then slope * (x - xp[j]) + fp[j]; an x on a node gives that node's value), without its per-call
+    overhead on a scalar (5 us at every control step)."""
+    if x < xp[0]:
+        return fp[0]
+    if x >= xp[-1]:
+        return fp[-1]
+    j = bisect.bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if math.isnan(out):  # numpy's fallback for an infinite slope
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if math.isnan(out) and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
 
 
 # -- the QP's layout ------------------------------------------------------------------------------------------------
@@ -564,7 +590,7 @@ class LateralMpc:
         """The last good plan's steer at time t (held between solves when the MPC runs slower than control)."""
         if self._plan is None:
             return 0.0
-        return float(np.interp(t_s, self._plan.t_s, self._plan.delta_rad))
+        return interp(t_s, *self._plan.as_lists)
 
 
 def _shifted_primal(layout: QpLayout, plan: _Plan, t_nodes: np.ndarray) -> np.ndarray:
