@@ -96,6 +96,37 @@ def test_an_episode_ends_at_the_goal_with_the_log_a_longer_run_records_up_to_the
     assert m_long["final_front_s_m"] <= road_end and m_long["final_speed_mps"] < 0.05
 
 
+def test_a_car_held_at_rest_is_stepped_at_once_with_the_step_by_step_log(monkeypatch):
+    """While the car is held at rest the loop steps to the next event at once (``Episode._hold``): the study's QMDP
+    waits most of the hidden scene, so most of its control steps are held. Its log, plans, tracks and metrics are
+    those of the loop stepping every control step, bit for bit."""
+    from occ_cosim.sim.episode import Episode
+
+    scenario = make_scenario("hidden")
+    acted = {"n": 0}
+    act = Episode._act
+
+    def counted(self):
+        acted["n"] += 1
+        return act(self)
+
+    monkeypatch.setattr(Episode, "_act", counted)
+    held, m_held = simulate(scenario, "qmdp")
+    n_held = acted["n"]
+    monkeypatch.setattr(Episode, "_hold", lambda self: None)
+    acted["n"] = 0
+    stepped, m_stepped = simulate(scenario, "qmdp")
+    n = len(stepped.log["t_s"])
+    assert acted["n"] == n and n_held < 0.5 * n  # most steps held at rest, none lost
+    for col in stepped.log:
+        assert np.array_equal(held.log[col], stepped.log[col], equal_nan=True), col
+    assert [p["t_s"] for p in held.plans] == [p["t_s"] for p in stepped.plans]
+    assert all(np.array_equal(a["corners"], b["corners"]) for a, b in zip(held.person_tracks, stepped.person_tracks))
+    timing = {"wall_s", "mpc_solve_ms_median", "mpc_solve_ms_p99"}
+    assert {k: v for k, v in m_held.items() if k not in timing} == {k: v for k, v in m_stepped.items()
+                                                                      if k not in timing}
+
+
 def test_the_studys_qmdp_is_too_conservative_within_the_studys_15_s():
     """The README's measured QMDP: hidden pedestrian, it waits about 11 s (drives off at 11.2 s) while its belief in
     a crossing decays, then drives off and is still short of the crosswalk at 15 s; exposed, it never moves."""

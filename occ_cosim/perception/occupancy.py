@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from occ_cosim.core import compiled
-from occ_cosim.world.footprints import KIND_PERSON, Footprints
+from occ_cosim.world.footprints import Footprints
 from occ_cosim.core.params import GridSpec, check_ranges  # noqa: F401  (GridSpec: the grid's layout, site data)
 from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
@@ -165,7 +165,7 @@ class OcclusionGrid:
     # -- everything for one step ------------------------------------------------------------------------------------
     def compute(self, sensor_e_m: float, sensor_n_m: float, ego_psi_rad: float, footprints: Footprints) -> GridResult:
         heading = self.grid_heading(ego_psi_rad)
-        cand = np.flatnonzero(footprints.kind == KIND_PERSON)
+        cand = footprints.person_idx
         if self.spec.align == "road":  # the whole step in one compiled call (the same arithmetic as below)
             tiles, counts, seen = self._observe(sensor_e_m, sensor_n_m, heading, footprints, cand)
             n_free, n_occupied, n_unobs, n_road, n_lane = (int(v) for v in counts)

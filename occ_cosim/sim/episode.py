@@ -16,6 +16,10 @@ Each control step (``LoopConfig.control_dt_s``, 0.01 s):
   the car is held at rest);
 - **record** the log row; then the vehicle integrates over the step.
 
+While the car is held at rest (the brakes on, the actuators at their commands, the steer held) nothing it acts on
+changes until the next event (a SUMO step, a decision, an MPC step): the loop steps there at once, repeating the log
+row at each step's time (``Episode._hold``; the log is the step-by-step loop's, bit for bit).
+
 The episode ends at ``duration_s``, or before, at a SUMO step, once the car has reached the map's goal and nobody is
 on a crosswalk (``LoopConfig.end_at_goal``): the log and the tracks up to there are what a longer run records.
 
@@ -34,7 +38,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints
+from occ_cosim.world.footprints import Footprints
 from occ_cosim.vehicle.gap import GapParams, gap_stop
 from occ_cosim.core.geometry import PathBox, path_boxes
 from occ_cosim.vehicle.mpc import LateralMpc, MpcParams, MpcResult
@@ -282,8 +286,10 @@ class Episode:
             raise RuntimeError("Episode.step: the episode is over")
         self._decision = self.decide(self._input, command)
         while True:  # the control steps: k and the end compared directly (thousands of times an episode)
-            self._act()
+            held = self._act()
             self.k += 1
+            if held:
+                self._hold()
             if self.k >= self._n_steps or self._at_goal():
                 self._n_steps = self.k
                 self._input = None
@@ -316,9 +322,9 @@ class Episode:
             self._sensed = self.keep_clear(x, sensed, t)
         return self.policy_input(t, x, self._sensed, self._steering) if k % self._every_decision == 0 else None
 
-    def _act(self) -> None:
+    def _act(self) -> bool:
         """Control step k after its decision: the wait for a gap, the stops, the controllers, the log row, the
-        vehicle's integration over the step."""
+        vehicle's integration over the step. Returns whether the car is held at rest (``_hold``)."""
         k, x, cfg, rec, sensed = self.k, self.vehicle.state, self.cfg, self._rec, self._sensed
         t = k * cfg.control_dt_s
         if self.world is not None and k % self._every_sumo == 0:  # after the decision: it follows the speed cap
@@ -328,9 +334,29 @@ class Episode:
                                                sensed.beside)
         rec.record(k, t, x, self.body, sensed, self._known, self._decision, command, self._steering)
         c0 = time.perf_counter()
-        self.vehicle.step(command.delta_rad, command.ax_mps2, cfg.control_dt_s)
+        vehicle = self.vehicle
+        vehicle.step(command.delta_rad, command.ax_mps2, cfg.control_dt_s)
         self.timing["vehicle"] += time.perf_counter() - c0
-        rec.applied(k, self.vehicle.delta_rad, self.vehicle.ax_mps2)
+        rec.applied(k, vehicle.delta_rad, vehicle.ax_mps2)
+        # Held: at rest with the brakes on (the vehicle kept its state), the actuators at their commands and the
+        # steer held (the MPC paused, or not started).
+        return (vehicle.state is x and vehicle.ax_mps2 == command.ax_mps2 and vehicle.delta_rad == command.delta_rad
+                and (self._steering.paused or self._steering.last is None))
+
+    def _hold(self) -> None:
+        """The control steps up to the next event (a SUMO step, a decision, an MPC step, the end) of a car held at
+        rest, at once: until then nothing it acts on changes (its state, what it knows and sees, the decision, the
+        lateral controller), so each step would repeat the last one's stops, commands and log row, at its own time.
+        The log is the step-by-step loop's, bit for bit."""
+        k, n = self.k, self._n_steps
+        end = min(n, *(k + (-k) % every for every in (self._every_sumo, self._every_decision, self._every_mpc)))
+        if end <= k:
+            return
+        cols = self._rec.cols
+        for name, col in cols.items():
+            col[k:end] = col[k - 1]
+        cols["t_s"][k:end] = np.arange(k, end) * self.cfg.control_dt_s
+        self.k = end
 
     # -- the steps ----------------------------------------------------------------------------------------------------
     def sense(self, x: VehicleState, rec: "EpisodeRecorder", k: int, t: float) -> Sensed:
@@ -343,7 +369,7 @@ class Episode:
         result = self.grid.compute(x.east_m, x.north_m, x.psi_rad, fp)
         self.timing["sumo"] += c1 - c0
         rec.track(k, t, fp, snap.collisions, result)
-        idx = np.flatnonzero(fp.kind == KIND_PERSON)
+        idx = fp.person_idx
         on = {fp.ids[i]: int(fp.crosswalk_idx[i]) for i in idx if fp.crosswalk_idx[i] >= 0}
         obstacles, step = self._vehicle_obstacles(fp), k // self._every_sumo
         traffic = self._traffic(fp, obstacles)
@@ -493,13 +519,13 @@ class Episode:
         if not obstacles or self.scenario is None:
             return ()
         parked = self._parked_ids
-        ids = [fp.ids[i] for i in np.flatnonzero(fp.kind == KIND_VEHICLE)]
+        ids = [fp.ids[i] for i in fp.vehicle_idx]
         return tuple(ob for vid, ob in zip(ids, obstacles) if vid not in parked)
 
     def _vehicle_obstacles(self, fp: Footprints) -> tuple[PathBox, ...]:
         """Every vehicle SUMO holds, as a path-frame box at its current pose moving along s at its speed's
         component along the road (the MPC predicts it at each node, and keeps those its horizon reaches)."""
-        idx = np.flatnonzero(fp.kind == KIND_VEHICLE)
+        idx = fp.vehicle_idx
         if not idx.size:
             return ()
         return path_boxes(self.map.frame, fp.corners()[idx], fp.speed_along_mps(self.map.frame.heading_rad)[idx])
@@ -525,14 +551,14 @@ class EpisodeRecorder:
         self.collision_ks.extend([k] * len(collisions))
         self.grid_frames.append({"k": k, "sensor": (grid.sensor_e_m, grid.sensor_n_m, grid.heading_rad),
                                  "unobservable": np.packbits(grid.tiles == UNOBSERVABLE)})
-        persons = fp.kind == KIND_PERSON
+        persons, vehicles = fp.person_idx, fp.vehicle_idx
         corners = fp.corners()
-        if persons.any():
-            self.tracks.append({"k": k, "t_s": t, "ids": tuple(fp.ids[i] for i in np.flatnonzero(persons)),
+        if persons.size:
+            self.tracks.append({"k": k, "t_s": t, "ids": tuple(fp.ids[i] for i in persons),
                                 "corners": corners[persons], "crosswalk_idx": fp.crosswalk_idx[persons]})
-        if (~persons).any():
-            self.vehicle_tracks.append({"k": k, "t_s": t, "ids": tuple(fp.ids[i] for i in np.flatnonzero(~persons)),
-                                        "corners": corners[~persons]})
+        if vehicles.size:
+            self.vehicle_tracks.append({"k": k, "t_s": t, "ids": tuple(fp.ids[i] for i in vehicles),
+                                        "corners": corners[vehicles]})
 
     def record(self, k: int, t: float, x: VehicleState, body: EgoBody, sensed: Sensed, known, decision: SpeedCommand,
                command: Command, steering: Steering) -> None:

@@ -3,6 +3,7 @@ and metrics."""
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,16 @@ class Footprints:
 
     def __len__(self) -> int:
         return len(self.ids)
+
+    @functools.cached_property
+    def person_idx(self) -> np.ndarray:
+        """The indices of the persons (computed once: perception, the loop and the log ask every SUMO step)."""
+        return np.flatnonzero(self.kind == KIND_PERSON)
+
+    @functools.cached_property
+    def vehicle_idx(self) -> np.ndarray:
+        """The indices of the vehicles."""
+        return np.flatnonzero(self.kind == KIND_VEHICLE)
 
     def corners(self) -> np.ndarray:
         """Footprint corners, shape (n, 4, 2), counter-clockwise (front-left, rear-left, rear-right, front-right);
