@@ -205,27 +205,30 @@ def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, n
 
 def _vehicle_steps(res: EpisodeResult, with_ids: bool = False):
     """Each SUMO step with vehicles: (k, k_next, corners, centre s, centre l, v_s along the road from the vehicle's
-    last SUMO step (0 at its first)), its state holding for rows [k, k_next)."""
+    last SUMO step (0 at its first)), its state holding for rows [k, k_next). The centres of every step in one
+    call."""
     n, frame = len(res.log["t_s"]), res.roadmap.frame
     steps = _sumo_steps(res, n)[0]
     vehicles = {int(tr["k"]): tr for tr in res.vehicle_tracks}
+    held = [(int(k), int(k_next), vehicles[int(k)]) for k, k_next in zip(steps, _hold_ends(steps, n))
+            if int(k) in vehicles]
+    if not held:
+        return
+    corners_all = [np.asarray(tr["corners"], dtype=float) for _, _, tr in held]
+    stacked = np.concatenate(corners_all)
+    cs_all, cl_all = (np.atleast_1d(v) for v in frame.to_path(stacked[..., 0].mean(axis=-1),
+                                                               stacked[..., 1].mean(axis=-1)))
+    ends = np.cumsum([len(c) for c in corners_all])
     last: dict[str, tuple[float, float]] = {}  # vehicle id -> (t, s of its centre) at its last SUMO step
-    for k, k_next in zip(steps, _hold_ends(steps, n)):
-        tr = vehicles.get(int(k))
-        if tr is None:
-            continue
-        corners = np.asarray(tr["corners"], dtype=float)
-        cs, cl = frame.to_path(corners[..., 0].mean(axis=-1), corners[..., 1].mean(axis=-1))
-        cs, cl = np.atleast_1d(cs), np.atleast_1d(cl)
+    for (k, k_next, tr), corners, a, b in zip(held, corners_all, ends - [len(c) for c in corners_all], ends):
+        cs, cl = cs_all[a:b], cl_all[a:b]
         t_k = float(tr["t_s"])
         v_s = np.zeros(len(cs))
         for i, vid in enumerate(tr["ids"]):
             if vid in last and t_k > last[vid][0]:
                 v_s[i] = (cs[i] - last[vid][1]) / (t_k - last[vid][0])
             last[vid] = (t_k, float(cs[i]))
-        yield (int(k), int(k_next), corners, cs, cl, v_s) + ((tr["ids"],) if with_ids else ())
-
-
+        yield (k, k_next, corners, cs, cl, v_s) + ((tr["ids"],) if with_ids else ())
 
 
 def stopped_beside_crosswalks(res: EpisodeResult, body: EgoBody | None = None) -> np.ndarray:
@@ -439,8 +442,15 @@ def _parked_clearance(res: EpisodeResult, body: EgoBody) -> float | None:
         return None
     p, frame = res.parked, res.roadmap.frame
     e, n = frame.to_world(*p.center)
-    return float(box_distance_to_polygons(e, n, frame.heading_rad, p.length_m, p.width_m,
-                                          ego_corners(res.log, body)).min())
+    corners = ego_corners(res.log, body)
+    # Only the rows that can hold the smallest distance: the footprints' distance lies between their centres'
+    # distance less both half-diagonals and the centres' distance, so a row whose lower bound exceeds the smallest
+    # centre distance cannot (the rows' distances do not depend on which rows are computed together).
+    centre = 0.5 * (corners[:, 0] + corners[:, 2])
+    d_centres = np.hypot(centre[:, 0] - e, centre[:, 1] - n)
+    reach = 0.5 * (math.hypot(body.length_m, body.width_m) + math.hypot(p.length_m, p.width_m))
+    rows = d_centres - reach <= d_centres.min() + 1e-6
+    return float(box_distance_to_polygons(e, n, frame.heading_rad, p.length_m, p.width_m, corners[rows]).min())
 
 
 def _vehicle_clearance(res: EpisodeResult, body: EgoBody, parked_clearance: float | None) -> float | None:
