@@ -40,7 +40,9 @@ class BaselinePolicy(SpeedPolicy):
     its first decision, ``site_count_max``: 6528 x the whole-grid count at the study's start pose in the study's scene
     placed on the site (``study_scene``), over the same count on Fremont Road, both from the scene's footprints
     (Fremont's: 3273 tiles; SUMO, placing the parked vehicle a few centimetres off, gives the 3264 above). On Fremont
-    the ratio is 1: count_max stays 6528."""
+    the ratio is 1: count_max stays 6528. A site with kerbside parking has the families' parked rows in its scene
+    (``reference_count``): their count is what the car sees there from the start, so the start view again falls in
+    the middle bin, where without them the rows alone put it in the top bin and the car never set off."""
 
     name = "baseline"
     settings = {"count_max": float, "n_bins": int}
@@ -62,19 +64,36 @@ class BaselinePolicy(SpeedPolicy):
         return (self.n_bins - 1 - self.bin(obs.n_unobservable)) / (self.n_bins - 1)
 
 
+# On a site with kerbside parking the families park rows of vehicles there: the reference count is the median over
+# this many drawings of them (seeds 0, 1, ...), each with the study's parked vehicle.
+REFERENCE_ROW_DRAWS = 9
+
+
 def reference_count(grid_model, roadmap) -> int:
     """The whole-grid unobservable count from the study's start pose with the study's parked vehicle, both placed on
     the site as the study's scene is (``occ_cosim.world.scenario.study_scene``: at the study's distances from the
     first crosswalk; the pose on the ego lane's centre, along the road, 19.5 m before the crosswalk's near edge: s = l
-    = 0 on Fremont Road), from the parked vehicle's footprint alone."""
-    from occ_cosim.world.footprints import KIND_VEHICLE, Footprints
-    from occ_cosim.world.scenario import STUDY_NEAR_EDGE_S_M, study_scene
+    = 0 on Fremont Road), from the parked vehicles' footprints alone. On a site with kerbside parking, where the
+    families park rows of vehicles (``draw_rows``) that hide far more of the grid than the one occluder, the scene
+    has them too: the median count over ``REFERENCE_ROW_DRAWS`` drawings of the rows."""
+    import numpy as np
 
-    p = study_scene(roadmap).parked
-    fp = Footprints.from_path(roadmap, ["parked"], [KIND_VEHICLE], [p.center[0]], [p.center[1]], [p.length_m],
-                              [p.width_m])
+    from occ_cosim.world.footprints import KIND_VEHICLE, Footprints
+    from occ_cosim.world.scenario import STUDY_NEAR_EDGE_S_M, draw_rows, study_scene
+
+    parked = study_scene(roadmap).parked
     e, n = roadmap.frame.to_world(roadmap.crosswalk.near_s_m - STUDY_NEAR_EDGE_S_M, 0.0)
-    return int(grid_model.compute(e, n, roadmap.frame.heading_rad, fp).observation.n_unobservable)
+
+    def count(boxes) -> int:
+        fp = Footprints.from_path(roadmap, [f"v{k}" for k in range(len(boxes))], [KIND_VEHICLE] * len(boxes),
+                                  [b.center[0] for b in boxes], [b.center[1] for b in boxes],
+                                  [b.length_m for b in boxes], [b.width_m for b in boxes])
+        return int(grid_model.compute(e, n, roadmap.frame.heading_rad, fp).observation.n_unobservable)
+
+    if not roadmap.parking_lanes:
+        return count([parked])
+    return int(np.median([count([parked] + [pv.box for pv in draw_rows(np.random.default_rng(seed), roadmap, parked)])
+                          for seed in range(REFERENCE_ROW_DRAWS)]))
 
 
 _SITE_COUNT_MAX: dict = {}

@@ -584,8 +584,9 @@ ROW_CLEAR_M = 1.0                # kept free beside each crosswalk and each end 
 ROW_KERB_OFFSET_M = (0.1, 0.3)   # parking lane's kerb to the vehicle's kerb side
 
 
-def _draw_rows(rng: np.random.Generator, roadmap: RoadMap, occluder: PathBox | None) -> tuple[ParkedVehicle, ...]:
-    """The parked rows of every parking lane of the map (none without one)."""
+def draw_rows(rng: np.random.Generator, roadmap: RoadMap, occluder: PathBox | None) -> tuple[ParkedVehicle, ...]:
+    """The parked rows of every parking lane of the map (none without one), clear of the crosswalks and of
+    ``occluder``'s place."""
     out = []
     for ln in sorted(roadmap.parking_lanes, key=lambda ln: (ln.side, ln.box.s_min)):
         lo, hi = ln.box.s_min + ROW_CLEAR_M, ln.box.s_max - ROW_CLEAR_M
@@ -633,7 +634,7 @@ def sample_random(seed: int, params: RandomFlowParams, roadmap: RoadMap | None =
     parked = _draw_parked(rng, params, roadmap)
     walkers = _flow_walkers(rng, params, cw)
     oncoming = _oncoming_cars(rng, params)
-    rows = _draw_rows(rng, roadmap, parked)
+    rows = draw_rows(rng, roadmap, parked)
     same = _same_way_cars(rng, params, roadmap)
     return Scenario("random", seed, parked=parked, walkers=walkers, traffic=oncoming + same, flow_params=params,
                     also_parked=rows)
@@ -746,7 +747,7 @@ def sample_occluded(seed: int, params: OccludedParams, roadmap: RoadMap | None =
     flow = p.flow_params()
     walkers = tuple(walkers) + _flow_walkers(rng, flow, cw)
     oncoming = _oncoming_cars(rng, flow)
-    rows = _draw_rows(rng, roadmap, parked)
+    rows = draw_rows(rng, roadmap, parked)
     same = _same_way_cars(rng, flow, roadmap)
     return Scenario("occluded", seed, parked=parked, walkers=walkers, traffic=oncoming + same, flow_params=flow,
                     ego_start_s_m=ego_s, ego_start_speed_mps=ego_speed, emerging=tuple(plan), occluded_params=p,
