@@ -64,14 +64,25 @@ def test_the_studys_literal_range_is_still_available_and_never_moves():
 
 def test_on_any_site_the_rule_is_applied_to_its_grid_and_scene():
     """Without count_max the baseline takes the rule on the site's own grid and scene at its first decision: on
-    Fremont Road 6528 exactly; on the shipped sites (the same scene at the same distances) too; on a finer grid in
-    proportion to its tiles."""
-    from policies.baseline import site_count_max
+    Fremont Road 6528 exactly; on the arterial (the same scene at the same distances) too; on the parking street,
+    whose scene has the families' parked rows, twice the count they and the occluder hide from the start pose (which
+    the rows alone put past 6528: the car would never set off); on a finer grid in proportion to its tiles."""
+    from policies.baseline import REFERENCE_ROW_DRAWS, reference_count, site_count_max
+    from occ_cosim.world.scenario import draw_rows, study_scene
     from occ_cosim.world.site import load_site
 
-    for name in ("fremont", "parking", "arterial"):
+    for name in ("fremont", "arterial"):
         site = load_site(name)
         assert site_count_max(OcclusionGrid(site.grid, site.map), site.map) == CALIBRATED_COUNT_MAX
+    parking = load_site("parking")
+    grid = OcclusionGrid(parking.grid, parking.map)
+    rows = [draw_rows(np.random.default_rng(seed), parking.map, study_scene(parking.map).parked)
+            for seed in range(REFERENCE_ROW_DRAWS)]
+    assert all(len(r) > 10 for r in rows)  # both parking lanes full, drawn as the families draw them
+    count = reference_count(grid, parking.map)
+    assert CALIBRATED_COUNT_MAX < count < grid.spec.n_ahead * grid.spec.n_lateral
+    assert site_count_max(grid, parking.map) == CALIBRATED_COUNT_MAX * count / reference_count(OcclusionGrid(),
+                                                                                               default_map())
     fine = OcclusionGrid(GridSpec(n_ahead=280, n_lateral=64, tiles_per_m=4.0))
     assert abs(site_count_max(fine, fine.map) / CALIBRATED_COUNT_MAX - 16.0 / 9.0) < 0.05
     res, m = simulate(make_scenario("exposed"), "baseline")
