@@ -25,20 +25,29 @@ def _register_gym_env() -> None:
 
 
 class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):
-    """A one-shot import hook: finds gymnasium as the other finders do and registers the environment once its module
-    has run."""
+    """An import hook: finds gymnasium as the other finders do and registers the environment once its module has
+    run, then removes itself (a lookup that does not import, such as ``importlib.util.find_spec``, leaves it in
+    place)."""
+
+    is_occ_cosim_gym_hook = True  # found by name after a reload of this module
+    _looking = False
 
     def find_spec(self, name, path=None, target=None):
-        if name != "gymnasium":
+        if name != "gymnasium" or self._looking:
             return None
-        sys.meta_path.remove(self)  # one shot, and the lookup below must not come back here
-        spec = importlib.util.find_spec(name)
+        self._looking = True  # the lookup below asks every finder again, this one too
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            self._looking = False
         if spec is None or spec.loader is None:
             return spec
-        exec_module = spec.loader.exec_module
+        exec_module, hook = spec.loader.exec_module, self
 
         def exec_and_register(module) -> None:
             exec_module(module)
+            if hook in sys.meta_path:
+                sys.meta_path.remove(hook)
             _register_gym_env()
 
         spec.loader.exec_module = exec_and_register
@@ -47,5 +56,5 @@ class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):
 
 if "gymnasium" in sys.modules:
     _register_gym_env()
-elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
+elif not any(getattr(f, "is_occ_cosim_gym_hook", False) for f in sys.meta_path):
     sys.meta_path.insert(0, _RegisterAfterGymnasium())

@@ -80,7 +80,7 @@ def test_on_any_site_the_rule_is_applied_to_its_grid_and_scene():
             for seed in range(REFERENCE_ROW_DRAWS)]
     assert all(len(r) > 10 for r in rows)  # both parking lanes full, drawn as the families draw them
     count = reference_count(grid, parking.map)
-    assert CALIBRATED_COUNT_MAX < count < grid.spec.n_ahead * grid.spec.n_lateral
+    assert count == 8898 and CALIBRATED_COUNT_MAX < count < grid.spec.n_ahead * grid.spec.n_lateral  # docs quote it
     assert site_count_max(grid, parking.map) == CALIBRATED_COUNT_MAX * count / reference_count(OcclusionGrid(),
                                                                                                default_map())
     fine = OcclusionGrid(GridSpec(n_ahead=280, n_lateral=64, tiles_per_m=4.0))

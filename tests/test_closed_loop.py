@@ -120,8 +120,11 @@ def test_a_car_held_at_rest_is_stepped_at_once_with_the_step_by_step_log(monkeyp
     assert acted["n"] == n and n_held < 0.5 * n  # most steps held at rest, none lost
     for col in stepped.log:
         assert np.array_equal(held.log[col], stepped.log[col], equal_nan=True), col
-    assert [p["t_s"] for p in held.plans] == [p["t_s"] for p in stepped.plans]
-    assert all(np.array_equal(a["corners"], b["corners"]) for a, b in zip(held.person_tracks, stepped.person_tracks))
+    assert len(held.plans) == len(stepped.plans) and all(
+        a["t_s"] == b["t_s"] and np.array_equal(a["e_m"], b["e_m"]) for a, b in zip(held.plans, stepped.plans))
+    assert len(held.person_tracks) == len(stepped.person_tracks) > 0 and all(
+        a["k"] == b["k"] and np.array_equal(a["corners"], b["corners"])
+        for a, b in zip(held.person_tracks, stepped.person_tracks))
     timing = {"wall_s", "mpc_solve_ms_median", "mpc_solve_ms_p99"}
     assert {k: v for k, v in m_held.items() if k not in timing} == {k: v for k, v in m_stepped.items()
                                                                       if k not in timing}

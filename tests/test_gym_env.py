@@ -91,14 +91,17 @@ def test_the_hidden_pedestrian_costs_an_agent_that_does_not_yield():
 
 def test_the_environment_is_registered_whichever_is_imported_first():
     """Importing occ_cosim does not import gymnasium (a run or a batch worker never pays for it); the environment is
-    registered as soon as gymnasium is imported, before or after occ_cosim, by a plain or a submodule import."""
+    registered as soon as gymnasium is imported, before or after occ_cosim, by a plain or a submodule import, and
+    after a lookup that does not import it."""
     import subprocess
     import sys
 
     check = ("import sys; {first}; assert 'gymnasium' not in sys.modules or {gym_first}; {second}; "
              "import gymnasium; assert 'occ_cosim/Crosswalk-v0' in gymnasium.registry; print('ok')")
+    probe = "import importlib.util; assert importlib.util.find_spec('gymnasium')"  # looks, imports nothing
     for first, second, gym_first in (("import occ_cosim", "import gymnasium", False),
                                      ("import occ_cosim.cli", "import gymnasium.spaces", False),
+                                     ("import occ_cosim", probe, False),
                                      ("import gymnasium", "import occ_cosim", True)):
         code = check.format(first=first, second=second, gym_first=gym_first)
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -5,10 +5,13 @@ per-solve elementwise work (``occ_cosim.vehicle.mpc_model``, ``occ_cosim.vehicle
 
 Each is written as plain loops doing the same floating-point operations in the same order as the numpy or Python
 code it replaced, so results are the same bit for bit, without numpy's per-call overhead on small arrays or its
-(regions x half-planes x rows) temporaries (numba contracts no multiply-add into a fused one). Where the replaced
-code called numpy's transcendental functions (whose SIMD versions may round differently from the C library's), the
-callers still do; the vehicle step replaced Python's ``math`` calls and makes the same C-library calls. One
-exception: the crosswalk test projects the crosswalk's corners with a plain multiply and add where the old numpy
+(regions x half-planes x rows) temporaries (numba contracts no multiply-add into a fused one). The vehicle step
+replaced Python's ``math`` calls and makes the same C-library calls. The grid's whole step (``observe``) and SUMO's
+footprints (``sumo_footprints``) also take over numpy's ``sin``, ``cos``, ``arctan2`` and ``radians`` with the C
+library's: on x86-64 without AVX-512 (this project's machines) numpy's float64 versions are the C library's, equal on
+a million values each; on a CPU with AVX-512 numpy calls Intel's SVML for some of them, which can round the last bit
+differently, so there results can differ from the earlier numpy code's by rounding (each code stays deterministic).
+One exception: the crosswalk test projects the crosswalk's corners with a plain multiply and add where the old numpy
 code's matrix product went through BLAS, which fuses them; the two differ only for a box within about 1e-12 m of a
 crosswalk's edge (and the old answer there also depended on how many boxes were tested together).
 

@@ -325,7 +325,7 @@ class Episode:
     def _act(self) -> bool:
         """Control step k after its decision: the wait for a gap, the stops, the controllers, the log row, the
         vehicle's integration over the step. Returns whether the car is held at rest (``_hold``)."""
-        k, x, cfg, rec, sensed = self.k, self.vehicle.state, self.cfg, self._rec, self._sensed
+        k, x, cfg, rec, sensed, steering = self.k, self.vehicle.state, self.cfg, self._rec, self._sensed, self._steering
         t = k * cfg.control_dt_s
         if self.world is not None and k % self._every_sumo == 0:  # after the decision: it follows the speed cap
             self._gap_s = self.wait_for_gap(x, sensed, self._decision)
@@ -339,9 +339,10 @@ class Episode:
         self.timing["vehicle"] += time.perf_counter() - c0
         rec.applied(k, vehicle.delta_rad, vehicle.ax_mps2)
         # Held: at rest with the brakes on (the vehicle kept its state), the actuators at their commands and the
-        # steer held (the MPC paused, or not started).
+        # steer held (the MPC paused, or not started) before and after the step, so that the next step's command is
+        # this one's (a step that paused the MPC out of a fallback braked harder than the next will).
         return (vehicle.state is x and vehicle.ax_mps2 == command.ax_mps2 and vehicle.delta_rad == command.delta_rad
-                and (self._steering.paused or self._steering.last is None))
+                and all(st.paused or st.last is None for st in (steering, self._steering)))
 
     def _hold(self) -> None:
         """The control steps up to the next event (a SUMO step, a decision, an MPC step, the end) of a car held at
