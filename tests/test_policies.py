@@ -267,9 +267,12 @@ def test_bench_qmdp_writes_its_report(tmp_path):
     assert proc.returncode == 0, proc.stderr
     import json
 
-    report = json.loads(out.read_text())["qmdp"]
+    full = json.loads(out.read_text())
+    report = full["qmdp"]
     assert report["qmdp_solve_s"] > 0 and report["belief_update_ms"]["median"] > 0
     assert report["policy_action_ms"]["n"] == 2000
+    machine = full["machine"]  # the machine's speed before and after, to compare reports from different times
+    assert machine["speed_reference_ms_before"] > 0 and machine["speed_reference_ms_after"] > 0
 
 
 def test_the_startup_bench_sums_a_processs_imports_by_package():

@@ -298,6 +298,23 @@ def bench_startup(site, repeats: int = 3) -> dict:
     }
 
 
+def speed_reference_ms(repeats: int = 15) -> float:
+    """A fixed workload of this project's kind (Python arithmetic with a small numpy call every tenth step), the
+    median of ``repeats`` runs in ms: the machine's speed at the time. This machine's speed drifts by up to 2x within
+    a day, so reports from different times compare after dividing each figure by the reference measured with it."""
+    vec = np.arange(8.0)
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        acc = 0.0
+        for k in range(20000):
+            acc += (k + 1.0) ** 0.5 * 0.5
+            if k % 10 == 0:
+                acc += float(np.dot(vec, vec))
+        samples.append(time.perf_counter() - t0)
+    return round(float(np.median(samples)) * 1e3, 3)
+
+
 SECTIONS = {"qmdp": bench_qmdp, "pomdp": bench_pomdp, "grid": bench_grid, "mpc": bench_mpc,
             "episode": bench_episode, "batch": bench_batch, "startup": bench_startup}
 
@@ -313,6 +330,16 @@ def run(out: Path, only: list[str] | None = None, progress: bool = False, site=N
     all_cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     from tqdm import tqdm
 
+    def reference() -> float:  # on one core, as the single-process sections
+        if all_cpus is not None:
+            os.sched_setaffinity(0, {max(all_cpus)})
+        try:
+            return speed_reference_ms()
+        finally:
+            if all_cpus is not None:
+                os.sched_setaffinity(0, all_cpus)
+
+    report["machine"]["speed_reference_ms_before"] = reference()
     for name in tqdm(names, unit="section", desc="bench", disable=not progress):
         # Single-process sections run pinned to one core ("on one core", and no migration between cores, which
         # here adds up to 30 % of noise); the batch section uses them all.
@@ -327,5 +354,9 @@ def run(out: Path, only: list[str] | None = None, progress: bool = False, site=N
                 os.sched_setaffinity(0, all_cpus)
         report[name]["section_wall_s"] = round(time.perf_counter() - t0, 3)
         report[name]["pinned_to_one_core"] = pinned
+    report["machine"]["speed_reference_ms_after"] = reference()
+    report["machine"]["speed_reference_note"] = ("a fixed Python and numpy workload (bench.speed_reference_ms), "
+                                                 "before and after the sections: the machine's speed then; divide "
+                                                 "by it to compare reports from different times")
     write_text(out, json.dumps(report, indent=2) + "\n")
     return report
