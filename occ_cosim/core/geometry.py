@@ -141,9 +141,8 @@ class PathBox:
 
 def path_boxes(frame: PathFrame, corners_en: np.ndarray, v_s_mps) -> tuple[PathBox, ...]:
     """The smallest path-frame box around each footprint's corners (n, 4, 2), moving along s at its ``v_s_mps``."""
-    f = frame
-    bounds = compiled.path_bounds(np.ascontiguousarray(corners_en, dtype=float).reshape(-1, 4, 2), f.origin_e_m,
-                                  f.origin_n_m, f.dir_e, f.dir_n, f.left_e, f.left_n).tolist()
+    bounds = compiled.path_bounds(np.ascontiguousarray(corners_en, dtype=float).reshape(-1, 4, 2), frame.origin_e_m,
+                                  frame.origin_n_m, frame.dir_e, frame.dir_n, frame.left_e, frame.left_n).tolist()
     return tuple(PathBox(a, b, c, d, float(v)) for (a, b, c, d), v in zip(bounds, v_s_mps))
 
 

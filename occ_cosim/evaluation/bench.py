@@ -6,6 +6,7 @@ import json
 import os
 import platform
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -330,31 +331,29 @@ def run(out: Path, only: list[str] | None = None, progress: bool = False, site=N
     all_cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     from tqdm import tqdm
 
-    def reference() -> float:  # on one core, as the single-process sections
-        if all_cpus is not None:
+    @contextmanager
+    def on_one_core(pin: bool):
+        # Single-process measures run pinned to one core ("on one core", and no migration between cores, which
+        # here adds up to 30 % of noise); the batch section uses them all.
+        if pin:
             os.sched_setaffinity(0, {max(all_cpus)})
         try:
-            return speed_reference_ms()
+            yield
         finally:
-            if all_cpus is not None:
+            if pin:
                 os.sched_setaffinity(0, all_cpus)
 
-    report["machine"]["speed_reference_ms_before"] = reference()
+    with on_one_core(all_cpus is not None):
+        report["machine"]["speed_reference_ms_before"] = speed_reference_ms()
     for name in tqdm(names, unit="section", desc="bench", disable=not progress):
-        # Single-process sections run pinned to one core ("on one core", and no migration between cores, which
-        # here adds up to 30 % of noise); the batch section uses them all.
         pinned = all_cpus is not None and name != "batch"
-        if pinned:
-            os.sched_setaffinity(0, {max(all_cpus)})
         t0 = time.perf_counter()
-        try:
+        with on_one_core(pinned):
             report[name] = SECTIONS[name](site)
-        finally:
-            if pinned:
-                os.sched_setaffinity(0, all_cpus)
         report[name]["section_wall_s"] = round(time.perf_counter() - t0, 3)
         report[name]["pinned_to_one_core"] = pinned
-    report["machine"]["speed_reference_ms_after"] = reference()
+    with on_one_core(all_cpus is not None):
+        report["machine"]["speed_reference_ms_after"] = speed_reference_ms()
     report["machine"]["speed_reference_note"] = ("a fixed Python and numpy workload (bench.speed_reference_ms), "
                                                  "before and after the sections: the machine's speed then; divide "
                                                  "by it to compare reports from different times")

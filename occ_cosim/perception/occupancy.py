@@ -37,9 +37,6 @@ from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
 
 FREE, OCCUPIED, UNOBSERVABLE = compiled.FREE, compiled.OCCUPIED, compiled.UNOBSERVABLE
-# Corner order of geometry.box_corners (counter-clockwise): front-left, rear-left, rear-right, front-right.
-_CORNER_A = np.array([1.0, -1.0, -1.0, 1.0])
-_CORNER_B = np.array([1.0, 1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -94,20 +91,12 @@ class OcclusionGrid:
 
     def footprints_in_grid(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float,
                            footprints: Footprints) -> np.ndarray:
-        """Footprint corners (n, 4, 2) in the grid frame, counter-clockwise."""
-        if len(footprints) == 0:
-            return np.zeros((0, 4, 2))
-        fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
-        de, dn = footprints.center_e_m - sensor_e_m, footprints.center_n_m - sensor_n_m
-        cx, cy = (de * fe + dn * fn)[:, None], (dn * fe - de * fn)[:, None]
-        rel = footprints.psi_rad - heading_rad
-        cos_r, sin_r = np.cos(rel)[:, None], np.sin(rel)[:, None]
-        a = _CORNER_A * (0.5 * footprints.length_m)[:, None]   # along the footprint's heading
-        b = _CORNER_B * (0.5 * footprints.width_m)[:, None]    # to its left
-        out = np.empty((len(footprints), 4, 2))
-        out[..., 0] = cx + a * cos_r - b * sin_r
-        out[..., 1] = cy + a * sin_r + b * cos_r
-        return out
+        """Footprint corners (n, 4, 2) in the grid frame, counter-clockwise (``compiled.grid_polygons``, as
+        ``compute`` has them)."""
+        fp = footprints
+        return compiled.grid_polygons(*(np.ascontiguousarray(v, dtype=float) for v in (
+            fp.center_e_m, fp.center_n_m, fp.psi_rad, fp.length_m, fp.width_m)), float(sensor_e_m), float(sensor_n_m),
+            float(heading_rad))
 
     def tile_world_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
         """Tile centres in the world frame (east, north), each (n_ahead, n_lateral)."""
@@ -183,23 +172,19 @@ class OcclusionGrid:
     def _observe(self, sensor_e_m: float, sensor_n_m: float, heading: float, fp: Footprints, cand: np.ndarray):
         """``compiled.observe``: tiles, counts (as ``_counts``) and detection (as ``detected``) of a road-aligned
         grid, footprints to counts in one call."""
-        spec, f = self.spec, self.frame
-        de, dn = sensor_e_m - f.origin_e_m, sensor_n_m - f.origin_n_m  # the sensor in the path frame (to_path)
-        s0, l0 = de * f.dir_e + dn * f.dir_n, de * f.left_e + dn * f.left_n
+        spec = self.spec
+        s0, l0 = self.frame.to_path(sensor_e_m, sensor_n_m)  # the sensor in the path frame
+        road, lane = self._count_boxes
         return compiled.observe(fp.center_e_m, fp.center_n_m, fp.psi_rad, fp.length_m, fp.width_m, cand,
                                 float(sensor_e_m), float(sensor_n_m), float(heading), self._x, spec.n_lateral,
                                 spec.tiles_per_m, self._edge_frac, spec.ahead_m, spec.half_width_m, float(s0),
-                                float(l0), self._y, self._road_box, self._lane_box)
+                                float(l0), self._y, road, lane)
 
     @functools.cached_property
-    def _road_box(self) -> tuple[float, float, float, float]:
-        r = self.map.road
-        return (float(r.s_min), float(r.s_max), float(r.l_min), float(r.l_max))
-
-    @functools.cached_property
-    def _lane_box(self) -> tuple[float, float, float, float]:
-        r = self.map.ego_lane
-        return (float(r.s_min), float(r.s_max), float(r.l_min), float(r.l_max))
+    def _count_boxes(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The road and the ego lane as (s_min, s_max, l_min, l_max), the regions ``_counts`` counts over."""
+        return tuple((float(b.s_min), float(b.s_max), float(b.l_min), float(b.l_max))
+                     for b in (self.map.road, self.map.ego_lane))
 
     def _counts(self, tiles: np.ndarray, sensor_e_m: float, sensor_n_m: float, heading: float):
         """Tiles per state, then the unobservable ones over the drivable road and over the ego lane."""
@@ -237,8 +222,4 @@ class _Regions:
     def __init__(self, polys: np.ndarray) -> None:
         self.n = len(polys)
         polys = np.ascontiguousarray(polys, dtype=np.float64)
-        center = 0.5 * (polys[:, 0] + polys[:, 2])  # midpoint of a diagonal: inside a convex quadrilateral
-        theta_c = np.arctan2(center[:, 1], center[:, 0])
-        rel = np.arctan2(polys[..., 1], polys[..., 0]) - theta_c[:, None]
-        rel = (rel + np.pi) % (2 * np.pi) - np.pi
-        self.normals, self.c, self.sensor_inside = compiled.regions(polys, rel.argmin(axis=1), rel.argmax(axis=1))
+        self.normals, self.c, self.sensor_inside = compiled.regions(polys, *compiled.silhouette(polys))

@@ -354,7 +354,7 @@ class Episode:
         if end <= k:
             return
         cols = self._rec.cols
-        for name, col in cols.items():
+        for col in cols.values():
             col[k:end] = col[k - 1]
         cols["t_s"][k:end] = np.arange(k, end) * self.cfg.control_dt_s
         self.k = end

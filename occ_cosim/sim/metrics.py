@@ -210,17 +210,18 @@ def _vehicle_steps(res: EpisodeResult, with_ids: bool = False):
     n, frame = len(res.log["t_s"]), res.roadmap.frame
     steps = _sumo_steps(res, n)[0]
     vehicles = {int(tr["k"]): tr for tr in res.vehicle_tracks}
-    held = [(int(k), int(k_next), vehicles[int(k)]) for k, k_next in zip(steps, _hold_ends(steps, n))
-            if int(k) in vehicles]
-    if not held:
+    with_vehicles = [(int(k), int(k_next), vehicles[int(k)]) for k, k_next in zip(steps, _hold_ends(steps, n))
+                     if int(k) in vehicles]
+    if not with_vehicles:
         return
-    corners_all = [np.asarray(tr["corners"], dtype=float) for _, _, tr in held]
+    corners_all = [np.asarray(tr["corners"], dtype=float) for _, _, tr in with_vehicles]
     stacked = np.concatenate(corners_all)
     cs_all, cl_all = (np.atleast_1d(v) for v in frame.to_path(stacked[..., 0].mean(axis=-1),
                                                                stacked[..., 1].mean(axis=-1)))
     ends = np.cumsum([len(c) for c in corners_all])
+    starts = ends - [len(c) for c in corners_all]
     last: dict[str, tuple[float, float]] = {}  # vehicle id -> (t, s of its centre) at its last SUMO step
-    for (k, k_next, tr), corners, a, b in zip(held, corners_all, ends - [len(c) for c in corners_all], ends):
+    for (k, k_next, tr), corners, a, b in zip(with_vehicles, corners_all, starts, ends):
         cs, cl = cs_all[a:b], cl_all[a:b]
         t_k = float(tr["t_s"])
         v_s = np.zeros(len(cs))

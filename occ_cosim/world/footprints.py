@@ -104,4 +104,3 @@ def crosswalk_index(roadmap: RoadMap, corners_en: np.ndarray) -> np.ndarray:
     f, boxes = roadmap.frame, roadmap.crosswalk_boxes
     return compiled.crosswalk_index(np.ascontiguousarray(corners_en, dtype=float).reshape(-1, 4, 2), f.origin_e_m,
                                     f.origin_n_m, f.dir_e, f.dir_n, f.left_e, f.left_n, boxes)
-

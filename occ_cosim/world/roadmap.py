@@ -134,7 +134,8 @@ class RoadMap:
 
     @functools.cached_property
     def crosswalk_boxes(self) -> np.ndarray:
-        """The crosswalks as (k, 4) path-frame boxes (s_min, s_max, l_min, l_max), read-only (the compiled tests)."""
+        """The crosswalks as (k, 4) path-frame boxes (s_min, s_max, l_min, l_max), read-only: the
+        compiled crosswalk test reads them every SUMO step."""
         boxes = np.array([[cw.box.s_min, cw.box.s_max, cw.box.l_min, cw.box.l_max] for cw in self.crosswalks],
                          dtype=float).reshape(-1, 4)
         boxes.setflags(write=False)
