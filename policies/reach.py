@@ -13,7 +13,8 @@ assumed pedestrian speed and a safety time buffer). Then:
   edge (and releases it as soon as that is no longer so: it never waits at a stop line it can see is clear);
 - if only an unseen pedestrian could, it caps the speed at ``v_creep_mps`` from ``t_react_s`` before the near edge
   on, approached on a braking curve at ``a_plan_mps2``: the car stays able to stop before the crosswalk until it
-  is slow, then creeps on rather than stopping, and its view round the occluder widens as it does. It is
+  is slow, then creeps on rather than stopping, and its view round the occluder widens as it does (where somebody
+  may stand on the crosswalk unseen, the cap starts where creeping commits it, so that it commits slow). It is
   committed, and lets the car clear the crosswalk, once it could no longer stop before it even braking at
   ``a_brake_mps2``. A car standing at the near edge would see no more than it does, so
   waiting there would wait for ever; creeping is our answer to Autoware's open "best safe motion". Once the front
@@ -109,9 +110,12 @@ class ReachPolicy(SpeedPolicy):
             if cw.far_s_m < rear:
                 continue  # cleared
             d_near = cw.near_s_m - front
-            v = max(obs.speed_mps, 0.0)
             t_react = p.t_react_s + p.t_latency_s
-            if d_near < v * t_react + v * v / (2.0 * car.a_brake_mps2):
+
+            def stopping_m(v_mps):  # reacting, then braking at the limit (a float or an array)
+                return v_mps * t_react + v_mps * v_mps / (2.0 * car.a_brake_mps2)
+
+            if d_near < stopping_m(max(obs.speed_mps, 0.0)):
                 # On it, or so close that it could not stop before it even braking at the limit: committed, it
                 # clears it (the loop still brakes for anyone it sees in its path).
                 return SpeedCommand(1.0)
@@ -134,9 +138,20 @@ class ReachPolicy(SpeedPolicy):
             if seen_first:
                 return SpeedCommand(1.0, stop_s_m=cw.near_s_m)  # someone it sees could: wait for them
             # Able to stop before the near edge: creep speed from t_react before it, on a braking curve at a_plan.
-            # Committed by the near edge at the latest: the cap ends there.
-            return SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cw.near_s_m - t_react * p.v_creep_mps,
-                                cap_decel_mps2=p.a_plan_mps2, cap_end_s_m=cw.near_s_m)
+            # Somebody may be on the crosswalk already, unseen: then at creep speed where creeping commits it. On
+            # the curve to the edge it would commit at 4 m/s 2 m before the edge, seeing less, and a person on the
+            # crosswalk before it commits is one it has failed to yield to. Anybody else steps on in view, or
+            # after it has committed. Committed by the near edge at the latest: the cap ends there.
+            if self._hidden_on(obs, cw.box):
+                # The curve's start placed so that none of it commits the car: stopping_m(v) less the curve's
+                # distance down to creep speed, at its largest over the speeds it runs through.
+                v = np.linspace(p.v_creep_mps, max(obs.speed_mps, p.v_creep_mps), 32)
+                ahead_m = float(np.max(stopping_m(v) - (v * v - p.v_creep_mps ** 2) / (2.0 * p.a_plan_mps2)))
+            else:
+                ahead_m = t_react * p.v_creep_mps
+            cap_s = cw.near_s_m - ahead_m
+            return SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cap_s, cap_decel_mps2=p.a_plan_mps2,
+                                cap_end_s_m=cw.near_s_m)
         return SpeedCommand(1.0)
 
     @staticmethod
@@ -206,18 +221,30 @@ class ReachPolicy(SpeedPolicy):
             best = min(best, max(gap / v_mps - age_s, 0.0))
         return best
 
-    def _hidden_reach_s(self, obs: PolicyInput, box, within_m: float) -> float:
-        """Earliest time a pedestrian hidden in an unobservable tile on a sidewalk or the road could step onto the
-        crosswalk (tiles farther than ``within_m`` do not matter)."""
+    @staticmethod
+    def _hidden_tiles(obs: PolicyInput) -> tuple[np.ndarray, np.ndarray]:
+        """Path-frame centres (s, l) of the unobservable tiles on a sidewalk or the road."""
         g, roadmap = obs.grid, obs.roadmap
         hidden = g.tiles == UNOBSERVABLE
         if not hidden.any():
-            return math.inf
+            return np.empty(0), np.empty(0)
         s, l = obs.grid_model.tile_path_coords(g.sensor_e_m, g.sensor_n_m, g.heading_rad)
         s, l = s[hidden], l[hidden]
         walk = [roadmap.road] + [w.box for w in roadmap.sidewalks]
-        l_lo, l_hi = min(b.l_min for b in walk), max(b.l_max for b in walk)
-        near = (l >= l_lo) & (l <= l_hi) & (s >= box.s_min - within_m) & (s <= box.s_max + within_m)
+        on_foot = (l >= min(b.l_min for b in walk)) & (l <= max(b.l_max for b in walk))
+        return s[on_foot], l[on_foot]
+
+    def _hidden_on(self, obs: PolicyInput, box) -> bool:
+        """Could a pedestrian it cannot see stand on the crosswalk now: an unobservable tile holding a point of it."""
+        s, l = self._hidden_tiles(obs)
+        half_tile = 0.5 / obs.grid_model.spec.tiles_per_m
+        return bool(np.any(_gap_to_box(s, l, half_tile, half_tile, box) == 0.0))
+
+    def _hidden_reach_s(self, obs: PolicyInput, box, within_m: float) -> float:
+        """Earliest time a pedestrian hidden in an unobservable tile on a sidewalk or the road could step onto the
+        crosswalk (tiles farther than ``within_m`` do not matter)."""
+        s, l = self._hidden_tiles(obs)
+        near = (s >= box.s_min - within_m) & (s <= box.s_max + within_m)
         if not near.any():
             return math.inf
         # A tile stands for a pedestrian anywhere in it: its centre's distance less half its diagonal.

@@ -216,12 +216,14 @@ def test_reach_creeps_up_to_a_crosswalk_hidden_behind_a_parked_vehicle_and_never
     parked = ScriptedActor("parked", False, 16.0, -0.2, 4.7, 2.17)
     res = _reach_run([parked], duration_s=20.0)
     log = res.log
-    # Slowed towards the creep speed before the near edge (committed, and speeding up, once it could no longer stop
-    # before it: 0.2 v + v^2 / 14, under 1 m at these speeds) ...
-    before = (log["front_s_m"] > CROSSWALK.near_s_m - 1.5) & (log["front_s_m"] < CROSSWALK.near_s_m - 1.0)
-    assert before.any() and log["Ux_mps"][before].max() < 3.0
+    # Slowed to the creep speed before the near edge, the parked vehicle's shadow on the crosswalk (committed, and
+    # speeding up, once it could no longer stop before it: 0.2 v + v^2 / 14, 0.7 m at 2 m/s) ...
+    d_near, v = CROSSWALK.near_s_m - log["front_s_m"], log["Ux_mps"]
+    committed = np.flatnonzero(d_near < 0.2 * v + v * v / 14.0)[0]
+    assert v[committed] < 2.3 and d_near[committed] < 1.0
     moving = log["t_s"] > 2.0
-    assert log["Ux_mps"][moving].min() > 1.5                          # ... without stopping
+    assert log["Ux_mps"][moving].min() > 1.0                          # ... without stopping (the speed controller
+    # overshoots the cap's end by about half a metre per second)
     assert log["s_m"][-1] > 60.0
 
 
@@ -249,11 +251,13 @@ def test_the_car_never_sweeps_a_person_beside_it_returning_to_its_lane():
     # The traffic batch's hole (random seed 20340757 at 0.1 oncoming cars per second): reach, round the parked
     # vehicle in the opposing lane, crossed the crosswalk while a pedestrian walked across towards its right side,
     # and swept the pedestrian with that side returning to its lane. The persons beside the car now bound its lateral
-    # plan (docs/design.md, "The last line of defence").
+    # plan (docs/design.md, "The last line of defence"). Since reach reaches its creep speed before it commits
+    # where somebody may stand unseen on the crosswalk, it arrives a second later, waits for the crowd that follows
+    # and crosses at 48 s.
     from occ_cosim.world.scenario import RandomFlowParams
 
     scenario = make_scenario("random", seed=20340757, flow_params=RandomFlowParams(oncoming_rate_per_s=0.1))
-    res, m = simulate(scenario, "reach", LoopConfig(duration_s=30.0))
+    res, m = simulate(scenario, "reach", LoopConfig(duration_s=60.0))
     assert not m["collision"] and m["min_person_distance_m"] > 0.2
     assert m["reached_goal"]
 

@@ -92,7 +92,9 @@ def test_reach_drives_the_moved_copy_as_it_drives_fremont(fremont_elsewhere, tmp
         assert b["site"] == str(fremont_elsewhere) and b["route"] == "wb_approach,wb_exit" and a["site"] == "fremont"
         for key in ("collision", "collision_vehicle", "failed_to_yield", "reached_goal", "deadlock"):
             assert a[key] == b[key], (scenario, key)
-        assert abs(a["final_front_s_m"] - b["final_front_s_m"]) < 0.05 and abs(a["final_l_m"] - b["final_l_m"]) < 0.05
+        # Not bit for bit: the grids differ by a few tiles (their centres rounded in another frame: 4114 and 4107
+        # unobservable at 2.2 s in the empty scene), and a tile of the crosswalk's shadow moves reach's cap.
+        assert abs(a["final_front_s_m"] - b["final_front_s_m"]) < 0.15 and abs(a["final_l_m"] - b["final_l_m"]) < 0.05
         if scenario == "empty":
             assert a["reached_goal"] and abs(a["time_to_goal_s"] - b["time_to_goal_s"]) < 0.05
         else:
@@ -279,6 +281,28 @@ def test_the_multiple_threat_family_on_the_arterial_and_the_car_stopped_beside()
     assert not m["collision"] and not m["failed_to_yield"] and not m["passed_stopped_vehicle"] and m["reached_goal"]
     with pytest.raises(ScenarioError, match="multiple_threat needs two car lanes in the ego's direction"):
         make_scenario("multiple_threat", 0, roadmap=load_site("fremont").map)
+
+
+def test_reach_is_slow_when_it_commits_past_a_car_parked_just_before_the_crosswalk():
+    """A car parked in the parking lane 0.5 m before the crosswalk hides the crosswalk's parking-lane part until the
+    ego's front is almost on it: somebody may stand there unseen (occluded seed 20530480: a pedestrian steps on at
+    2.3 s, in its shadow, and stands at the kerb). reach reaches its creep speed before it could no longer stop, so
+    it sees her before that; committed at 4 m/s 2 m before the edge, as it was, it entered the crosswalk with her
+    on it (failed_to_yield)."""
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.world.scenario import make_scenario
+
+    site = load_site("parking")
+    sc = make_scenario("occluded", 20530480, roadmap=site.map)
+    assert sc.parked.s_max > site.map.crosswalk.near_s_m - 0.6 and sc.emerging[0].behaviour == "stand"
+    res, m = simulate(sc, "reach", LoopConfig(duration_s=30.0), site=site)
+    assert not m["failed_to_yield"] and not m["collision"] and m["reached_goal"]
+    log = res.log
+    d_near = site.map.crosswalk.near_s_m - log["front_s_m"]
+    v = log["Ux_mps"]
+    committed = np.flatnonzero(d_near < 0.2 * v + v * v / 14.0)[0]  # reach's commit test (0.2 s, 7 m/s^2)
+    assert v[committed] < 2.3 and d_near[committed] < 1.0
 
 
 def test_traffic_the_egos_way_in_the_next_lane_brakes_for_it_going_round_the_parked_vehicle():
