@@ -181,6 +181,8 @@ def main(argv=None) -> int:
     ap.add_argument("--same-way-rate", type=float, default=0.0,
                     help="cars per second driving the ego's way in each lane beside its own (a multi-lane site; "
                          "default 0)")
+    ap.add_argument("--behind-rate", type=float, default=0.0,
+                    help="cars per second driving the ego's way in its own lane, entering behind it (default 0)")
     ap.add_argument("--run-on", action="store_true",
                     help="run every episode to its duration (default: end at the goal once nobody is on a crosswalk)")
     ap.add_argument("--perception", default="none", metavar="latency=S,dropout=P,noise=M",
@@ -207,9 +209,11 @@ def main(argv=None) -> int:
         return 2
     try:
         traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate,
-                                             same_way_rate_per_s=args.same_way_rate),
+                                             same_way_rate_per_s=args.same_way_rate,
+                                             behind_rate_per_s=args.behind_rate),
                        occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate,
-                                               same_way_rate_per_s=args.same_way_rate))
+                                               same_way_rate_per_s=args.same_way_rate,
+                                               behind_rate_per_s=args.behind_rate))
         specs = {}
         for site in sites or [args.site]:
             for f in families:

@@ -322,6 +322,36 @@ def test_traffic_the_egos_way_in_the_next_lane_brakes_for_it_going_round_the_par
     assert not m["passed_stopped_vehicle"] and m["peak_abs_e_m"] > 1.5  # it did go round in the next lane
 
 
+def test_cars_behind_the_ego_in_its_own_lane_follow_it_and_queue_behind_it_and_the_parked_vehicle():
+    """--behind-rate: cars entering behind the ego in its own lane, drawn after every other draw (the rest of the
+    scenario is the one without them), follow it by SUMO's car following and never touch it; on Fremont Road, with
+    the ego gone round the parked vehicle into the opposing lane, they queue behind the parked vehicle."""
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.world.scenario import OccludedParams, make_scenario
+
+    site = load_site("fremont")
+    plain = make_scenario("occluded", 20620001, roadmap=site.map)
+    sc = make_scenario("occluded", 20620001, roadmap=site.map, occluded_params=OccludedParams(behind_rate_per_s=0.3))
+    behind = [c for c in sc.traffic if c.id.startswith("behind.")]
+    assert len(behind) >= 3 and all(c.lane == "ego" and c.lane_number == 0 and c.keep_lane for c in behind)
+    assert (sc.walkers, sc.parked, sc.ego_start_s_m) == (plain.walkers, plain.parked, plain.ego_start_s_m)
+    res, m = simulate(sc, "reach", LoopConfig(duration_s=30.0), site=site)
+    assert not m["collision_vehicle"] and m["min_vehicle_clearance_m"] > 0.3 and m["reached_goal"]
+    frame, parked = site.map.frame, sc.parked
+    queued = set()
+    for step in res.vehicle_tracks:
+        for vid, corners in zip(step["ids"], step["corners"]):
+            if vid.startswith("behind."):
+                s_m, l_m = frame.to_path(corners[:, 0], corners[:, 1])
+                assert s_m.max() < parked.s_min  # never past the parked vehicle: it keeps its lane
+                if s_m.max() > parked.s_min - 3.5 and abs(float(l_m.mean())) < 1.0:
+                    queued.add(vid)
+    assert "behind.0" in queued  # up to its rear, in the ego's lane
+    with pytest.raises(Exception, match="behind_rate_per_s must be in"):
+        OccludedParams(behind_rate_per_s=2.0)
+
+
 def test_the_next_lane_gap_rule_ignores_the_parked_vehicle_and_sees_cars_far_behind_a_slow_pass():
     """gap.same_way_conflict on the arterial's lanes: the parked vehicle reaching a millimetre over the lane line is
     no car to wait for; a car 70 m back at 10 m/s meets a pass capped at 2 m/s; a stop on the crosswalk is refused."""

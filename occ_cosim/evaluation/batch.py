@@ -125,8 +125,9 @@ class BatchSpec:
         if d["perception"] == "none":  # perfect perception: as the manifests written before the option
             del d["perception"]
         for params in (d["flow"], d.get("occluded", {})):  # no traffic the ego's way: as before the option
-            if params.get("same_way_rate_per_s") == 0.0:
-                del params["same_way_rate_per_s"]
+            for key in ("same_way_rate_per_s", "behind_rate_per_s"):
+                if params.get(key) == 0.0:
+                    del params[key]
         return {"format": 1, **without_default_site(d)}
 
     @classmethod

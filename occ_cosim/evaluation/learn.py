@@ -118,8 +118,9 @@ class LearnSpec:
         d = without_default_site(asdict(self))
         if d["perception"] == "none":  # perfect perception: as the manifests written before the option
             del d["perception"]
-        if d["occluded"].get("same_way_rate_per_s") == 0.0:  # no traffic the ego's way: as before the option
-            del d["occluded"]["same_way_rate_per_s"]
+        for key in ("same_way_rate_per_s", "behind_rate_per_s"):  # no traffic the ego's way: as before the option
+            if d["occluded"].get(key) == 0.0:
+                del d["occluded"][key]
         return {"format": 1, "kind": "learn", "scenario": "occluded", **d, "samples": samples}
 
     @classmethod

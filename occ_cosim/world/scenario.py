@@ -273,10 +273,14 @@ class RandomFlowParams:
     # Poisson rate of cars driving the ego's way in each lane beside its own (a road with two or more lanes its way),
     # entering at the road's start at a speed ~ U[oncoming_speed_mps] (0: none)
     same_way_rate_per_s: float = 0.0
+    # Poisson rate of cars driving the ego's way in its own lane, entering at the road's start behind it at a speed
+    # ~ U[oncoming_speed_mps]; they keep their lane and follow it by SUMO's car following (0: none)
+    behind_rate_per_s: float = 0.0
 
     def __post_init__(self) -> None:
         _check_range("horizon_s", self.horizon_s, 1.0, 3600.0)
         _check_range("same_way_rate_per_s", self.same_way_rate_per_s, 0.0, 1.0)
+        _check_range("behind_rate_per_s", self.behind_rate_per_s, 0.0, 1.0)
         _check_range("ped_rate_per_s", self.ped_rate_per_s, 0.0, 2.0)
         _check_range("walk_speed_mean_mps", self.walk_speed_mean_mps, 0.5, 2.5)
         _check_range("walk_speed_sd_mps", self.walk_speed_sd_mps, 0.0, 1.0)
@@ -342,6 +346,7 @@ class OccludedParams:
     oncoming_rate_per_s: float = 0.0
     oncoming_speed_mps: tuple[float, float] = (7.0, 10.0)
     same_way_rate_per_s: float = 0.0
+    behind_rate_per_s: float = 0.0
 
     _PAIRS = (("occluder_length_m", 2.5, 12.0), ("occluder_width_m", 1.4, 2.6), ("occluder_gap_m", 0.0, 30.0),
               ("occluder_kerb_offset_m", 0.0, 1.0), ("ego_distance_m", 5.0, 100.0), ("ego_speed_mps", 0.0, 20.0),
@@ -354,7 +359,8 @@ class OccludedParams:
                 ("walk_speed_sd_mps", 0.0, 1.0), ("start_before_crosswalk_min_m", 0.0, 10.0),
                 ("wait_before_crosswalk_m", 0.6, 10.0),
                 ("flow_horizon_s", 1.0, 3600.0), ("flow_ped_rate_per_s", 0.0, 2.0),
-                ("oncoming_rate_per_s", 0.0, 1.0), ("same_way_rate_per_s", 0.0, 1.0))
+                ("oncoming_rate_per_s", 0.0, 1.0), ("same_way_rate_per_s", 0.0, 1.0),
+                ("behind_rate_per_s", 0.0, 1.0))
 
     def __post_init__(self) -> None:
         for name, lo, hi in self._SCALARS:
@@ -397,7 +403,8 @@ class OccludedParams:
                                 walk_speed_mean_mps=self.walk_speed_mean_mps,
                                 walk_speed_sd_mps=self.walk_speed_sd_mps, oncoming_rate_per_s=self.oncoming_rate_per_s,
                                 oncoming_speed_mps=self.oncoming_speed_mps,
-                                same_way_rate_per_s=self.same_way_rate_per_s)
+                                same_way_rate_per_s=self.same_way_rate_per_s,
+                                behind_rate_per_s=self.behind_rate_per_s)
 
 
 @dataclass(frozen=True)
@@ -658,13 +665,17 @@ def _flow_walkers(rng: np.random.Generator, params: RandomFlowParams, cw: PathBo
 
 
 def _same_way_cars(rng: np.random.Generator, params: RandomFlowParams, roadmap: RoadMap) -> tuple[TrafficCar, ...]:
-    """Cars driving the ego's way in each lane beside its own (none on a road with one lane its way), drawn after
-    every other draw; they keep their lane (SUMO's keep-right would bring them into the ego's)."""
+    """Cars driving the ego's way in each lane beside its own (none on a road with one lane its way), then in its
+    own lane behind it (``behind.k``), drawn after every other draw; they keep their lane (SUMO's keep-right would
+    bring them into the ego's; one behind the ego waits behind it, and behind a vehicle parked in its lane)."""
     cars = []
     for number in range(1, roadmap.lanes_per_direction["ego"]):
         for k, t in enumerate(_poisson_times(rng, params.same_way_rate_per_s, params.horizon_s)):
             cars.append(TrafficCar(f"same_{number}.{k}", float(t), round(float(rng.uniform(*params.oncoming_speed_mps)),
                                    3), lane="ego", lane_number=number, keep_lane=True))
+    for k, t in enumerate(_poisson_times(rng, params.behind_rate_per_s, params.horizon_s)):
+        cars.append(TrafficCar(f"behind.{k}", float(t), round(float(rng.uniform(*params.oncoming_speed_mps)), 3),
+                               lane="ego", lane_number=0, keep_lane=True))
     return tuple(cars)
 
 
