@@ -73,6 +73,11 @@ class ReachParams:
                 raise ValueError(f"reach: {f.name} must be in [{lo:g}, {hi:g}] (got {v!r})")
 
 
+def _stopping_m(v_mps, t_react_s: float, a_brake_mps2: float):
+    """Distance to stop from ``v_mps`` (a float or an array): reacting, then braking at the limit."""
+    return v_mps * t_react_s + v_mps * v_mps / (2.0 * a_brake_mps2)
+
+
 def _gap_to_box(s, l, half_s, half_l, box) -> np.ndarray:
     """Distance from boxes centred at (s, l) with half sizes to an axis-aligned path-frame box (0 if they touch)."""
     ds = np.maximum(np.maximum(box.s_min - (s + half_s), (s - half_s) - box.s_max), 0.0)
@@ -104,18 +109,15 @@ class ReachPolicy(SpeedPolicy):
             return SpeedCommand(1.0)
         body = car.body
         sightings = self._sightings(obs)
+        hidden = None  # the unobservable tiles a pedestrian could be in (_hidden_tiles): read once, when needed
         front = obs.s_m + body.cg_to_front_m
         rear = front - body.length_m
+        t_react = p.t_react_s + p.t_latency_s
         for cw in roadmap.crosswalks:
             if cw.far_s_m < rear:
                 continue  # cleared
             d_near = cw.near_s_m - front
-            t_react = p.t_react_s + p.t_latency_s
-
-            def stopping_m(v_mps):  # reacting, then braking at the limit (a float or an array)
-                return v_mps * t_react + v_mps * v_mps / (2.0 * car.a_brake_mps2)
-
-            if d_near < stopping_m(max(obs.speed_mps, 0.0)):
+            if d_near < _stopping_m(max(obs.speed_mps, 0.0), t_react, car.a_brake_mps2):
                 # On it, or so close that it could not stop before it even braking at the limit: committed, it
                 # clears it (the loop still brakes for anyone it sees in its path).
                 return SpeedCommand(1.0)
@@ -131,8 +133,10 @@ class ReachPolicy(SpeedPolicy):
             way = self._corridor(obs, cw)
             seen_first = (self._seen_reach_s(sightings, cw.box) < need_on_s
                           or self._seen_reach_s(sightings, way) < need_s)
-            hidden_first = (self._hidden_reach_s(obs, cw.box, need_on_s * p.v_ped_max_mps) < need_on_s
-                            or self._hidden_reach_s(obs, way, need_s * p.v_ped_max_mps) < need_s)
+            if hidden is None:
+                hidden = self._hidden_tiles(obs)
+            hidden_first = (self._hidden_reach_s(hidden, cw.box, need_on_s * p.v_ped_max_mps) < need_on_s
+                            or self._hidden_reach_s(hidden, way, need_s * p.v_ped_max_mps) < need_s)
             if not (seen_first or hidden_first):
                 return SpeedCommand(1.0)  # on it and out of the way before anyone could get there
             if seen_first:
@@ -142,11 +146,12 @@ class ReachPolicy(SpeedPolicy):
             # the curve to the edge it would commit at 4 m/s 2 m before the edge, seeing less, and a person on the
             # crosswalk before it commits is one it has failed to yield to. Anybody else steps on in view, or
             # after it has committed. Committed by the near edge at the latest: the cap ends there.
-            if self._hidden_on(obs, cw.box):
+            if self._hidden_on(hidden, cw.box):
                 # The curve's start placed so that none of it commits the car: stopping_m(v) less the curve's
                 # distance down to creep speed, at its largest over the speeds it runs through.
                 v = np.linspace(p.v_creep_mps, max(obs.speed_mps, p.v_creep_mps), 32)
-                ahead_m = float(np.max(stopping_m(v) - (v * v - p.v_creep_mps ** 2) / (2.0 * p.a_plan_mps2)))
+                ahead_m = float(np.max(_stopping_m(v, t_react, car.a_brake_mps2)
+                                       - (v * v - p.v_creep_mps ** 2) / (2.0 * p.a_plan_mps2)))
             else:
                 ahead_m = t_react * p.v_creep_mps
             cap_s = cw.near_s_m - ahead_m
@@ -222,32 +227,33 @@ class ReachPolicy(SpeedPolicy):
         return best
 
     @staticmethod
-    def _hidden_tiles(obs: PolicyInput) -> tuple[np.ndarray, np.ndarray]:
-        """Path-frame centres (s, l) of the unobservable tiles on a sidewalk or the road."""
+    def _hidden_tiles(obs: PolicyInput) -> tuple[np.ndarray, np.ndarray, float]:
+        """Path-frame centres (s, l) of the unobservable tiles on a sidewalk or the road, and half a tile's side."""
         g, roadmap = obs.grid, obs.roadmap
+        half_tile = 0.5 / obs.grid_model.spec.tiles_per_m
         hidden = g.tiles == UNOBSERVABLE
         if not hidden.any():
-            return np.empty(0), np.empty(0)
+            return np.empty(0), np.empty(0), half_tile
         s, l = obs.grid_model.tile_path_coords(g.sensor_e_m, g.sensor_n_m, g.heading_rad)
         s, l = s[hidden], l[hidden]
         walk = [roadmap.road] + [w.box for w in roadmap.sidewalks]
         on_foot = (l >= min(b.l_min for b in walk)) & (l <= max(b.l_max for b in walk))
-        return s[on_foot], l[on_foot]
+        return s[on_foot], l[on_foot], half_tile
 
-    def _hidden_on(self, obs: PolicyInput, box) -> bool:
-        """Could a pedestrian it cannot see stand on the crosswalk now: an unobservable tile holding a point of it."""
-        s, l = self._hidden_tiles(obs)
-        half_tile = 0.5 / obs.grid_model.spec.tiles_per_m
+    @staticmethod
+    def _hidden_on(hidden, box) -> bool:
+        """Could a pedestrian it cannot see stand on the crosswalk now: an unobservable tile (``_hidden_tiles``)
+        holding a point of it."""
+        s, l, half_tile = hidden
         return bool(np.any(_gap_to_box(s, l, half_tile, half_tile, box) == 0.0))
 
-    def _hidden_reach_s(self, obs: PolicyInput, box, within_m: float) -> float:
-        """Earliest time a pedestrian hidden in an unobservable tile on a sidewalk or the road could step onto the
-        crosswalk (tiles farther than ``within_m`` do not matter)."""
-        s, l = self._hidden_tiles(obs)
+    def _hidden_reach_s(self, hidden, box, within_m: float) -> float:
+        """Earliest time a pedestrian hidden in an unobservable tile on a sidewalk or the road (``_hidden_tiles``)
+        could step onto the crosswalk (tiles farther than ``within_m`` do not matter)."""
+        s, l, half_tile = hidden
         near = (s >= box.s_min - within_m) & (s <= box.s_max + within_m)
         if not near.any():
             return math.inf
         # A tile stands for a pedestrian anywhere in it: its centre's distance less half its diagonal.
-        half_tile = 0.5 / obs.grid_model.spec.tiles_per_m
         gap = _gap_to_box(s[near], l[near], half_tile + self.p.ped_radius_m, half_tile + self.p.ped_radius_m, box)
         return float(gap.min()) / self.p.v_ped_max_mps
