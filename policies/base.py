@@ -21,7 +21,7 @@ from occ_cosim.core.params import EgoBody
 @dataclass(frozen=True)
 class PersonSeen:
     """A person the car sees (or, for a ground-truth policy, knows of): footprint centre and size in the path frame,
-    and its velocity estimated from the last two sightings (0 when first seen)."""
+    and its velocity estimated from the last two sightings (0 when first seen: ``v_measured`` False)."""
 
     id: str
     s_m: float
@@ -31,6 +31,7 @@ class PersonSeen:
     v_s_mps: float = 0.0
     v_l_mps: float = 0.0
     on_crosswalk: bool = False
+    v_measured: bool = True     # False: a lone sighting, whose velocity (0) is not a measurement
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ import pytest
 from occ_cosim.sim.episode import Episode, LoopConfig
 from occ_cosim.world.site import default_map
 from occ_cosim.evaluation.runner import simulate
-from occ_cosim.world.scenario import Scenario, WalkingPedestrian, make_scenario
+from occ_cosim.world.scenario import OccludedParams, Scenario, WalkingPedestrian, make_scenario
 from occ_cosim.world.scripted_world import ScriptedActor, ScriptedWorld
 from policies.reach import ReachPolicy, time_to_cover
 from policies.registry import REGISTERED, parse_policy_spec
@@ -274,3 +274,17 @@ def test_a_car_under_way_on_the_crosswalk_clears_it_rather_than_stop_in_a_walkin
     res, m = simulate(scenario, "oracle", LoopConfig(duration_s=30.0))
     assert not m["collision"] and m["min_person_distance_m"] > 0.3
     assert m["reached_goal"] and not m["deadlock"]
+
+
+def test_a_pedestrian_glimpsed_as_she_walks_off_behind_the_parked_vehicle_does_not_hold_the_car_for_ever():
+    # Occluded seed 20700009: the car stands beside the parked vehicle, 1 m before the crosswalk, while a pedestrian
+    # crosses from the left. She is lost behind the parked vehicle at 21.5 s, glimpsed for one SUMO step at 22.2 s
+    # and lost again; remembered standing there (that glimpse's velocity), she would hold the car to the end. Known
+    # walking on, she is forgotten at 22.7 s, and ``reach``'s own memory of her (t_memory_s, 3 s) lets it go at 25.5.
+    sc = make_scenario("occluded", 20700009, occluded_params=OccludedParams(oncoming_rate_per_s=0.0))
+    res, m = simulate(sc, "reach")
+    assert not m["deadlock"] and m["final_front_s_m"] > CROSSWALK.box.s_max
+    assert not (m["failed_to_yield"] or m["collision"])
+    t_s, ux = np.asarray(res.log["t_s"]), np.asarray(res.log["Ux_mps"])
+    moving = t_s[(t_s > 22.0) & (ux > 0.5)]
+    assert moving.size and moving[0] < 26.5

@@ -10,7 +10,7 @@ a ground-truth policy (the oracle)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -66,7 +66,7 @@ class PersonTracker:
             # SUMO reports a person's footprint aligned with its heading; in the path frame its extent along s
             # is its width when it walks across the road. The larger side bounds both ways.
             size = float(max(fp.length_m[i], fp.width_m[i]))
-            out[pid] = PersonSeen(pid, sj, lj, size, size, vs, vl, bool(fp.crosswalk_idx[i] >= 0))
+            out[pid] = PersonSeen(pid, sj, lj, size, size, vs, vl, bool(fp.crosswalk_idx[i] >= 0), len(hist) > 1)
         return out
 
     def _velocity(self, hist: list[tuple[int, float, float]]) -> tuple[float, float]:
@@ -101,7 +101,8 @@ class PersonTracker:
             return {pid: KnownPedestrian(cw, None, t_s) for pid, cw in on_crosswalk.items()}
         if obs is None:
             return dict(known)
-        out = {pid: KnownPedestrian(on_crosswalk[pid], seen[pid], t_s) for pid in obs.detected_ids}
+        out = {pid: KnownPedestrian(on_crosswalk[pid], _remembered(seen[pid], known.get(pid)), t_s)
+               for pid in obs.detected_ids}
         visible = set(obs.visible_ids)
         for pid, k in known.items():
             if pid not in out and pid not in visible and self._still_there(k, t_s, grid):
@@ -129,3 +130,13 @@ class PersonTracker:
         ll = np.linspace(l_lo, l_hi, max(2, int(np.ceil((l_hi - l_lo) / step)) + 1))
         states = self.grid.states_at(grid, *np.meshgrid(ss, ll, indexing="ij"))
         return not np.all(states == FREE)
+
+
+def _remembered(q: PersonSeen, before: KnownPedestrian | None) -> PersonSeen:
+    """The sighting a known pedestrian is remembered by. A lone sighting (back in view for one step, no velocity
+    measured) of a pedestrian known before keeps the velocity it was known by: a pedestrian glimpsed as she walks out
+    of view again would otherwise be remembered standing, kept for ever where the car cannot see."""
+    if q.v_measured or before is None or before.last is None:
+        return q
+    last = before.last
+    return replace(q, v_s_mps=last.v_s_mps, v_l_mps=last.v_l_mps, v_measured=last.v_measured)
