@@ -7,6 +7,7 @@ import pytest
 
 from occ_cosim.sim.episode import Episode, FixedScalePolicy, LoopConfig, Sensed
 from occ_cosim.sim.metrics import episode_metrics
+from occ_cosim.sim.tracking import GLIMPSE_GAP_S
 from occ_cosim.perception.occupancy import Observation
 from occ_cosim.world.scenario import HIDDEN_PED_SL, STUDY_PARKED, Scenario
 from occ_cosim.world.scripted_world import ScriptedActor, ScriptedWorld
@@ -63,26 +64,34 @@ def test_a_hidden_pedestrian_is_forgotten_once_its_last_sighting_carried_on_has_
     assert ep.know(known, Sensed(_obs(), (), {"w": 0}), 2.3) == {}
 
 
-def test_a_pedestrian_glimpsed_for_one_step_is_remembered_walking_at_the_velocity_it_was_known_by():
-    ep = _episode([], FixedScalePolicy(1.0))
-    box = ep.map.crosswalks[0].box
+def test_a_pedestrian_glimpsed_for_one_step_is_remembered_walking_at_the_velocity_last_measured():
+    box = _episode([], FixedScalePolicy(1.0)).map.crosswalks[0].box
     s_mid = 0.5 * (box.s_min + box.s_max)
     walker = _seen("w", s_mid, box.l_max - 2.0, v_l_mps=1.0)       # walking out at 1 m/s, 2 m from the far side
-    first = known = ep.know({}, Sensed(_obs("w"), (), {"w": 0}, seen={"w": walker}), 1.0)
-    # Lost, then seen again for one step 1 m on: a lone sighting, whose velocity (0) is no measurement.
+    # Lost, then seen again for one SUMO step 1 m on: a lone sighting, whose velocity (0) is no measurement.
     glimpse = PersonSeen("w", s_mid, box.l_max - 1.0, 0.5, 0.5, 0.0, 0.0, True, v_measured=False)
-    known = ep.know(known, Sensed(_obs(), (), {"w": 0}), 1.5)
-    known = ep.know(known, Sensed(_obs("w"), (), {"w": 0}, seen={"w": glimpse}), 2.0)
-    assert known["w"].last.v_l_mps == 1.0 and known["w"].last.l_m == box.l_max - 1.0
-    # Hidden again: predicted off the box 1.25 s after the glimpse, as a walker is; remembered standing, it would
-    # stay known for as long as the car cannot see its place.
-    assert set(ep.know(known, Sensed(_obs(), (), {"w": 0}), 3.2)) == {"w"}
-    assert ep.know(known, Sensed(_obs(), (), {"w": 0}), 3.3) == {}
-    # A measured standstill is kept as it is.
+
+    def glimpsed(t_glimpse, forgotten_between=False):
+        ep = _episode([], FixedScalePolicy(1.0))
+        known = ep.know({}, Sensed(_obs("w"), (), {"w": 0}, seen={"w": walker}), 1.0)
+        known = {} if forgotten_between else ep.know(known, Sensed(_obs(), (), {"w": 0}), 1.5)
+        return ep, ep.know(known, Sensed(_obs("w"), (), {"w": 0}, seen={"w": glimpse}), t_glimpse)
+
+    for forgotten_between in (False, True):  # known all along, or forgotten (predicted off) just before
+        ep, known = glimpsed(2.0, forgotten_between)
+        assert known["w"].last.v_l_mps == 1.0 and known["w"].last.l_m == box.l_max - 1.0
+        # Hidden again: predicted off the box 1.25 s after the glimpse, as a walker is.
+        assert set(ep.know(known, Sensed(_obs(), (), {"w": 0}), 3.2)) == {"w"}
+        assert ep.know(known, Sensed(_obs(), (), {"w": 0}), 3.3) == {}
+    # Glimpsed long after the last measurement: nothing is known of its motion, and it is remembered standing,
+    # for as long as the car cannot see its place; so is a measured standstill.
+    ep, known = glimpsed(1.0 + GLIMPSE_GAP_S + 0.1)
+    assert known["w"].last.v_l_mps == 0.0 and set(ep.know(known, Sensed(_obs(), (), {"w": 0}), 30.0)) == {"w"}
+    ep = _episode([], FixedScalePolicy(1.0))
+    known = ep.know({}, Sensed(_obs("w"), (), {"w": 0}, seen={"w": walker}), 1.0)
     stood = PersonSeen("w", s_mid, box.l_max - 1.0, 0.5, 0.5, 0.0, 0.0, True)
-    known = ep.know(first, Sensed(_obs("w"), (), {"w": 0}, seen={"w": stood}), 2.0)
-    assert known["w"].last.v_l_mps == 0.0
-    assert set(ep.know(known, Sensed(_obs(), (), {"w": 0}), 30.0)) == {"w"}
+    known = ep.know(known, Sensed(_obs("w"), (), {"w": 0}, seen={"w": stood}), 1.1)
+    assert known["w"].last.v_l_mps == 0.0 and set(ep.know(known, Sensed(_obs(), (), {"w": 0}), 30.0)) == {"w"}
 
 
 def test_the_car_stops_for_a_pedestrian_it_sees_and_goes_once_the_pedestrian_has_crossed():

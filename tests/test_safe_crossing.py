@@ -279,8 +279,9 @@ def test_a_car_under_way_on_the_crosswalk_clears_it_rather_than_stop_in_a_walkin
 def test_a_pedestrian_glimpsed_as_she_walks_off_behind_the_parked_vehicle_does_not_hold_the_car_for_ever():
     # Occluded seed 20700009: the car stands beside the parked vehicle, 1 m before the crosswalk, while a pedestrian
     # crosses from the left. She is lost behind the parked vehicle at 21.5 s, glimpsed for one SUMO step at 22.2 s
-    # and lost again; remembered standing there (that glimpse's velocity), she would hold the car to the end. Known
-    # walking on, she is forgotten at 22.7 s, and ``reach``'s own memory of her (t_memory_s, 3 s) lets it go at 25.5.
+    # and lost again; remembered standing there (that glimpse's velocity), she would hold the car to the end.
+    # Remembered walking on, she is forgotten at 22.7 s, and ``reach``'s own memory of her (t_memory_s, 3 s) lets
+    # it go at 25.5 s.
     sc = make_scenario("occluded", 20700009, occluded_params=OccludedParams(oncoming_rate_per_s=0.0))
     res, m = simulate(sc, "reach")
     assert not m["deadlock"] and m["final_front_s_m"] > CROSSWALK.box.s_max

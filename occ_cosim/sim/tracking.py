@@ -19,6 +19,7 @@ from occ_cosim.world.footprints import Footprints
 from policies.base import PersonSeen
 
 V_PERSON_MAX_MPS = 2.5  # how fast a hidden pedestrian may have moved from where it was predicted (the families' top)
+GLIMPSE_GAP_S = 2.0     # a lone sighting this soon after a measured one keeps its velocity (``_remembered``)
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class PersonTracker:
         # (noisy positions) the slope of the line fitted through all of them.
         self.window_steps, self.least_squares = window_steps, least_squares
         self._history: dict[str, list[tuple[int, float, float]]] = {}
+        self._walking: dict[str, tuple[float, PersonSeen]] = {}  # each detected pedestrian's last measured sighting
 
     def persons(self, fp: Footprints, idx: np.ndarray, step: int,
                 offsets: np.ndarray | None = None) -> dict[str, PersonSeen]:
@@ -101,13 +103,26 @@ class PersonTracker:
             return {pid: KnownPedestrian(cw, None, t_s) for pid, cw in on_crosswalk.items()}
         if obs is None:
             return dict(known)
-        out = {pid: KnownPedestrian(on_crosswalk[pid], _remembered(seen[pid], known.get(pid)), t_s)
+        out = {pid: KnownPedestrian(on_crosswalk[pid], self._remembered(pid, seen[pid], t_s), t_s)
                for pid in obs.detected_ids}
         visible = set(obs.visible_ids)
         for pid, k in known.items():
             if pid not in out and pid not in visible and self._still_there(k, t_s, grid):
                 out[pid] = k
         return out
+
+    def _remembered(self, pid: str, q: PersonSeen, t_s: float) -> PersonSeen:
+        """The sighting a detected pedestrian is remembered by. A lone one (back in view for a step, no velocity
+        measured) within ``GLIMPSE_GAP_S`` of a measured one keeps that velocity: a pedestrian glimpsed as she walks
+        out of view again would otherwise be remembered standing, and kept for as long as the car cannot see her
+        place (docs/policies.md, "What the speed controller knows")."""
+        if q.v_measured:
+            self._walking[pid] = (t_s, q)
+            return q
+        was = self._walking.get(pid)
+        if was is None or t_s - was[0] > GLIMPSE_GAP_S:
+            return q
+        return replace(q, v_s_mps=was[1].v_s_mps, v_l_mps=was[1].v_l_mps)
 
     def _still_there(self, k: KnownPedestrian, t_s: float, grid: GridResult | None) -> bool:
         """A known pedestrian the car does not see now: still on its crosswalk unless its last sighting, carried
@@ -131,12 +146,3 @@ class PersonTracker:
         states = self.grid.states_at(grid, *np.meshgrid(ss, ll, indexing="ij"))
         return not np.all(states == FREE)
 
-
-def _remembered(q: PersonSeen, before: KnownPedestrian | None) -> PersonSeen:
-    """The sighting a known pedestrian is remembered by. A lone sighting (back in view for one step, no velocity
-    measured) of a pedestrian known before keeps the velocity it was known by: a pedestrian glimpsed as she walks out
-    of view again would otherwise be remembered standing, kept for ever where the car cannot see."""
-    if q.v_measured or before is None or before.last is None:
-        return q
-    last = before.last
-    return replace(q, v_s_mps=last.v_s_mps, v_l_mps=last.v_l_mps, v_measured=last.v_measured)
