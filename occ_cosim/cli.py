@@ -240,14 +240,14 @@ def _run_cmd(args: argparse.Namespace) -> Work:
         _loop_config(args, **loop)  # the policy's loop settings (count=...) are checked here, not in the run
     except ValueError as exc:
         raise UsageError(f"--policy: {exc}") from None
+    from occ_cosim.evaluation.runner import site_policy
     from occ_cosim.sim.episode import decision_period
-    from policies.registry import make_policy
 
+    site = _site(args)
     try:
-        decision_period(make_policy(name, **settings), config)
+        decision_period(site_policy(site, name, settings), config)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    site = _site(args)
     flow, occluded = _family_params(args, args.scenario)
     scenario = make_scenario(args.scenario, seed=args.seed, flow_params=flow, occluded_params=occluded,
                              roadmap=site.map)

@@ -31,7 +31,8 @@ from policies.base import PolicyInput, SpeedCommand, SpeedPolicy, grid_weights a
 
 DEFAULT_OBSERVATION_MODEL = Path(__file__).parent / "data" / "crossing_observation.npz"
 SOLVERS = ("qmdp", "fib")
-_PARAM_SETTINGS = ("gamma", "reward_goal", "reward_not_yielding", "x_min_m", "x_step_m", "x_fine_m", "x_fine_step_m")
+_PARAM_SETTINGS = ("gamma", "reward_goal", "reward_not_yielding", "v_max_mps", "x_min_m", "x_step_m", "x_fine_m",
+                   "x_fine_step_m")
 
 
 @functools.lru_cache(maxsize=8)

@@ -213,6 +213,24 @@ def test_the_shipped_model_is_learned_and_differs_from_uniform_where_it_should()
     assert np.all(np.diag(m.p_c) > 0.5)                 # C persists from one decision to the next
 
 
+def test_the_shipped_sites_carry_a_model_learned_on_each_over_its_own_count_range():
+    from occ_cosim.evaluation.learn import COUNT_MAX, count_ranges
+    from occ_cosim.world.site import load_site
+    from policies.learned import load_observation
+
+    assert count_ranges("fremont") == COUNT_MAX                       # Fremont Road's samples read as before
+    for name in ("parking", "arterial"):
+        site = load_site(name)
+        settings = site.policy_settings["pomdp"]
+        m = load_observation(settings["model"])
+        prov = json.loads(m.provenance)
+        assert prov["site"] == name and prov["episodes"] >= 500 and prov["policy"] == "reach"
+        assert m.count_max == pytest.approx(count_ranges(name)[m.count])
+        assert settings["v_max_mps"] == round(site.map.speed_limit_mps)  # the model's top speed: the road's limit
+    # The parking street's rows hide far more of the grid: its counts' range is wider, as the baseline's is.
+    assert count_ranges("parking")["whole"] > 2.5 * COUNT_MAX["whole"]
+
+
 @pytest.mark.parametrize("solver", ["qmdp", "fib"])
 def test_the_pomdp_policy_runs_in_sumo_and_believes_in_the_pedestrian_it_sees(solver):
     from occ_cosim.sim.episode import LoopConfig

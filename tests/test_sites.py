@@ -3,6 +3,7 @@ turned elsewhere in the world running exactly as the original. Real netconvert, 
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -12,6 +13,7 @@ import pytest
 
 from occ_cosim.world import network
 from occ_cosim.world.site import MapError, SiteError, load_site, site_names
+from policies.learned import load_observation
 
 SHIFT_EN_M = (500.0, -500.0)
 TURN_RAD = math.radians(40.0)
@@ -139,12 +141,35 @@ def test_a_site_file_is_checked_field_by_field(tmp_path):
              ({**good, "frame": {"origin_en_m": [0, 0]}}, "frame must be"),
              ({**good, "goal_s_m": "far"}, "goal_s_m must be a station"),
              ({**good, "grid": {"n_ahed": 3}}, "grid must be an object of GridSpec fields"),
-             ({**good, "grid": {"n_ahead": 0}}, "grid: GridSpec.n_ahead must be")]
+             ({**good, "grid": {"n_ahead": 0}}, "grid: GridSpec.n_ahead must be"),
+             ({**good, "policy_settings": {"pomdp": 3}}, "policy_settings must be"),
+             ({**good, "policy_settings": {"pomdp": {"model": "nowhere.npz"}}},
+              "policy_settings.pomdp.model: no file"),
+             ({**good, "policy_settings": {"oracle": {"speed": 3}}}, "policy_settings.oracle: unknown setting")]
     for k, (data, says) in enumerate(cases):
         path = _site_file(tmp_path / f"bad{k}.site.json", data)
         proc = cli("run", "--scenario", "empty", "--policy", "oracle", "--site", path, "--out", tmp_path / "r")
         assert proc.returncode == 2 and says in proc.stderr, (data, proc.stderr)
         assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+def test_a_site_file_gives_a_policy_its_settings_there_and_a_spec_overrides_them(tmp_path):
+    from occ_cosim.evaluation.runner import site_policy
+    from policies.learned import DEFAULT_OBSERVATION_MODEL
+
+    shutil.copy(DEFAULT_OBSERVATION_MODEL, tmp_path / "here.npz")
+    data = {"net_file": str(network.net_file("fremont")),
+            "policy_settings": {"pomdp": {"model": "here.npz", "v_max_mps": 8}}}
+    site = load_site(str(_site_file(tmp_path / "own.site.json", data)))
+    assert site.describe()["policy_settings"] == {"pomdp": {"model": str(tmp_path / "here.npz"), "v_max_mps": 8}}
+    on_site = site_policy(site, "pomdp", {})
+    assert on_site.model.params.v_max_mps == 8.0
+    assert on_site.model.observation.digest() == load_observation(DEFAULT_OBSERVATION_MODEL).digest()
+    assert site_policy(site, "pomdp", {"v_max_mps": 9.0}).model.params.v_max_mps == 9.0
+    assert site_policy(load_site("fremont"), "pomdp", {}).model.params.v_max_mps == 10.0
+    data["policy_settings"]["pomdp"]["v_max_mps"] = 8.5
+    with pytest.raises(ValueError, match="v_max_mps must be a whole number"):
+        site_policy(load_site(str(_site_file(tmp_path / "half.site.json", data))), "pomdp", {})
 
 
 def _site_file(path, data):

@@ -463,11 +463,13 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "batch.json").exists():
         write_text(out / "batch.json", json.dumps(spec.manifest(), indent=2) + "\n")
-    from policies.registry import make_policy, parse_policy_spec
+    from occ_cosim.evaluation.runner import site_policy
+    from policies.registry import parse_policy_spec
 
+    site = load_site(spec.site, spec.route)
     for p in spec.policies:  # build each policy once here: a QMDP solves into the cache, workers only read it
         name, settings, _ = parse_policy_spec(p)
-        make_policy(name, **settings)
+        site_policy(site, name, settings)
     episodes_path = out / "episodes.csv"
     done = {(int(r["episode"]), r["policy"]) for r in read_rows(episodes_path)}
     todo = [t for t in spec.tasks() if t not in done]

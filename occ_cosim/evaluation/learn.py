@@ -27,6 +27,7 @@ behaviour policy must see only what the car sees (not the oracle).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -41,10 +42,11 @@ from occ_cosim.world.scenario import OccludedParams, default_duration_s
 from occ_cosim.world.site import DEFAULT_SITE, load_site, site_ref, without_default_site
 from policies.crossing_pomdp import (N_C, N_SEEN, NEAR_M, CrossingPomdpParams, ObservationModel, count_bin,
                                      distance_bin, seen_at_crosswalk)
-from policies.baseline import REFERENCE_COUNTS
+from policies.baseline import CALIBRATED_COUNT_MAX, REFERENCE_COUNTS, site_count_max
 
 COUNTS = tuple(COUNT_FIELDS)  # whole, road, ego_lane
-# Each count's range: twice its value from the study's start pose in the study's scene, the baseline's rule.
+# Each count's range on Fremont Road: twice its value from the study's start pose in the study's scene, the
+# baseline's rule; on another site scaled as the baseline's is (``count_ranges``).
 COUNT_MAX = {name: 2.0 * REFERENCE_COUNTS[name] for name in COUNTS}
 N_COUNT_BINS = 10
 _MODEL = CrossingPomdpParams()  # the model the samples are for: its distances and decision period
@@ -105,13 +107,18 @@ class LearnSpec:
                           perception=PerceptionFaults.parse(self.perception))
 
     @property
+    def count_max(self) -> dict:
+        return count_ranges(self.site, self.route)
+
+    @property
     def x_edges_m(self) -> np.ndarray:
         n = int(math.ceil((self.x_goal_m - X_MIN_M) / X_BIN_M - 1e-9))
         return X_MIN_M + X_BIN_M * np.arange(n + 1)
 
     def manifest(self) -> dict:
         # What the stored samples' flat indices mean: a resume with other values would misread them.
-        samples = {"counts": list(COUNTS), "count_max": COUNT_MAX, "n_count_bins": N_COUNT_BINS, "x_min_m": X_MIN_M,
+        samples = {"counts": list(COUNTS), "count_max": self.count_max, "n_count_bins": N_COUNT_BINS,
+                   "x_min_m": X_MIN_M,
                    "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
                    "decision_period_s": DECISION_PERIOD_S,
                    "end_at_goal": True}  # the episodes end at the goal (none of the samples lie beyond it)
@@ -159,10 +166,23 @@ class _Recording:
         return self.inner.command(obs)
 
 
-def episode_samples(res, samples, x_edges_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+@functools.lru_cache(maxsize=8)
+def count_ranges(site_ref: str, route: str | None = None) -> dict:
+    """Each count's range on a site: Fremont Road's (``COUNT_MAX``) scaled by the site's whole-grid count from the
+    study's start pose in the study's scene there over Fremont's, as the baseline's calibration is
+    (``policies.baseline.site_count_max``; on Fremont Road the ratio is exactly 1)."""
+    from occ_cosim.perception.occupancy import OcclusionGrid
+
+    site = load_site(site_ref, route)
+    ratio = site_count_max(OcclusionGrid(site.grid, site.map), site.map) / CALIBRATED_COUNT_MAX
+    return {name: COUNT_MAX[name] * ratio for name in COUNTS}
+
+
+def episode_samples(res, samples, x_edges_m: np.ndarray, count_max: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One episode's counts: (len(COUNTS), distance bins, N_C, N_SEEN x N_COUNT_BINS) observation frequencies and
     the (N_C, N_C) transitions of C between consecutive samples, C from SUMO's ground truth at each sample's
-    instant (2: somebody on the crosswalk, 1: somebody off the road within NEAR_M of it, 0: nobody)."""
+    instant (2: somebody on the crosswalk, 1: somebody off the road within NEAR_M of it, 0: nobody); each count
+    binned over ``count_max`` (its range on the site; default Fremont Road's)."""
     from occ_cosim.sim.metrics import crosswalk_presence
 
     t = np.asarray(res.log["t_s"])
@@ -172,6 +192,7 @@ def episode_samples(res, samples, x_edges_m: np.ndarray) -> tuple[np.ndarray, np
     hist = np.zeros((len(COUNTS), n_x, N_C, N_SEEN * N_COUNT_BINS), dtype=np.int64)
     trans = np.zeros((N_C, N_C), dtype=np.int64)
     prev = None
+    count_max = count_max or COUNT_MAX
     for t_s, x, counts, seen in samples:
         if x >= x_edges_m[-1]:
             prev = None
@@ -180,7 +201,7 @@ def episode_samples(res, samples, x_edges_m: np.ndarray) -> tuple[np.ndarray, np
         c = 2 if on[k] else 1 if near[k] else 0
         xb = int(distance_bin(x_edges_m, x))
         for j, name in enumerate(COUNTS):
-            hist[j, xb, c, count_bin(counts[name], COUNT_MAX[name], N_COUNT_BINS) + N_COUNT_BINS * seen] += 1
+            hist[j, xb, c, count_bin(counts[name], count_max[name], N_COUNT_BINS) + N_COUNT_BINS * seen] += 1
         if prev is not None:
             trans[prev, c] += 1
         prev = c
@@ -206,7 +227,7 @@ def learn_episode(manifest: dict, episode: int, policy: str) -> tuple[dict, floa
             return recorders[-1]
 
         res, _ = simulate(scenario, policy, spec.loop_config(), wrap=wrap, site=site)
-        hist, trans = episode_samples(res, recorders[0].samples, spec.x_edges_m)
+        hist, trans = episode_samples(res, recorders[0].samples, spec.x_edges_m, spec.count_max)
         nz = np.flatnonzero(hist)
         row["samples"] = json.dumps({"hist": [[int(i), int(hist.flat[i])] for i in nz],
                                      "trans": trans.ravel().tolist()}, separators=(",", ":"))
@@ -266,13 +287,14 @@ def build_model(spec: LearnSpec, rows: list[dict], count: str | None = None):
     p_c = (trans + 1.0) / (trans.sum(axis=1, keepdims=True) + N_C)  # one pseudo-count per transition
     ok = [r for r in rows if r["status"] == "ok"]
     provenance = {"episodes": spec.episodes, "episodes_ok": len(ok), "seed": spec.seed, "scenario": "occluded",
+                  **without_default_site({"site": spec.site, "route": spec.route}),
                   "occluded": asdict(spec.occluded), "policy": spec.policy, "duration_s": spec.duration_s,
                   "perception": spec.perception,
                   "count": chosen, "count_chosen_by": "forced" if count else "largest mutual information",
                   "mutual_information_bits": {k: round(v, 6) for k, v in info.items()},
                   "samples": {f"C={c}": int(hist[0, :, c].sum()) for c in range(N_C)}, "near_m": NEAR_M,
                   "transitions": trans.tolist(), "smoothing": SMOOTHING, "x_bin_m": X_BIN_M}
-    model = ObservationModel(models[chosen], x_edges, chosen, COUNT_MAX[chosen], N_COUNT_BINS, p_c,
+    model = ObservationModel(models[chosen], x_edges, chosen, spec.count_max[chosen], N_COUNT_BINS, p_c,
                              DECISION_PERIOD_S, NEAR_M, json.dumps(provenance, sort_keys=True))
     return model, provenance
 

@@ -16,7 +16,7 @@ from occ_cosim.vehicle.mpc import MpcParams
 from occ_cosim.sim.metrics import episode_metrics
 from occ_cosim.world.scenario import SCENARIO_NAMES, Scenario, default_duration_s, make_scenario
 from occ_cosim.world.site import Site, default_site
-from policies.registry import make_policy, parse_policy_spec
+from policies.registry import make_policy, over_defaults, parse_policy_spec
 
 
 class RunDirError(ValueError):
@@ -37,7 +37,7 @@ def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = N
     name, settings, loop = parse_policy_spec(policy_name)
     config = replace(config or LoopConfig(duration_s=default_duration_s(scenario.name)
                                           if scenario.name in SCENARIO_NAMES else LoopConfig.duration_s), **loop)
-    policy = make_policy(name, **settings)
+    policy = site_policy(site, name, settings)
     if wrap is not None:
         policy = wrap(policy)
     wcfg = SumoWorldConfig(step_s=config.sumo_step_s,
@@ -50,6 +50,12 @@ def simulate(scenario: Scenario, policy_name: str, config: LoopConfig | None = N
         res = Episode(scenario, policy, world, config, grid=site.grid, roadmap=roadmap).run()
     res.policy = policy_name
     return res, {**episode_metrics(res), **site.record()}
+
+
+def site_policy(site: Site, name: str, settings: dict):
+    """Policy ``name`` with its spec's ``settings`` over the site's own for it (the site file's ``policy_settings``:
+    ``pomdp`` reads the observation model learned there)."""
+    return make_policy(name, **over_defaults(name, settings, site.policy_settings.get(name, {})))
 
 
 def drive(scale: float, stop_at_crosswalk: bool, config: LoopConfig | None = None,

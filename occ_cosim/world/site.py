@@ -53,6 +53,9 @@ class Site:
     grid: GridSpec = field(default_factory=GridSpec)  # the occlusion grid's extent (the study's unless the file says)
     description: str = ""
     route_spec: str | None = None  # the --route it was loaded with, if any
+    # Per policy name, the settings it takes on this site unless its spec says otherwise (the site file's
+    # ``policy_settings``; a ``model`` there is a file, resolved against the site file's folder).
+    policy_settings: dict = field(default_factory=dict)
 
     def record(self) -> dict:
         """What a run's summary records of its site, for ``load_site(**record)`` to find it again."""
@@ -81,6 +84,7 @@ class Site:
                        **box(ln.box)} for ln in m.lanes],
             "crosswalks": [{"id": c.id, **box(c.box)} for c in m.crosswalks],
             "grid": asdict(self.grid),
+            "policy_settings": self.policy_settings,
         }
 
 
@@ -131,7 +135,7 @@ def default_site() -> Site:
     return load_site(DEFAULT_SITE)
 
 
-SITE_KEYS = ("description", "net_file", "sumocfg_file", "route", "frame", "goal_s_m", "grid")
+SITE_KEYS = ("description", "net_file", "sumocfg_file", "route", "frame", "goal_s_m", "grid", "policy_settings")
 
 
 def _from_site_file(path: Path, ref: str, route: str | None) -> Site:
@@ -185,7 +189,26 @@ def _from_site_file(path: Path, ref: str, route: str | None) -> Site:
     if cfg is not None and not isinstance(cfg, str):
         raise bad("sumocfg_file", "the SUMO configuration's path, relative to the site file")
     return Site(ref, net, frame, float(data.get("goal_s_m", goal)), edges,
-                (path.parent / cfg).resolve() if cfg else None, grid, str(data.get("description", "")), route)
+                (path.parent / cfg).resolve() if cfg else None, grid, str(data.get("description", "")), route,
+                _policy_settings(data.get("policy_settings", {}), path, bad))
+
+
+def _policy_settings(data, path: Path, bad) -> dict:
+    """A site file's ``policy_settings``: {policy name: {setting: value}}, the values plain JSON scalars; a
+    ``model`` names a file relative to the site file, which must exist."""
+    what = '{"POLICY": {"SETTING": VALUE, ...}} (plain values; a model is a file relative to the site file)'
+    if not (isinstance(data, dict) and all(isinstance(v, dict) for v in data.values())
+            and all(isinstance(x, (str, int, float, bool)) for v in data.values() for x in v.values())):
+        raise bad("policy_settings", what)
+    out = {}
+    for policy, settings in data.items():
+        out[policy] = dict(settings)
+        if "model" in settings:
+            model = (path.parent / str(settings["model"])).resolve()
+            if not model.is_file():
+                raise SiteError(f"site {path.name}: policy_settings.{policy}.model: no file {model}")
+            out[policy]["model"] = str(model)
+    return out
 
 
 def _finite(v) -> bool:
