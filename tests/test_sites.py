@@ -353,7 +353,7 @@ def test_cars_behind_the_ego_in_its_own_lane_follow_it_and_queue_behind_it_and_t
     the ego gone round the parked vehicle into the opposing lane, they queue behind the parked vehicle."""
     from occ_cosim.evaluation.runner import simulate
     from occ_cosim.sim.episode import LoopConfig
-    from occ_cosim.world.scenario import OccludedParams, make_scenario
+    from occ_cosim.world.scenario import OccludedParams, ScenarioError, make_scenario
 
     site = load_site("fremont")
     plain = make_scenario("occluded", 20620001, roadmap=site.map)
@@ -373,7 +373,7 @@ def test_cars_behind_the_ego_in_its_own_lane_follow_it_and_queue_behind_it_and_t
                 if s_m.max() > parked.s_min - 3.5 and abs(float(l_m.mean())) < 1.0:
                     queued.add(vid)
     assert "behind.0" in queued  # up to its rear, in the ego's lane
-    with pytest.raises(Exception, match="behind_rate_per_s must be in"):
+    with pytest.raises(ScenarioError, match="behind_rate_per_s must be in"):
         OccludedParams(behind_rate_per_s=2.0)
 
 

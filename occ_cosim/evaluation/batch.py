@@ -36,7 +36,8 @@ from occ_cosim.core.atomic import write_text
 from occ_cosim.core.stats import wilson
 from occ_cosim.perception.faults import PerceptionFaults
 from occ_cosim.sim.episode import LoopConfig
-from occ_cosim.world.scenario import SCENARIO_NAMES, OccludedParams, RandomFlowParams, default_duration_s, make_scenario
+from occ_cosim.world.scenario import (SCENARIO_NAMES, OccludedParams, RandomFlowParams, default_duration_s, make_scenario,
+                                      without_unset_traffic)
 from occ_cosim.world.site import DEFAULT_SITE, load_site, site_ref, without_default_site
 from occ_cosim.evaluation.workers import (SINGLE_THREAD_ENV, Interrupted, process_pool, signals_held, stop_on_signals,
                               take_stop_signals)
@@ -124,10 +125,9 @@ class BatchSpec:
             del d["occluded"]
         if d["perception"] == "none":  # perfect perception: as the manifests written before the option
             del d["perception"]
-        for params in (d["flow"], d.get("occluded", {})):  # no traffic the ego's way: as before the option
-            for key in ("same_way_rate_per_s", "behind_rate_per_s"):
-                if params.get(key) == 0.0:
-                    del params[key]
+        for family in ("flow", "occluded"):
+            if family in d:
+                d[family] = without_unset_traffic(d[family])
         return {"format": 1, **without_default_site(d)}
 
     @classmethod

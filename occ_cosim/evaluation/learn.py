@@ -38,7 +38,7 @@ import numpy as np
 
 from occ_cosim.core.atomic import write_text
 from occ_cosim.sim.episode import COUNT_FIELDS
-from occ_cosim.world.scenario import OccludedParams, default_duration_s
+from occ_cosim.world.scenario import OccludedParams, default_duration_s, without_unset_traffic
 from occ_cosim.world.site import DEFAULT_SITE, load_site, site_ref, without_default_site
 from policies.crossing_pomdp import (N_C, N_SEEN, NEAR_M, CrossingPomdpParams, ObservationModel, count_bin,
                                      distance_bin, seen_at_crosswalk)
@@ -125,9 +125,7 @@ class LearnSpec:
         d = without_default_site(asdict(self))
         if d["perception"] == "none":  # perfect perception: as the manifests written before the option
             del d["perception"]
-        for key in ("same_way_rate_per_s", "behind_rate_per_s"):  # no traffic the ego's way: as before the option
-            if d["occluded"].get(key) == 0.0:
-                del d["occluded"][key]
+        d["occluded"] = without_unset_traffic(d["occluded"])
         return {"format": 1, "kind": "learn", "scenario": "occluded", **d, "samples": samples}
 
     @classmethod

@@ -67,6 +67,16 @@ class ScenarioError(ValueError):
     """Invalid scenario input; the message is one line naming the field and its allowed range."""
 
 
+# The families' traffic the ego's way came after their first manifests: at 0 a manifest leaves it out.
+TRAFFIC_ADDED_LATER = ("same_way_rate_per_s", "behind_rate_per_s")
+
+
+def without_unset_traffic(params: dict) -> dict:
+    """A family's parameters as a manifest records them: without the traffic the ego's way where it is 0, so a
+    batch or a learning run without it reads as one written before those options."""
+    return {k: v for k, v in params.items() if not (k in TRAFFIC_ADDED_LATER and v == 0.0)}
+
+
 def _check_range(field_name: str, value: float, lo: float, hi: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
         raise ScenarioError(f"{field_name} must be in [{lo:g}, {hi:g}] (got {value!r})")
