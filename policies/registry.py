@@ -103,20 +103,16 @@ def make_policy(name: str, **settings) -> SpeedPolicy:
 
 def over_defaults(name: str, settings: dict, defaults: dict) -> dict:
     """Policy ``name``'s settings: ``settings`` (its spec's) over ``defaults`` (its site's, ``Site.policy_settings``),
-    each default read as the setting's type and the whole checked; a default the policy does not take is a
-    ValueError naming it."""
-    if not defaults:
-        return settings
-    allowed = policy_class(name).settings
+    each default read as the setting's type (the policy checks the whole when it is built); a default the policy
+    does not take is a ValueError naming it."""
+    allowed = policy_class(name).settings if defaults else {}
     out = {}
     for key, value in defaults.items():
         if key not in allowed:
             raise ValueError(f"site policy_settings.{name}: unknown setting {key!r} "
                              f"(allowed: {', '.join(sorted(allowed))})")
         out[key] = allowed[key](value)
-    out.update(settings)
-    policy_class(name).validate(**out)
-    return out
+    return {**out, **settings}
 
 
 def parse_policy_spec(spec: str) -> tuple[str, dict, dict]:

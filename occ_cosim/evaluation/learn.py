@@ -118,8 +118,7 @@ class LearnSpec:
     def manifest(self) -> dict:
         # What the stored samples' flat indices mean: a resume with other values would misread them.
         samples = {"counts": list(COUNTS), "count_max": self.count_max, "n_count_bins": N_COUNT_BINS,
-                   "x_min_m": X_MIN_M,
-                   "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
+                   "x_min_m": X_MIN_M, "x_bin_m": X_BIN_M, "n_c": N_C, "n_seen": N_SEEN, "near_m": NEAR_M,
                    "decision_period_s": DECISION_PERIOD_S,
                    "end_at_goal": True}  # the episodes end at the goal (none of the samples lie beyond it)
         d = without_default_site(asdict(self))
@@ -176,11 +175,11 @@ def count_ranges(site_ref: str, route: str | None = None) -> dict:
     return {name: COUNT_MAX[name] * ratio for name in COUNTS}
 
 
-def episode_samples(res, samples, x_edges_m: np.ndarray, count_max: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+def episode_samples(res, samples, x_edges_m: np.ndarray, count_max: dict) -> tuple[np.ndarray, np.ndarray]:
     """One episode's counts: (len(COUNTS), distance bins, N_C, N_SEEN x N_COUNT_BINS) observation frequencies and
     the (N_C, N_C) transitions of C between consecutive samples, C from SUMO's ground truth at each sample's
     instant (2: somebody on the crosswalk, 1: somebody off the road within NEAR_M of it, 0: nobody); each count
-    binned over ``count_max`` (its range on the site; default Fremont Road's)."""
+    binned over ``count_max`` (its range on the site, ``count_ranges``)."""
     from occ_cosim.sim.metrics import crosswalk_presence
 
     t = np.asarray(res.log["t_s"])
@@ -190,7 +189,6 @@ def episode_samples(res, samples, x_edges_m: np.ndarray, count_max: dict | None 
     hist = np.zeros((len(COUNTS), n_x, N_C, N_SEEN * N_COUNT_BINS), dtype=np.int64)
     trans = np.zeros((N_C, N_C), dtype=np.int64)
     prev = None
-    count_max = count_max or COUNT_MAX
     for t_s, x, counts, seen in samples:
         if x >= x_edges_m[-1]:
             prev = None

@@ -145,4 +145,3 @@ class PersonTracker:
         ll = np.linspace(l_lo, l_hi, max(2, int(np.ceil((l_hi - l_lo) / step)) + 1))
         states = self.grid.states_at(grid, *np.meshgrid(ss, ll, indexing="ij"))
         return not np.all(states == FREE)
-
