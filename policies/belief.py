@@ -12,14 +12,29 @@ import numpy as np
 import scipy.sparse as sp
 
 
+# id(T) -> (T, its transposed blocks): a model is loaded once per process, a filter is built per episode.
+_TRANSPOSED: dict[int, tuple[sp.csr_matrix, list[sp.csr_matrix]]] = {}
+
+
+def _transposed_blocks(T: sp.csr_matrix, n_states: int, n_actions: int) -> list[sp.csr_matrix]:
+    """Per action, the transposed block T_a^T in CSR (prediction = T_a^T b is one sparse mat-vec), made once per
+    transition matrix."""
+    hit = _TRANSPOSED.get(id(T))
+    if hit is None or hit[0] is not T:
+        if len(_TRANSPOSED) >= 16:
+            _TRANSPOSED.clear()
+        hit = _TRANSPOSED[id(T)] = (T, [sp.csr_matrix(T[a * n_states:(a + 1) * n_states].T)
+                                        for a in range(n_actions)])
+    return hit[1]
+
+
 class DiscreteBeliefFilter:
     def __init__(self, T: sp.csr_matrix, O: np.ndarray) -> None:
         self.n_states, self.n_obs = O.shape
         self.n_actions = T.shape[0] // self.n_states
         if T.shape != (self.n_actions * self.n_states, self.n_states):
             raise ValueError(f"T must have shape (n_actions * {self.n_states}, {self.n_states}) (got {T.shape})")
-        # Per action, the transposed block T_a^T in CSR: prediction = T_a^T b is one sparse mat-vec.
-        self._Tt = [sp.csr_matrix(T[a * self.n_states:(a + 1) * self.n_states].T) for a in range(self.n_actions)]
+        self._Tt = _transposed_blocks(T, self.n_states, self.n_actions)
         self._O = np.ascontiguousarray(O.T)  # (n_obs, n_states): row o is O(o | .)
         self.zero_probability_updates = 0
 

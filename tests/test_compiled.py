@@ -212,3 +212,53 @@ def test_the_plans_steer_between_solves_is_numpys_interpolation_bit_for_bit():
         fp = rng.normal(size=n) * rng.choice([1e-3, 1.0, 1e3])
         for x in [*rng.uniform(xp[0] - 0.05, xp[-1] + 0.05, 4), xp[0], xp[-1], xp[n // 2]]:
             assert interp(float(x), xp.tolist(), fp.tolist()) == float(np.interp(x, xp, fp))
+
+
+def _boxes_distance_reference(ce, cn, fe, fn, length, width, polys):
+    """The metrics' box-to-polygon distance as numpy computed it before the kernel (each box in its own frame)."""
+    fe, fn = fe[:, None], fn[:, None]
+    d = polys - np.stack([ce, cn], axis=-1)[:, None, :]
+    x, y = d[..., 0] * fe + d[..., 1] * fn, d[..., 1] * fe - d[..., 0] * fn
+    hl, hw = 0.5 * length, 0.5 * width
+    dx, dy = np.maximum(np.abs(x) - hl, 0.0), np.maximum(np.abs(y) - hw, 0.0)
+    d_vert = np.sqrt(dx * dx + dy * dy).min(axis=-1)
+    pts = np.stack([x, y], axis=-1)
+    box = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+    nxt = np.roll(pts, -1, axis=-2)
+    p, a, b = box[None, :, None, :], pts[:, None, :, :], nxt[:, None, :, :]
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
+    dd = p - (a + t[..., None] * ab)
+    d_edge = np.sqrt(np.sum(dd * dd, axis=-1)).min(axis=(-2, -1))
+    sep = (x.min(-1) > hl) | (x.max(-1) < -hl) | (y.min(-1) > hw) | (y.max(-1) < -hw)
+    edges = nxt - pts
+    normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)
+    pp = np.einsum("nid,nkd->nki", pts, normals)
+    pb = np.einsum("id,nkd->nki", box, normals)
+    sep |= ((pp.max(-1) < pb.min(-1)) | (pb.max(-1) < pp.min(-1))).any(-1)
+    return np.where(sep, np.minimum(d_vert, d_edge), 0.0)
+
+
+def test_box_to_polygon_distance_matches_its_numpy_reference():
+    """The metrics' footprint distances (compiled) against the numpy code they replaced, bit for bit: random pairs,
+    overlapping ones and pairs placed exactly touching or a hair apart (where the separating-axis test decides)."""
+    from occ_cosim.core.geometry import boxes_distance_to_polygons
+
+    rng = np.random.default_rng(5)
+    n = 20000
+    ce, cn = rng.normal(size=n) * 3.0, rng.normal(size=n) * 3.0
+    psi = rng.uniform(-np.pi, np.pi, n)
+    fe, fn = -np.sin(psi), np.cos(psi)
+    length, width = 4.7, 1.9
+    pe, pn = rng.normal(size=n) * 3.0, rng.normal(size=n) * 3.0
+    polys = box_corners(pe, pn, rng.uniform(-np.pi, np.pi, n), rng.uniform(0.3, 6.0, n), rng.uniform(0.3, 2.5, n))
+    # A quarter placed touching the box's front (axis-aligned with it) or 1e-13 m ahead of it.
+    t = slice(0, n // 4)
+    gap = np.where(rng.random(n // 4) < 0.5, 0.0, 1e-13)
+    ahead = 0.5 * length + gap + 0.25
+    polys[t] = box_corners(ce[t] + ahead * fe[t], cn[t] + ahead * fn[t], psi[t], np.full(n // 4, 0.5),
+                           np.full(n // 4, 0.5))
+    got = boxes_distance_to_polygons(ce, cn, fe, fn, length, width, polys)
+    want = _boxes_distance_reference(ce, cn, fe, fn, length, width, polys)
+    assert np.array_equal(got, want)
+    assert (want == 0.0).sum() > n // 10 and (want > 0.0).sum() > n // 2  # both kinds of pair are there

@@ -722,3 +722,49 @@ def cells_covered(quads, cs, cl):
                     neg = neg and cross <= 1e-12
                 out[q, i, j] = pos or neg
     return out
+
+
+@numba.njit(cache=True)
+def boxes_distance_to_polygons(center_e, center_n, fwd_e, fwd_n, half_length, half_width, polys):
+    """Distance from box i (centre, unit heading, half sizes) to convex polygon i of ``polys`` (n, k, 2), 0 when
+    they overlap: ``geometry.boxes_distance_to_polygons``'s numpy arithmetic per pair, in the box's own frame (the
+    polygon's vertices to the box, the box's corners to the polygon's edges, and the separating-axis test)."""
+    n, k = polys.shape[0], polys.shape[1]
+    out = np.empty(n)
+    bx = np.array([half_length, -half_length, -half_length, half_length])
+    by = np.array([half_width, half_width, -half_width, -half_width])
+    x = np.empty(k)
+    y = np.empty(k)
+    for i in range(n):
+        fe, fn = fwd_e[i], fwd_n[i]
+        for j in range(k):
+            de, dn = polys[i, j, 0] - center_e[i], polys[i, j, 1] - center_n[i]
+            x[j] = de * fe + dn * fn
+            y[j] = dn * fe - de * fn
+        d_vert = np.inf
+        for j in range(k):
+            dx, dy = max(abs(x[j]) - half_length, 0.0), max(abs(y[j]) - half_width, 0.0)
+            d_vert = min(d_vert, math.sqrt(dx * dx + dy * dy))
+        d_edge = np.inf
+        sep = x.min() > half_length or x.max() < -half_length or y.min() > half_width or y.max() < -half_width
+        for j in range(k):
+            j1 = (j + 1) % k
+            abx, aby = x[j1] - x[j], y[j1] - y[j]
+            den = max(abx * abx + aby * aby, 1e-300)
+            for c in range(4):
+                t = min(max(((bx[c] - x[j]) * abx + (by[c] - y[j]) * aby) / den, 0.0), 1.0)
+                dx, dy = bx[c] - (x[j] + t * abx), by[c] - (y[j] + t * aby)
+                d_edge = min(d_edge, math.sqrt(dx * dx + dy * dy))
+            if not sep:  # the polygon's edge normal as an axis
+                nx, ny = -aby, abx
+                p_lo, p_hi = np.inf, -np.inf
+                for m in range(k):
+                    v = x[m] * nx + y[m] * ny
+                    p_lo, p_hi = min(p_lo, v), max(p_hi, v)
+                b_lo, b_hi = np.inf, -np.inf
+                for c in range(4):
+                    v = bx[c] * nx + by[c] * ny
+                    b_lo, b_hi = min(b_lo, v), max(b_hi, v)
+                sep = p_hi < b_lo or b_hi < p_lo
+        out[i] = min(d_vert, d_edge) if sep else 0.0
+    return out

@@ -146,14 +146,6 @@ def path_boxes(frame: PathFrame, corners_en: np.ndarray, v_s_mps) -> tuple[PathB
     return tuple(PathBox(a, b, c, d, float(v)) for (a, b, c, d), v in zip(bounds, v_s_mps))
 
 
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances from points p (..., 2) to segments a-b (..., 2), broadcast."""
-    ab = b - a
-    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
-    d = p - (a + t[..., None] * ab)
-    return np.sqrt(np.sum(d * d, axis=-1))
-
-
 def box_distance_to_polygons(center_e_m: float, center_n_m: float, psi_rad: float, length_m: float, width_m: float,
                              polys_en: np.ndarray) -> np.ndarray:
     """Distance from one oriented box to each convex polygon (n, k, 2), 0 when they overlap."""
@@ -166,26 +158,10 @@ def box_distance_to_polygons(center_e_m: float, center_n_m: float, psi_rad: floa
 def boxes_distance_to_polygons(center_e_m: np.ndarray, center_n_m: np.ndarray, fwd_e: np.ndarray, fwd_n: np.ndarray,
                                length_m: float, width_m: float, polys_en: np.ndarray) -> np.ndarray:
     """Distance from box i to convex polygon i (n, k, 2), 0 when they overlap: boxes of one size, each given by its
-    centre and its unit heading (fwd_e, fwd_n), all pairs at once. Worked in each box's own frame, where half the
-    work is trivial."""
-    fe, fn = np.asarray(fwd_e, dtype=float)[:, None], np.asarray(fwd_n, dtype=float)[:, None]
-    d = polys_en - np.stack([center_e_m, center_n_m], axis=-1)[:, None, :]
-    x = d[..., 0] * fe + d[..., 1] * fn          # along the box's heading
-    y = d[..., 1] * fe - d[..., 0] * fn          # to its left
-    hl, hw = 0.5 * length_m, 0.5 * width_m
-    # Polygon vertices to the box: exact for an axis-aligned box.
-    dx, dy = np.maximum(np.abs(x) - hl, 0.0), np.maximum(np.abs(y) - hw, 0.0)
-    d_vert = np.sqrt(dx * dx + dy * dy).min(axis=-1)
-    # Box corners to the polygon's edges.
-    pts = np.stack([x, y], axis=-1)
-    box = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
-    nxt = np.roll(pts, -1, axis=-2)
-    d_edge = _point_segment_distance(box[None, :, None, :], pts[:, None, :, :], nxt[:, None, :, :]).min(axis=(-2, -1))
-    # Overlap (separating axes): the box's axes, then the polygon's edge normals.
-    sep = (x.min(-1) > hl) | (x.max(-1) < -hl) | (y.min(-1) > hw) | (y.max(-1) < -hw)
-    edges = nxt - pts
-    normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)                 # (n, k, 2)
-    pp = np.einsum("nid,nkd->nki", pts, normals)                                  # polygon on its normals
-    pb = np.einsum("id,nkd->nki", box, normals)                                   # box on them
-    sep |= ((pp.max(-1) < pb.min(-1)) | (pb.max(-1) < pp.min(-1))).any(-1)
-    return np.where(sep, np.minimum(d_vert, d_edge), 0.0)
+    centre and its unit heading (fwd_e, fwd_n), all pairs at once (``compiled.boxes_distance_to_polygons``: worked
+    in each box's own frame, where half the work is trivial)."""
+    polys = np.ascontiguousarray(polys_en, dtype=np.float64)
+    n = len(polys)
+    parts = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)))
+             for v in (center_e_m, center_n_m, fwd_e, fwd_n)]
+    return compiled.boxes_distance_to_polygons(*parts, 0.5 * length_m, 0.5 * width_m, polys)

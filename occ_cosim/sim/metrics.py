@@ -397,30 +397,35 @@ def time_to_collision_s(res: EpisodeResult, body: EgoBody) -> float | None:
     """The smallest time to collision along the path, at constant speeds, with every person in the ego's corridor
     ahead at a SUMO step: the gap from the front bumper to the person's footprint over the closing speed (the ego's
     speed less the person's along the path, from its last step). None if nobody was ever in the corridor ahead
-    while the ego closed on it within ``TTC_HORIZON_S``."""
+    while the ego closed on it within ``TTC_HORIZON_S``. Every sighting of the episode in one vectorised pass."""
     log, frame = res.log, res.roadmap.frame
     n = len(log["t_s"])
+    tracks = [tr for tr in res.person_tracks if 0 <= int(tr["k"]) < n]
+    if not tracks:
+        return None
     front, e, ux = np.asarray(log["front_s_m"]), np.asarray(log["e_m"]), np.asarray(log["Ux_mps"])
     half = 0.5 * body.width_m
-    last: dict[str, tuple[float, float]] = {}
-    best = TTC_HORIZON_S
-    for tr in res.person_tracks:
-        k = int(tr["k"])
-        if not 0 <= k < n:
-            continue
-        pc = _path_corners(frame, np.asarray(tr["corners"], dtype=float))  # (m, 4, 2)
-        s_lo, s_hi = pc[..., 0].min(axis=1), pc[..., 0].max(axis=1)
-        l_lo, l_hi = pc[..., 1].min(axis=1), pc[..., 1].max(axis=1)
-        s_mid, t_k = 0.5 * (s_lo + s_hi), float(tr["t_s"])
-        for i, pid in enumerate(tr["ids"]):
-            v_s = 0.0
-            if pid in last and t_k > last[pid][0]:
-                v_s = (s_mid[i] - last[pid][1]) / (t_k - last[pid][0])
-            last[pid] = (t_k, float(s_mid[i]))
-            gap = s_lo[i] - front[k]
-            closing = ux[k] - v_s
-            if gap > 0.0 and closing > 0.0 and l_hi[i] > e[k] - half and l_lo[i] < e[k] + half:
-                best = min(best, float(gap / closing))
+    counts = [len(tr["ids"]) for tr in tracks]
+    k = np.repeat(np.array([int(tr["k"]) for tr in tracks]), counts)
+    t_k = np.repeat(np.array([float(tr["t_s"]) for tr in tracks]), counts)
+    pc = _path_corners(frame, np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks]))
+    s_lo, s_hi = pc[..., 0].min(axis=1), pc[..., 0].max(axis=1)
+    l_lo, l_hi = pc[..., 1].min(axis=1), pc[..., 1].max(axis=1)
+    s_mid = 0.5 * (s_lo + s_hi)
+    # Each sighting's previous one of the same person (sightings in step order): its speed along s since then.
+    _, person = np.unique(np.array([pid for tr in tracks for pid in tr["ids"]]), return_inverse=True)
+    order = np.lexsort((np.arange(len(person)), person))
+    prev = np.full(len(person), -1)
+    same = person[order[1:]] == person[order[:-1]]
+    prev[order[1:][same]] = order[:-1][same]
+    v_s = np.zeros(len(person))
+    has = prev >= 0
+    has[has] = t_k[has] > t_k[prev[has]]
+    v_s[has] = (s_mid[has] - s_mid[prev[has]]) / (t_k[has] - t_k[prev[has]])
+    gap = s_lo - front[k]
+    closing = ux[k] - v_s
+    ahead = (gap > 0.0) & (closing > 0.0) & (l_hi > e[k] - half) & (l_lo < e[k] + half)
+    best = min(TTC_HORIZON_S, float((gap[ahead] / closing[ahead]).min())) if ahead.any() else TTC_HORIZON_S
     return best if best < TTC_HORIZON_S else None
 
 

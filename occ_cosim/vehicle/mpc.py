@@ -365,20 +365,24 @@ class LateralMpc:
         self.road_e_min = road.l_min + 0.5 * self.body.width_m + p.edge_buffer_m
         self.road_e_max = road.l_max - 0.5 * self.body.width_m - p.edge_buffer_m
         self.n_steps = p.n_steps
-        self.layout = lay = QpLayout(self.n_steps)
-        # The bounds that never change; ``solve`` writes the rest. Node 0 is the measurement: its envelope rows
-        # stay unbounded (it cannot be helped now).
-        lay.steer.lo[:], lay.steer.hi[:] = -v.delta_max_rad, v.delta_max_rad
         fzr = v.mass_kg * G_MPS2 * v.a_m / v.wheelbase_m
-        alpha_sl = math.atan(3.0 * v.mu_rear * fzr / v.c_alpha_rear_npr)  # the rear tyre's sliding slip
-        lay.slip_low.lo[1:] = -alpha_sl
-        lay.slip_high.hi[1:] = alpha_sl
-        lay.slack_nonneg.lo[:] = 0.0
-        self._alpha_sl = alpha_sl
+        self._alpha_sl = math.atan(3.0 * v.mu_rear * fzr / v.c_alpha_rear_npr)  # the rear tyre's sliding slip
         self._solver: osqp.OSQP | None = None
         self._ext = None  # its compiled solver object
         self._condensed: CondensedQp | None = None
         self._plan: _Plan | None = None
+
+    @functools.cached_property
+    def layout(self) -> QpLayout:
+        """The sparse QP's layout (OSQP's; built on first use: the condensed solve does not need it), with the
+        bounds that never change; ``solve`` writes the rest. Node 0 is the measurement: its envelope rows stay
+        unbounded (it cannot be helped now)."""
+        v, lay = self.vehicle, QpLayout(self.n_steps)
+        lay.steer.lo[:], lay.steer.hi[:] = -v.delta_max_rad, v.delta_max_rad
+        lay.slip_low.lo[1:] = -self._alpha_sl
+        lay.slip_high.hi[1:] = self._alpha_sl
+        lay.slack_nonneg.lo[:] = 0.0
+        return lay
 
     # -- the time grid ----------------------------------------------------------------------------------------------
     def time_steps(self, t_s: float) -> np.ndarray:
@@ -421,7 +425,7 @@ class LateralMpc:
         ``keep_clear``: boxes that bound the envelope no farther than the car's offset now, and are never a reason to
         stop (``blocked_s_m``): the persons beside the car (its speed is the stops' business)."""
         t0 = time.perf_counter()
-        p, v, lay, n_nodes = self.p, self.vehicle, self.layout, self.n_steps + 1
+        p, v, n_nodes = self.p, self.vehicle, self.n_steps + 1
         dts = self.time_steps(t_s)
         t_nodes = t_s + np.concatenate([[0.0], np.cumsum(dts)])
         if ux_nodes is None:
@@ -440,6 +444,7 @@ class LateralMpc:
         else:
             ok, status, z, y = self._solve_sparse(x, delta_applied_rad, steps, ux_model, dts, e_min, e_max, t_nodes)
             if ok:
+                lay = self.layout
                 delta_plan, e_plan, senv = lay.delta.of(z).copy(), lay.q.of(z)[:, Q_E].copy(), lay.s_env.of(z)
         solve_ms = 1e3 * (time.perf_counter() - t0)
         if ok:

@@ -224,7 +224,9 @@ class Vehicle:
 
     def step(self, delta_cmd_rad: float, ax_cmd_mps2: float, dt_s: float) -> None:
         """Advance by dt with the commands held (RK4), after actuator limits and rates."""
-        self._check([delta_cmd_rad, ax_cmd_mps2, dt_s], "inputs (delta_cmd_rad, ax_cmd_mps2, dt_s)")
+        isfinite = math.isfinite  # (called 100 times a simulated second)
+        if not (isfinite(delta_cmd_rad) and isfinite(ax_cmd_mps2) and isfinite(dt_s)):
+            self._check([delta_cmd_rad, ax_cmd_mps2, dt_s], "inputs (delta_cmd_rad, ax_cmd_mps2, dt_s)")
         if not 0.0 < dt_s <= 0.1:
             raise VehicleError(f"Vehicle.step dt_s must be in (0, 0.1] (got {dt_s!r})")
         p = self.p
@@ -239,8 +241,7 @@ class Vehicle:
             return  # at rest with the brakes on: nothing moves (steering at standstill turns the wheels only)
         # The RK4 step, coming to rest inside it, and the low-speed blend: compiled.vehicle_advance (``_advance``
         # is the same in Python over ``rk4_reference``, what it is tested against).
-        xn, finite = compiled.vehicle_advance(x, delta, ax, dt_s, self._packed, p.kin_blend_low_mps,
-                                              p.kin_blend_high_mps, p.wheelbase_m, p.b_m)
+        xn, finite = compiled.vehicle_advance(x, delta, ax, dt_s, self._packed, *self._blend)
         if not finite:
             self._check(xn, "state")
         self.state = VehicleState._make(xn)
@@ -263,6 +264,12 @@ class Vehicle:
             xn = xn._replace(yaw_rate_radps=w * xn.yaw_rate_radps + (1.0 - w) * r_kin,
                              uy_mps=w * xn.uy_mps + (1.0 - w) * r_kin * p.b_m)
         return xn
+
+    @functools.cached_property
+    def _blend(self) -> tuple[float, float, float, float]:
+        """The low-speed blend's constants, as ``compiled.vehicle_advance`` takes them."""
+        p = self.p
+        return p.kin_blend_low_mps, p.kin_blend_high_mps, p.wheelbase_m, p.b_m
 
     @functools.cached_property
     def _packed(self) -> np.ndarray:
