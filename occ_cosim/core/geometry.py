@@ -48,6 +48,9 @@ class PathFrame:
 
     def to_world(self, s_m, l_m):
         """Path (s, l) -> world (E, N); works on scalars and arrays."""
+        if type(s_m) is float and type(l_m) is float:  # the same arithmetic without numpy's per-call cost
+            return (self.origin_e_m + s_m * self.dir_e + l_m * self.left_e,
+                    self.origin_n_m + s_m * self.dir_n + l_m * self.left_n)
         s_m = np.asarray(s_m, dtype=float)
         l_m = np.asarray(l_m, dtype=float)
         e_m = self.origin_e_m + s_m * self.dir_e + l_m * self.left_e
@@ -56,6 +59,9 @@ class PathFrame:
 
     def to_path(self, e_m, n_m):
         """World (E, N) -> path (s, l); works on scalars and arrays."""
+        if type(e_m) is float and type(n_m) is float:  # the same arithmetic without numpy's per-call cost
+            de, dn = e_m - self.origin_e_m, n_m - self.origin_n_m
+            return de * self.dir_e + dn * self.dir_n, de * self.left_e + dn * self.left_n
         de = np.asarray(e_m, dtype=float) - self.origin_e_m
         dn = np.asarray(n_m, dtype=float) - self.origin_n_m
         s_m = de * self.dir_e + dn * self.dir_n

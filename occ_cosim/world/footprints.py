@@ -91,6 +91,13 @@ class Footprints:
                           self.crosswalk_idx[idx], None if self.speed_mps is None else self.speed_mps[idx])
 
 
+def remember_kinds(fp: Footprints, n_vehicles: int) -> None:
+    """Keep the kind indices of footprints listed vehicles first, then persons (as SUMO's bridge lists them), so
+    that ``person_idx`` and ``vehicle_idx`` need no search."""
+    fp.__dict__["vehicle_idx"] = np.arange(n_vehicles)
+    fp.__dict__["person_idx"] = np.arange(n_vehicles, len(fp))
+
+
 def remember_corners(fp: Footprints, corners: np.ndarray) -> np.ndarray:
     """Keep ``corners`` (those of ``fp``'s boxes, just computed) as its corners, read-only."""
     corners.setflags(write=False)

@@ -21,7 +21,7 @@ import numpy as np
 
 from occ_cosim.core import compiled
 from occ_cosim.world import network
-from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, remember_corners
+from occ_cosim.world.footprints import KIND_PERSON, KIND_VEHICLE, Footprints, remember_corners, remember_kinds
 from occ_cosim.core.geometry import PathFrame, heading_unit, psi_to_sumo_angle_deg, sumo_angle_to_psi
 from occ_cosim.core.params import EgoBody
 from occ_cosim.world.roadmap import RoadMap
@@ -443,6 +443,7 @@ class SumoWorld:
             ids.append(vid)
             kind.append(KIND_VEHICLE)
             rows.append((*t.vehicle.getPosition(vid), t.vehicle.getAngle(vid), *size, t.vehicle.getSpeed(vid)))
+        n_vehicles = len(ids)
         for pid in t.person.getIDList():
             size = sizes.get(pid) or sizes.setdefault(pid, (t.person.getLength(pid), t.person.getWidth(pid)))
             ids.append(pid)
@@ -456,6 +457,7 @@ class SumoWorld:
         fp = Footprints(tuple(ids), np.array(kind, dtype=np.int8), ce, cn, psi, arr[:, 3].copy(), arr[:, 4].copy(),
                         on_cw, arr[:, 5].copy())
         remember_corners(fp, corners)
+        remember_kinds(fp, n_vehicles)
         return fp
 
     def lane_boxes(self) -> dict[str, dict]:
