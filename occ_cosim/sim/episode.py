@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -163,8 +164,9 @@ class Sensed:
     traffic: tuple[PathBox, ...] = ()  # the obstacles that are traffic, not parked (the policy's ``vehicles``)
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(NamedTuple):
+    """One control step's commands (a tuple: one is made every 10 ms)."""
+
     delta_rad: float
     ax_mps2: float
     v_ref_mps: float

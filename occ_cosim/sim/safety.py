@@ -47,6 +47,8 @@ class SafetyLayer:
     def crosswalk_stops(self, x: VehicleState, known: dict) -> list[float]:
         """The near edge of each crosswalk a known pedestrian is on (``known``: id -> KnownPedestrian), while the
         front bumper is short of it."""
+        if not known:
+            return []
         cws, front = self.map.crosswalks, x.s_m + self.body.cg_to_front_m
         return sorted({cw.near_s_m for cw in (cws[k.crosswalk] for k in known.values())
                        if _held_before(cw, front, x.ux_mps)})
