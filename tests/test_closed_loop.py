@@ -400,3 +400,23 @@ def test_a_batch_records_whether_its_episodes_run_on_past_the_goal(tmp_path):
     proc = cli("batch", "--episodes", 1, "--policies", "oracle", "--seed", 5, "--duration", 20, "--run-on",
                "--quiet", "--resume", "--out", tmp_path / "b")
     assert proc.returncode == 2 and "it differs in run_on" in proc.stderr  # not mixed with ended episodes
+
+
+def test_the_log_file_is_what_pandas_writes_for_the_log():
+    """log.csv is written without pandas (its import is a fifth of a run's start); the bytes are pandas' own for
+    the same log: 9 significant digits, NaN as an empty field, the columns in the log's order."""
+    import io
+
+    import pandas as pd
+
+    from occ_cosim.evaluation.runner import log_csv
+    from occ_cosim.sim.episode import LoopConfig
+
+    res, _ = simulate(make_scenario("random", seed=3), "qmdp", LoopConfig(duration_s=4.0))
+    log = dict(res.log)
+    log["E_m"] = log["E_m"].copy()
+    log["E_m"][:3] = [np.inf, -0.0, 1e-300]  # the odd values too
+    buf = io.StringIO()
+    pd.DataFrame(log).to_csv(buf, index=False, float_format="%.9g")
+    assert np.isnan(log["ped_on_crosswalk"]).sum() == 0 and np.isnan(log["blocked_s_m"]).any()
+    assert log_csv(log) == buf.getvalue()

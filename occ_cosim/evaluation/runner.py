@@ -11,6 +11,8 @@ import uuid
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from occ_cosim.sim.episode import Episode, EpisodeResult, FixedScalePolicy, LoopConfig
 from occ_cosim.vehicle.mpc import MpcParams
 from occ_cosim.sim.metrics import episode_metrics
@@ -72,10 +74,15 @@ def drive(scale: float, stop_at_crosswalk: bool, config: LoopConfig | None = Non
     return res, {**episode_metrics(res), **site.record()}
 
 
-def log_frame(res: EpisodeResult):
-    import pandas as pd  # here, not at import: batch workers never write logs and start faster without it
-
-    return pd.DataFrame(res.log)
+def log_csv(log: dict[str, np.ndarray]) -> str:
+    """The log as CSV text: a header of the column names, then one row per control step, each value with 9
+    significant digits (``%.9g``) and NaN as an empty field, what pandas' ``to_csv(float_format="%.9g")`` writes
+    (without importing pandas, 0.2 s of a run's start)."""
+    cols = list(log)
+    lines = [",".join(cols)]
+    for row in zip(*(np.asarray(log[c], dtype=float).tolist() for c in cols)):
+        lines.append(",".join(["" if v != v else "%.9g" % v for v in row]))
+    return "\n".join(lines) + "\n"
 
 
 class RunDir:
@@ -110,7 +117,7 @@ def write_run(stage: Path, res: EpisodeResult, summary: dict, title: str, overvi
     from occ_cosim.viz.frames import save_frames
     from occ_cosim.viz.plots import save_overview
 
-    log_frame(res).to_csv(stage / "log.csv", index=False, float_format="%.9g")
+    (stage / "log.csv").write_text(log_csv(res.log))
     save_frames(stage / "frames.npz", res)
     (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     save_overview(stage / "overview.png", res, title, instant_s=overview_at_s)
