@@ -194,13 +194,35 @@ def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, n
         for box in cw_boxes:
             near |= box_distance_to_polygons(*box, corners) <= near_m
         near &= off_road
-        ends = np.cumsum([len(tr["corners"]) for _, _, tr in held])
-        for (k, k_next, _), a, b in zip(held, np.concatenate([[0], ends[:-1]]), ends):
-            if on_cw[a:b].any():
-                on[k:k_next] = True
-            if near[a:b].any():
-                close[k:k_next] = True
+        starts = np.concatenate([[0], np.cumsum([len(tr["corners"]) for _, _, tr in held])[:-1]])
+        k_on, k_off = np.array([k for k, _, _ in held]), np.array([k_next for _, k_next, _ in held])
+        for out, hit in ((on, on_cw), (close, near)):  # each step's persons, then the rows its state holds for
+            step_hit = np.logical_or.reduceat(hit, starts)
+            out |= _union_of_spans(n, k_on[step_hit], k_off[step_hit])
     return on, close
+
+
+def _union_of_spans(n: int, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """(n,) bool: the rows in any of the spans [starts[i], ends[i])."""
+    d = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(d, starts, 1)
+    np.add.at(d, ends, -1)
+    return np.cumsum(d[:-1]) > 0
+
+
+def _speeds_since_last(ids: list, t_s: np.ndarray, s_m: np.ndarray) -> np.ndarray:
+    """For sightings in step order (an id each, its time and station): the speed along s since the same id's
+    previous sighting, 0 at its first (or at one no later than it)."""
+    _, who = np.unique(np.array(ids), return_inverse=True)
+    order = np.lexsort((np.arange(len(who)), who))
+    prev = np.full(len(who), -1)
+    same = who[order[1:]] == who[order[:-1]]
+    prev[order[1:][same]] = order[:-1][same]
+    v = np.zeros(len(who))
+    has = prev >= 0
+    has[has] = t_s[has] > t_s[prev[has]]
+    v[has] = (s_m[has] - s_m[prev[has]]) / (t_s[has] - t_s[prev[has]])
+    return v
 
 
 def _vehicle_steps(res: EpisodeResult, with_ids: bool = False):
@@ -218,18 +240,13 @@ def _vehicle_steps(res: EpisodeResult, with_ids: bool = False):
     stacked = np.concatenate(corners_all)
     cs_all, cl_all = (np.atleast_1d(v) for v in frame.to_path(stacked[..., 0].mean(axis=-1),
                                                                stacked[..., 1].mean(axis=-1)))
-    ends = np.cumsum([len(c) for c in corners_all])
-    starts = ends - [len(c) for c in corners_all]
-    last: dict[str, tuple[float, float]] = {}  # vehicle id -> (t, s of its centre) at its last SUMO step
-    for (k, k_next, tr), corners, a, b in zip(with_vehicles, corners_all, starts, ends):
-        cs, cl = cs_all[a:b], cl_all[a:b]
-        t_k = float(tr["t_s"])
-        v_s = np.zeros(len(cs))
-        for i, vid in enumerate(tr["ids"]):
-            if vid in last and t_k > last[vid][0]:
-                v_s[i] = (cs[i] - last[vid][1]) / (t_k - last[vid][0])
-            last[vid] = (t_k, float(cs[i]))
-        yield (k, k_next, corners, cs, cl, v_s) + ((tr["ids"],) if with_ids else ())
+    counts = [len(c) for c in corners_all]
+    ends = np.cumsum(counts)
+    starts = ends - counts
+    t_all = np.repeat(np.array([float(tr["t_s"]) for _, _, tr in with_vehicles]), counts)
+    v_s_all = _speeds_since_last([vid for _, _, tr in with_vehicles for vid in tr["ids"]], t_all, cs_all)
+    for (k, k_next, tr), corners, a, b in zip(with_vehicles, corners_all, starts.tolist(), ends.tolist()):
+        yield (k, k_next, corners, cs_all[a:b], cl_all[a:b], v_s_all[a:b]) + ((tr["ids"],) if with_ids else ())
 
 
 def stopped_beside_crosswalks(res: EpisodeResult, body: EgoBody | None = None) -> np.ndarray:
@@ -276,9 +293,11 @@ def passed_stopped_vehicle(res: EpisodeResult, beside: np.ndarray | None = None)
     return False
 
 
-def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None = None) -> np.ndarray:
+def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None = None,
+                    rows: np.ndarray | None = None) -> np.ndarray:
     """Per log row: somebody at a crosswalk (``persons_at_crosswalk``), an oncoming car in the way, or a vehicle
-    standing beside, before a crosswalk ahead (below)."""
+    standing beside, before a crosswalk ahead (below). ``rows`` (a mask): the traffic is judged only at the SUMO
+    steps that hold one of them (the deadlock asks about the rows where the ego stands short of the goal)."""
     log, roadmap = res.log, res.roadmap
     reason = persons_at_crosswalk(res)
     frame = roadmap.frame
@@ -293,7 +312,7 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
     # the cars driving its way there counts (a car ahead in that lane is no reason to wait).
     ego_lane, (lane, same_way) = roadmap.ego_lane, roadmap.pass_lane
     for k, k_next, corners, cs, cl, v_s in _vehicle_steps(res):
-        if reason[k]:
+        if reason[k] or (rows is not None and not rows[k:k_next].any()):
             continue
         in_lane = (cl > lane.l_min) & (cl < lane.l_max)
         ahead = (cs > front[k] - body.length_m) & (cs < front[k] + ONCOMING_AHEAD_M)
@@ -334,12 +353,12 @@ def _path_corners(frame, corners: np.ndarray) -> np.ndarray:
     return np.stack([np.asarray(s, dtype=float), np.asarray(l, dtype=float)], axis=-1)
 
 
-def _in_out_s(covered: np.ndarray, ks: np.ndarray, t: np.ndarray, hold_end: dict, dt: float):
+def _in_out_s(covered: np.ndarray, ks: np.ndarray, t: np.ndarray, hold_end: np.ndarray, dt: float):
     """For (steps, cells) coverage at log rows ``ks``: per cell the time of the first step covering it and the time
     its last covering step holds until (the next SUMO step, or the end of the log)."""
     n = len(t)
     t_in = t[ks[np.argmax(covered, axis=0)]]
-    ends = np.array([hold_end[int(k)] for k in ks[len(ks) - 1 - np.argmax(covered[::-1], axis=0)]])
+    ends = hold_end[ks[len(ks) - 1 - np.argmax(covered[::-1], axis=0)]]
     return t_in, np.where(ends < n, t[np.minimum(ends, n - 1)], t[-1] + dt)
 
 
@@ -355,17 +374,23 @@ def post_encroachment_s(res: EpisodeResult, body: EgoBody) -> float | None:
     t = np.asarray(log["t_s"], dtype=float)
     dt = float(t[1] - t[0])
     steps, persons = _sumo_steps(res, n)
-    hold_end = dict(zip(steps.tolist(), _hold_ends(steps, n).tolist()))
+    hold_end = np.zeros(n, dtype=np.int64)  # by log row: the row the SUMO step there holds until
+    hold_end[steps] = _hold_ends(steps, n)
     front = np.asarray(log["front_s_m"])
     rear = front - body.length_m
     # Each person's steps on each crosswalk first: most crosswalks see nobody, and the ego's footprint is needed
     # only where somebody was.
     on_cw: dict[int, dict[str, list[tuple[int, np.ndarray]]]] = {}
-    for k, tr in persons.items():
-        idx = np.asarray(tr["crosswalk_idx"])
-        if 0 <= k < n and idx.max() >= 0:
-            for i in np.flatnonzero(idx >= 0):
-                on_cw.setdefault(int(idx[i]), {}).setdefault(tr["ids"][i], []).append((k, tr["corners"][i]))
+    tracks = [(k, tr) for k, tr in persons.items() if 0 <= k < n]
+    if tracks:
+        idx = np.concatenate([np.asarray(tr["crosswalk_idx"]) for _, tr in tracks])
+        counts = [len(tr["ids"]) for _, tr in tracks]
+        which = np.repeat(np.arange(len(tracks)), counts)
+        within = np.arange(len(idx)) - np.repeat(np.cumsum(counts) - counts, counts)
+        for e in np.flatnonzero(idx >= 0).tolist():
+            k, tr = tracks[which[e]]
+            i = int(within[e])
+            on_cw.setdefault(int(idx[e]), {}).setdefault(tr["ids"][i], []).append((k, tr["corners"][i]))
     best = math.inf
     for c, spans in sorted(on_cw.items()):
         b = res.roadmap.crosswalks[c].box
@@ -412,16 +437,7 @@ def time_to_collision_s(res: EpisodeResult, body: EgoBody) -> float | None:
     s_lo, s_hi = pc[..., 0].min(axis=1), pc[..., 0].max(axis=1)
     l_lo, l_hi = pc[..., 1].min(axis=1), pc[..., 1].max(axis=1)
     s_mid = 0.5 * (s_lo + s_hi)
-    # Each sighting's previous one of the same person (sightings in step order): its speed along s since then.
-    _, person = np.unique(np.array([pid for tr in tracks for pid in tr["ids"]]), return_inverse=True)
-    order = np.lexsort((np.arange(len(person)), person))
-    prev = np.full(len(person), -1)
-    same = person[order[1:]] == person[order[:-1]]
-    prev[order[1:][same]] = order[:-1][same]
-    v_s = np.zeros(len(person))
-    has = prev >= 0
-    has[has] = t_k[has] > t_k[prev[has]]
-    v_s[has] = (s_mid[has] - s_mid[prev[has]]) / (t_k[has] - t_k[prev[has]])
+    v_s = _speeds_since_last([pid for tr in tracks for pid in tr["ids"]], t_k, s_mid)
     gap = s_lo - front[k]
     closing = ux[k] - v_s
     ahead = (gap > 0.0) & (closing > 0.0) & (l_hi > e[k] - half) & (l_lo < e[k] + half)
@@ -467,6 +483,12 @@ def _vehicle_clearance(res: EpisodeResult, body: EgoBody, parked_clearance: floa
     return parked_clearance
 
 
+def _longest_run(mask: np.ndarray) -> int:
+    """The length of the longest run of True in a boolean array."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return int((edges[1::2] - edges[::2]).max()) if edges.size else 0
+
+
 def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int | None = None) -> dict:
     body = body or EgoBody()
     log, roadmap = res.log, res.roadmap
@@ -491,12 +513,11 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
     time_to_goal = float(t[reached[0]]) if reached.size else None
     # Deadlock: a run of stopped steps longer than DEADLOCK_S with no reason to wait (docs/metrics.md).
     beside = stopped_beside_crosswalks(res, body)
-    stuck = (log["Ux_mps"] < STOPPED_MPS) & ~_reason_to_wait(res, body, beside) & (log["s_m"] < goal_s_m)
-    longest, run = 0, 0
-    for v in stuck:
-        run = run + 1 if v else 0
-        longest = max(longest, run)
-    deadlock = bool(longest * dt > DEADLOCK_S and time_to_goal is None)
+    standing = (log["Ux_mps"] < STOPPED_MPS) & (log["s_m"] < goal_s_m)
+    # Only an episode that never reached the goal and stood longer than DEADLOCK_S can be one: the reasons to
+    # wait are judged there only.
+    deadlock = (time_to_goal is None and _longest_run(standing) * dt > DEADLOCK_S
+                and _longest_run(standing & ~_reason_to_wait(res, body, beside, standing)) * dt > DEADLOCK_S)
     ax = log["ax_mps2"]
     jerk = np.diff(ax) / dt if len(ax) > 1 else np.zeros(1)
     clearance = _parked_clearance(res, body)
