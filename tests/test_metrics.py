@@ -555,3 +555,30 @@ def test_pass_speed_is_the_fastest_the_ego_went_within_2_m_of_a_person():
     assert near and m["pass_speed_mps"] == pytest.approx(max(res.log["Ux_mps"][near]))
     res.person_tracks = _tracks_at(lambda t: (30.0, 4.5))  # 3.3 m off
     assert episode_metrics(res)["pass_speed_mps"] is None
+
+
+def _dart(k_in: int, v_mps: float = 10.0, n: int = 400, s_person_m: float = 40.0, every: int = 10):
+    """A person standing at the right kerb at s_person_m who steps into the ego lane at row k_in and stands there,
+    the ego driving on at v_mps from s = 0 (it hits the person)."""
+    s = v_mps * np.arange(n) * DT
+    tracks = [_person_track(k, s_person_m, -2.5 if k < k_in else 0.0, size_m=0.3, pid="kid")
+              for k in range(0, n, every)]
+    return _result(s, ux_mps=np.full(n, v_mps), tracks=tracks)
+
+
+@pytest.mark.parametrize("k_in, avoidable", [(100, True), (300, False)])
+def test_a_collision_is_avoidable_when_the_person_entered_the_lane_outside_the_stopping_distance(k_in, avoidable):
+    """avoidable_collision: the person's first entry into the ego lane came while the ego could still stop before
+    the person's station (at 10 m/s: 9.1 m; at row 100 the gap is 40 - 0.15 - 10 - 3.5 = 26 m, at row 300 6 m),
+    and collision_speed_mps is the ego's speed at the first contact."""
+    m = episode_metrics(_dart(k_in))
+    assert m["collision"] and m["avoidable_collision"] is avoidable
+    assert m["collision_speed_mps"] == pytest.approx(10.0)
+    stopping = 10.0 * T_REACT_S + 10.0 ** 2 / (2 * A_STOP_MPS2)
+    gap = 40.0 - 0.15 - 10.0 * k_in * DT - BODY.cg_to_front_m
+    assert (gap > stopping) is avoidable
+
+
+def test_no_contact_means_no_avoidable_collision_and_no_collision_speed():
+    m = episode_metrics(_dart(100, n=200))  # the ego stops short of it: the log ends before it gets there
+    assert not m["collision"] and not m["avoidable_collision"] and m["collision_speed_mps"] is None

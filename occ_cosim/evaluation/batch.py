@@ -43,18 +43,19 @@ from occ_cosim.evaluation.workers import (SINGLE_THREAD_ENV, Interrupted, proces
                               take_stop_signals)
 
 KEY_COLUMNS = ["episode", "policy", "scenario", "seed", "status", "error"]
-METRIC_COLUMNS = ["collision", "collision_sumo_reported", "collision_vehicle", "yield_violation", "failed_to_yield",
-                  "passed_stopped_vehicle", "unavoidable_conflicts", "persons_on_crosswalk", "crossed_in_front", "min_person_distance_m",
+METRIC_COLUMNS = ["collision", "avoidable_collision", "collision_speed_mps", "collision_sumo_reported",
+                  "collision_vehicle", "yield_violation", "failed_to_yield", "passed_stopped_vehicle",
+                  "unavoidable_conflicts", "persons_on_crosswalk", "crossed_in_front", "min_person_distance_m",
                   "pet_min_s", "ttc_min_s", "pass_speed_mps", "reached_goal",
                   "time_to_goal_s", "deadlock", "final_s_m", "final_l_m", "final_front_s_m", "final_speed_mps",
                   "peak_decel_mps2", "rms_jerk_mps3", "peak_abs_e_m", "min_parked_clearance_m",
                   "min_vehicle_clearance_m", "mpc_failures", "n_persons", "parked_s_min_m", "parked_length_m"]
 COLUMNS = KEY_COLUMNS + METRIC_COLUMNS
-RATES = ["collision", "collision_vehicle", "yield_violation", "failed_to_yield", "passed_stopped_vehicle", "reached_goal",
-         "deadlock"]
-MEANS = ["time_to_goal_s", "min_person_distance_m", "pet_min_s", "ttc_min_s", "pass_speed_mps", "peak_decel_mps2",
-         "rms_jerk_mps3", "min_parked_clearance_m", "min_vehicle_clearance_m", "persons_on_crosswalk",
-         "unavoidable_conflicts"]
+RATES = ["collision", "avoidable_collision", "collision_vehicle", "yield_violation", "failed_to_yield",
+         "passed_stopped_vehicle", "reached_goal", "deadlock"]
+MEANS = ["time_to_goal_s", "collision_speed_mps", "min_person_distance_m", "pet_min_s", "ttc_min_s", "pass_speed_mps",
+         "peak_decel_mps2", "rms_jerk_mps3", "min_parked_clearance_m", "min_vehicle_clearance_m",
+         "persons_on_crosswalk", "unavoidable_conflicts"]
 
 
 class BatchError(ValueError):

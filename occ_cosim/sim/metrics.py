@@ -46,9 +46,9 @@ def ego_corners(log: dict, body: EgoBody) -> np.ndarray:
     return body.corners(log["E_m"], log["N_m"], log["psi_rad"])
 
 
-def ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.ndarray:
-    """Footprint-to-footprint distance from the ego to the nearest footprint of each track (0 when they overlap),
-    the ego taken at the track's log row. All tracks' footprints in one vectorised call."""
+def footprint_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.ndarray:
+    """Footprint-to-footprint distance from the ego to every footprint of the tracks, in their order (0 when they
+    overlap), the ego taken at each track's log row. All of them in one vectorised call."""
     if not tracks:
         return np.empty(0)
     ks = np.array([int(tr["k"]) for tr in tracks])
@@ -57,14 +57,69 @@ def ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.n
     rows = np.repeat(np.arange(len(tracks)), counts)
     fwd = np.array([(-math.sin(p), math.cos(p)) for p in psi.tolist()])  # as for one box (math, not numpy)
     polys = np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks])
-    d = boxes_distance_to_polygons(e[rows], n[rows], fwd[rows, 0], fwd[rows, 1], body.length_m, body.width_m, polys)
-    return np.minimum.reduceat(d, np.concatenate([[0], np.cumsum(counts)[:-1]]))
+    return boxes_distance_to_polygons(e[rows], n[rows], fwd[rows, 0], fwd[rows, 1], body.length_m, body.width_m, polys)
+
+
+def ego_distances(res: EpisodeResult, body: EgoBody, tracks: list[dict]) -> np.ndarray:
+    """Footprint-to-footprint distance from the ego to the nearest footprint of each track (0 when they overlap),
+    the ego taken at the track's log row."""
+    if not tracks:
+        return np.empty(0)
+    counts = np.array([len(tr["corners"]) for tr in tracks])
+    return np.minimum.reduceat(footprint_distances(res, body, tracks), np.concatenate([[0], np.cumsum(counts)[:-1]]))
 
 
 def person_distances(res: EpisodeResult, body: EgoBody) -> np.ndarray:
     """Footprint-to-footprint distance from the ego to the nearest person at each SUMO step that had persons
     (0 when they overlap), the ego taken at the log row of that step."""
     return ego_distances(res, body, res.person_tracks)
+
+
+def person_collisions(res: EpisodeResult, body: EgoBody) -> dict[str, "PersonCollision"]:
+    """Every person the ego's footprint touched (docs/metrics.md, "avoidable_collision"): the first contact, the
+    ego's speed then, and the person's first entry into the ego lane, with whether the ego could still have stopped
+    before the person's station then (the ``could_stop_before`` rule of failed_to_yield)."""
+    tracks = [tr for tr in res.person_tracks if 0 <= int(tr["k"]) < len(res.log["t_s"])]
+    if not tracks:
+        return {}
+    d = footprint_distances(res, body, tracks)
+    ids = [pid for tr in tracks for pid in tr["ids"]]
+    ks = np.repeat([int(tr["k"]) for tr in tracks], [len(tr["ids"]) for tr in tracks])
+    hit = np.flatnonzero(d <= 0.0)
+    if not hit.size:
+        return {}
+    log, lane, frame = res.log, res.roadmap.ego_lane, res.roadmap.frame
+    pc = _path_corners(frame, np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks]))
+    s_lo = pc[..., 0].min(axis=1)
+    in_lane = (pc[..., 1].max(axis=1) > lane.l_min) & (pc[..., 1].min(axis=1) < lane.l_max)
+    out: dict[str, PersonCollision] = {}
+    for j in hit.tolist():  # in step order: the first contact of each person
+        pid = ids[j]
+        if pid in out:
+            continue
+        k = int(ks[j])
+        entries = [i for i in range(len(ids)) if ids[i] == pid and in_lane[i]]
+        k_in = int(ks[entries[0]]) if entries else None
+        if k_in is None:
+            avoidable = False
+        else:
+            d_in = float(s_lo[entries[0]] - log["front_s_m"][k_in])
+            avoidable = d_in > 0.0 and could_stop_before(float(log["Ux_mps"][k_in]), d_in)
+        out[pid] = PersonCollision(pid, k, float(log["Ux_mps"][k]), k_in, avoidable)
+    return out
+
+
+@dataclass(frozen=True)
+class PersonCollision:
+    """The ego's first contact with one person: log row ``k``, its speed then, the row ``k_in_lane`` of the person's
+    first SUMO step in the ego lane (None if it never was) and whether the ego could still stop before the person's
+    near edge then."""
+
+    person: str
+    k: int
+    speed_mps: float
+    k_in_lane: int | None
+    avoidable: bool
 
 
 # -- persons and crosswalks --------------------------------------------------------------------------------------------
@@ -499,6 +554,7 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
     # along the lane, ahead of the car (docs/metrics.md, "collision").
     sumo_hit = any(c.collider == EGO_ID and c.victim_is_person for c in res.sumo_collisions)
     pd = person_distances(res, body)
+    contacts = person_collisions(res, body) if np.any(pd <= 0.0) else {}
     overlap = bool(np.any(pd <= 0.0))
     front = log["front_s_m"]
     intervals = crosswalk_intervals(res, body)
@@ -529,6 +585,8 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
         "policy": res.policy,
         "seed": seed if seed is not None else (sc.seed if sc is not None else None),
         "collision": overlap,
+        "avoidable_collision": any(c.avoidable for c in contacts.values()),
+        "collision_speed_mps": min(contacts.values(), key=lambda c: c.k).speed_mps if contacts else None,
         "collision_sumo_reported": bool(sumo_hit),
         "collision_vehicle": vehicle_clearance is not None and vehicle_clearance <= 0.0,
         "yield_violation": yield_violation,
