@@ -30,4 +30,6 @@ FAMILIES: dict[str, Family] = {
     "oncoming": Family("occ_cosim.world.scenario:oncoming_scene", 20.0),
     # On a site with two lanes in the ego's direction: the car beside it stops for a pedestrian it hides (30 s).
     "multiple_threat": Family("occ_cosim.world.scenario:multiple_threat_family", 30.0),
+    # On a site with a parking lane on the ego's right: a child or an adult steps out between parked vehicles (20 s).
+    "dart_out": Family("occ_cosim.world.darting:dart_out_family", 20.0),
 }

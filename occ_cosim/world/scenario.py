@@ -77,23 +77,25 @@ def without_unset_traffic(params: dict) -> dict:
     return {k: v for k, v in params.items() if not (k in TRAFFIC_ADDED_LATER and v == 0.0)}
 
 
-def _check_range(field_name: str, value: float, lo: float, hi: float) -> None:
+def check_range(field_name: str, value: float, lo: float, hi: float) -> None:
+    """A finite number in [lo, hi], or a one-line ScenarioError naming the field and the range."""
     if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
         raise ScenarioError(f"{field_name} must be in [{lo:g}, {hi:g}] (got {value!r})")
 
 
-def _check_pair(name: str, pair, lo: float, hi: float, integer: bool = False) -> tuple:
+def check_pair(name: str, pair, lo: float, hi: float, integer: bool = False) -> tuple:
     """A (min, max) pair with lo <= min <= max <= hi; returned as a tuple."""
     if not isinstance(pair, (tuple, list)) or len(pair) != 2:
         raise ScenarioError(f"{name} must be a (min, max) pair (got {pair!r})")
     if integer and not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in pair):
         raise ScenarioError(f"{name} must be a pair of integers in [{lo:g}, {hi:g}] (got {pair!r})")
-    _check_range(f"{name}[0]", pair[0], lo, hi)
-    _check_range(f"{name}[1]", pair[1], pair[0], hi)
+    check_range(f"{name}[0]", pair[0], lo, hi)
+    check_range(f"{name}[1]", pair[1], pair[0], hi)
     return tuple(pair)
 
 
-def _check_seed(seed) -> None:
+def check_seed(seed) -> None:
+    """A scenario seed: an integer in [0, 2^31)."""
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or not 0 <= seed < 2**31:
         raise ScenarioError(f"seed must be an integer in [0, {2**31 - 1}] (got {seed!r})")
 
@@ -122,18 +124,18 @@ class ParkedVehicle:
     def __post_init__(self) -> None:
         if self.kind not in PARKED_TYPES:
             raise ScenarioError(f"parked {self.id}: kind must be one of {', '.join(PARKED_TYPES)} (got {self.kind!r})")
-        _check_range(f"parked {self.id}: length_m", self.box.length_m, 2.5, 13.0)
-        _check_range(f"parked {self.id}: width_m", self.box.width_m, 1.4, 2.6)
+        check_range(f"parked {self.id}: length_m", self.box.length_m, 2.5, 13.0)
+        check_range(f"parked {self.id}: width_m", self.box.width_m, 1.4, 2.6)
 
     def check_on(self, roadmap: RoadMap) -> None:
         """On the road or a parking lane, clear of every crosswalk."""
         b, road = self.box, roadmap.road
         kerbs = [road] + [ln.box for ln in roadmap.parking_lanes]
         l_lo, l_hi = min(k.l_min for k in kerbs), max(k.l_max for k in kerbs)
-        _check_range(f"parked {self.id}: s_min", b.s_min, road.s_min, road.s_max)
-        _check_range(f"parked {self.id}: s_max", b.s_max, b.s_min, road.s_max)
-        _check_range(f"parked {self.id}: l_min", b.l_min, l_lo, l_hi)
-        _check_range(f"parked {self.id}: l_max", b.l_max, b.l_min, l_hi)
+        check_range(f"parked {self.id}: s_min", b.s_min, road.s_min, road.s_max)
+        check_range(f"parked {self.id}: s_max", b.s_max, b.s_min, road.s_max)
+        check_range(f"parked {self.id}: l_min", b.l_min, l_lo, l_hi)
+        check_range(f"parked {self.id}: l_max", b.l_max, b.l_min, l_hi)
         for cw in roadmap.crosswalks:
             if b.s_max > cw.near_s_m and b.s_min < cw.far_s_m:
                 raise ScenarioError(f"parked {self.id}: it may not stand on crosswalk {cw.id} (s in [{cw.near_s_m:g}, "
@@ -151,14 +153,14 @@ class StandingPedestrian:
     width_m: float = STUDY_PED_SIZE_M
 
     def __post_init__(self) -> None:
-        _check_range(f"pedestrian {self.id}: length_m", self.length_m, 0.2, 1.5)
-        _check_range(f"pedestrian {self.id}: width_m", self.width_m, 0.2, 1.5)
+        check_range(f"pedestrian {self.id}: length_m", self.length_m, 0.2, 1.5)
+        check_range(f"pedestrian {self.id}: width_m", self.width_m, 0.2, 1.5)
 
     def check_on(self, roadmap: RoadMap) -> None:
         cw = roadmap.crosswalk_at(self.s_m)  # on any crosswalk of the route (the study's: the first)
-        _check_range(f"pedestrian {self.id}: s_m", self.s_m, cw.box.s_min + 0.5 * self.length_m,
+        check_range(f"pedestrian {self.id}: s_m", self.s_m, cw.box.s_min + 0.5 * self.length_m,
                      cw.box.s_max - 0.5 * self.length_m)
-        _check_range(f"pedestrian {self.id}: l_m", self.l_m, cw.box.l_min, cw.box.l_max)
+        check_range(f"pedestrian {self.id}: l_m", self.l_m, cw.box.l_min, cw.box.l_max)
 
 
 @dataclass(frozen=True)
@@ -193,11 +195,11 @@ class WalkingPedestrian:
             raise ScenarioError(f"pedestrian {self.id}: start_l_m (a start on the crosswalk) needs crosses=True")
         if self.from_side not in ("right", "left"):
             raise ScenarioError(f"pedestrian {self.id}: from_side must be one of right, left (got {self.from_side!r})")
-        _check_range(f"pedestrian {self.id}: depart_s", self.depart_s, 0.0, 1e5)
-        _check_range(f"pedestrian {self.id}: speed_mps", self.speed_mps, 0.3, 3.0)
-        _check_range(f"pedestrian {self.id}: pause_s", self.pause_s, 0.0, 600.0)
-        _check_range(f"pedestrian {self.id}: length_m", self.length_m, 0.2, 1.5)
-        _check_range(f"pedestrian {self.id}: width_m", self.width_m, 0.2, 1.5)
+        check_range(f"pedestrian {self.id}: depart_s", self.depart_s, 0.0, 1e5)
+        check_range(f"pedestrian {self.id}: speed_mps", self.speed_mps, 0.3, 3.0)
+        check_range(f"pedestrian {self.id}: pause_s", self.pause_s, 0.0, 600.0)
+        check_range(f"pedestrian {self.id}: length_m", self.length_m, 0.2, 1.5)
+        check_range(f"pedestrian {self.id}: width_m", self.width_m, 0.2, 1.5)
         if not isinstance(self.crosses, bool):
             raise ScenarioError(f"pedestrian {self.id}: crosses must be True or False (got {self.crosses!r})")
         if not self.crosses and self.pause_s > 0.0 and self.pause_at_s_m is None:
@@ -207,12 +209,12 @@ class WalkingPedestrian:
     def check_on(self, roadmap: RoadMap) -> None:
         road, cw = roadmap.road, roadmap.crosswalk
         for name in ("start_s_m", "end_s_m"):
-            _check_range(f"pedestrian {self.id}: {name}", getattr(self, name), road.s_min + 2.0, road.s_max - 2.0)
-        _check_range(f"pedestrian {self.id}: pause_l_m", self.pause_l_m, cw.box.l_min, cw.box.l_max)
+            check_range(f"pedestrian {self.id}: {name}", getattr(self, name), road.s_min + 2.0, road.s_max - 2.0)
+        check_range(f"pedestrian {self.id}: pause_l_m", self.pause_l_m, cw.box.l_min, cw.box.l_max)
         if self.start_l_m is not None:
-            _check_range(f"pedestrian {self.id}: start_l_m", self.start_l_m, cw.box.l_min, cw.box.l_max)
+            check_range(f"pedestrian {self.id}: start_l_m", self.start_l_m, cw.box.l_min, cw.box.l_max)
         if not self.crosses and self.pause_at_s_m is not None:
-            _check_range(f"pedestrian {self.id}: pause_at_s_m", self.pause_at_s_m, road.s_min + 2.0,
+            check_range(f"pedestrian {self.id}: pause_at_s_m", self.pause_at_s_m, road.s_min + 2.0,
                          road.s_max - 2.0)
 
 
@@ -238,15 +240,15 @@ class TrafficCar:
     def __post_init__(self) -> None:
         if self.lane not in ("opposing", "ego"):
             raise ScenarioError(f"car {self.id}: lane must be one of opposing, ego (got {self.lane!r})")
-        _check_range(f"car {self.id}: depart_s", self.depart_s, 0.0, 1e5)
-        _check_range(f"car {self.id}: speed_mps", self.speed_mps, 0.0, 20.0)
+        check_range(f"car {self.id}: depart_s", self.depart_s, 0.0, 1e5)
+        check_range(f"car {self.id}: speed_mps", self.speed_mps, 0.0, 20.0)
         if not isinstance(self.lane_number, (int, np.integer)) or isinstance(self.lane_number, bool) \
                 or not 0 <= self.lane_number <= 9:
             raise ScenarioError(f"car {self.id}: lane_number must be an integer in [0, 9] (got {self.lane_number!r})")
-        _check_range(f"car {self.id}: depart_pos_m", self.depart_pos_m, 0.0, 1e4)
-        _check_range(f"car {self.id}: stop_duration_s", self.stop_duration_s, 0.0, 600.0)
+        check_range(f"car {self.id}: depart_pos_m", self.depart_pos_m, 0.0, 1e4)
+        check_range(f"car {self.id}: stop_duration_s", self.stop_duration_s, 0.0, 600.0)
         if self.max_speed_mps is not None:
-            _check_range(f"car {self.id}: max_speed_mps", self.max_speed_mps, self.speed_mps, 20.0)
+            check_range(f"car {self.id}: max_speed_mps", self.max_speed_mps, self.speed_mps, 20.0)
 
     def check_on(self, roadmap: RoadMap) -> None:
         lanes = roadmap.lanes_per_direction[self.lane]
@@ -254,7 +256,7 @@ class TrafficCar:
             raise ScenarioError(f"car {self.id}: lane_number must be in [0, {lanes - 1}] on this site's {self.lane} "
                                 f"side (got {self.lane_number})")
         if self.stop_s_m is not None:
-            _check_range(f"car {self.id}: stop_s_m", self.stop_s_m, roadmap.road.s_min + 1.0, roadmap.road.s_max - 1.0)
+            check_range(f"car {self.id}: stop_s_m", self.stop_s_m, roadmap.road.s_min + 1.0, roadmap.road.s_max - 1.0)
             if not any(ln.box.s_min <= self.stop_s_m <= ln.box.s_max
                        for ln in roadmap.car_lanes(self.lane, self.lane_number)):
                 raise ScenarioError(f"car {self.id}: stop_s_m must be on its lane, not on a junction or crosswalk "
@@ -288,24 +290,24 @@ class RandomFlowParams:
     behind_rate_per_s: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_range("horizon_s", self.horizon_s, 1.0, 3600.0)
-        _check_range("same_way_rate_per_s", self.same_way_rate_per_s, 0.0, 1.0)
-        _check_range("behind_rate_per_s", self.behind_rate_per_s, 0.0, 1.0)
-        _check_range("ped_rate_per_s", self.ped_rate_per_s, 0.0, 2.0)
-        _check_range("walk_speed_mean_mps", self.walk_speed_mean_mps, 0.5, 2.5)
-        _check_range("walk_speed_sd_mps", self.walk_speed_sd_mps, 0.0, 1.0)
-        _check_range("pause_probability", self.pause_probability, 0.0, 1.0)
-        _check_range("pause_max_s", self.pause_max_s, 1.0, 600.0)
-        _check_range("start_distance_max_m", self.start_distance_max_m, 3.0, 30.0)
-        _check_range("oncoming_rate_per_s", self.oncoming_rate_per_s, 0.0, 1.0)
+        check_range("horizon_s", self.horizon_s, 1.0, 3600.0)
+        check_range("same_way_rate_per_s", self.same_way_rate_per_s, 0.0, 1.0)
+        check_range("behind_rate_per_s", self.behind_rate_per_s, 0.0, 1.0)
+        check_range("ped_rate_per_s", self.ped_rate_per_s, 0.0, 2.0)
+        check_range("walk_speed_mean_mps", self.walk_speed_mean_mps, 0.5, 2.5)
+        check_range("walk_speed_sd_mps", self.walk_speed_sd_mps, 0.0, 1.0)
+        check_range("pause_probability", self.pause_probability, 0.0, 1.0)
+        check_range("pause_max_s", self.pause_max_s, 1.0, 600.0)
+        check_range("start_distance_max_m", self.start_distance_max_m, 3.0, 30.0)
+        check_range("oncoming_rate_per_s", self.oncoming_rate_per_s, 0.0, 1.0)
         for name, lo, hi in (("occluder_length_m", 2.5, 12.0), ("occluder_width_m", 1.4, 2.6),
                              ("occluder_gap_m", 0.0, 30.0), ("occluder_kerb_offset_m", 0.0, 1.0),
                              ("oncoming_speed_mps", 0.0, 20.0)):
             pair = getattr(self, name)
             if len(pair) != 2:
                 raise ScenarioError(f"{name} must be a (min, max) pair (got {pair!r})")
-            _check_range(f"{name}[0]", pair[0], lo, hi)
-            _check_range(f"{name}[1]", pair[1], pair[0], hi)
+            check_range(f"{name}[0]", pair[0], lo, hi)
+            check_range(f"{name}[1]", pair[1], pair[0], hi)
 
 
 @dataclass(frozen=True)
@@ -374,10 +376,10 @@ class OccludedParams:
 
     def __post_init__(self) -> None:
         for name, lo, hi in self._SCALARS:
-            _check_range(name, getattr(self, name), lo, hi)
+            check_range(name, getattr(self, name), lo, hi)
         for name, lo, hi in self._PAIRS:  # lists (from JSON) become tuples
-            object.__setattr__(self, name, _check_pair(name, getattr(self, name), lo, hi))
-        object.__setattr__(self, "n_emerging", _check_pair("n_emerging", self.n_emerging, 1, 10, integer=True))
+            object.__setattr__(self, name, check_pair(name, getattr(self, name), lo, hi))
+        object.__setattr__(self, "n_emerging", check_pair("n_emerging", self.n_emerging, 1, 10, integer=True))
         total = self.cross_probability + self.stand_probability + self.wait_probability
         if abs(total - 1.0) > 1e-6:
             raise ScenarioError(f"cross_probability + stand_probability + wait_probability must be 1 (got {total:g})")
@@ -433,7 +435,7 @@ class EmergingPedestrian:
         if self.behaviour not in BEHAVIOURS:
             raise ScenarioError(f"emerging {self.id}: behaviour must be one of {', '.join(BEHAVIOURS)} "
                                 f"(got {self.behaviour!r})")
-        _check_range(f"emerging {self.id}: planned_step_on_s", self.planned_step_on_s, 0.0, 1e5)
+        check_range(f"emerging {self.id}: planned_step_on_s", self.planned_step_on_s, 0.0, 1e5)
 
 
 @dataclass(frozen=True)
@@ -454,12 +456,14 @@ class Scenario:
     # Other parked vehicles (rows in the parking lanes, vans and buses on either side); ``parked`` is the one the
     # scene is about (the occluder before the crosswalk on the ego's side).
     also_parked: tuple[ParkedVehicle, ...] = ()
+    # Persons who step into the road away from any crosswalk, on scripted paths (occ_cosim.world.darting).
+    darting: tuple = ()
 
     def __post_init__(self) -> None:
-        _check_seed(self.seed)
-        _check_range("ego_start_speed_mps", self.ego_start_speed_mps, 0.0, 20.0)
+        check_seed(self.seed)
+        check_range("ego_start_speed_mps", self.ego_start_speed_mps, 0.0, 20.0)
         ids = ([p.id for p in self.standing] + [w.id for w in self.walkers] + [c.id for c in self.traffic]
-               + [v.id for v in self.also_parked])
+               + [v.id for v in self.also_parked] + [d.id for d in self.darting])
         if len(set(ids)) != len(ids) or any(i in ("ego", "parked") for i in ids):
             raise ScenarioError("actor ids must be unique and not 'ego' or 'parked'")
         walkers = {w.id for w in self.walkers}
@@ -470,18 +474,18 @@ class Scenario:
     def check_on(self, roadmap: RoadMap) -> "Scenario":
         """Raise ScenarioError when an actor's place does not fit the map (returns the scenario)."""
         road = roadmap.road
-        _check_range("ego_start_s_m", self.ego_start_s_m, road.s_min + 5.0, roadmap.goal_s_m - 1.0)
+        check_range("ego_start_s_m", self.ego_start_s_m, road.s_min + 5.0, roadmap.goal_s_m - 1.0)
         if self.parked is not None:
             p, cw, lane = self.parked, roadmap.crosswalk, roadmap.ego_lane
             if p.s_max > cw.near_s_m:
                 raise ScenarioError(f"parked vehicle: s_max must be <= {cw.near_s_m:g} (the crosswalk's near "
                                     f"edge), it may not overlap the crosswalk (got {p.s_max:g})")
-            _check_range("parked vehicle: s_min", p.s_min, 3.0, cw.near_s_m)
+            check_range("parked vehicle: s_min", p.s_min, 3.0, cw.near_s_m)
             # In the ego lane, or from the right parking lane (where the site has one) into it.
             kerb = min([lane.l_min] + [ln.box.l_min for ln in roadmap.parking_lanes if ln.side == "right"])
-            _check_range("parked vehicle: l_min", p.l_min, kerb, lane.l_max)
-            _check_range("parked vehicle: l_max", p.l_max, p.l_min, lane.l_max)
-        for actor in self.standing + self.walkers + self.also_parked + self.traffic:
+            check_range("parked vehicle: l_min", p.l_min, kerb, lane.l_max)
+            check_range("parked vehicle: l_max", p.l_max, p.l_min, lane.l_max)
+        for actor in self.standing + self.walkers + self.also_parked + self.traffic + self.darting:
             actor.check_on(roadmap)
         boxes = [v.box for v in self.parked_vehicles]
         for i, a in enumerate(boxes):
@@ -493,7 +497,7 @@ class Scenario:
 
     @property
     def persons(self) -> tuple:
-        return self.standing + self.walkers
+        return self.standing + self.walkers + self.darting
 
     @property
     def parked_vehicles(self) -> tuple[ParkedVehicle, ...]:
@@ -644,7 +648,7 @@ def draw_rows(rng: np.random.Generator, roadmap: RoadMap, occluder: PathBox | No
 
 def sample_random(seed: int, params: RandomFlowParams, roadmap: RoadMap | None = None) -> Scenario:
     """One draw of the random family; the same seed and parameters give the same scenario."""
-    _check_seed(seed)
+    check_seed(seed)
     roadmap = roadmap or default_map()
     cw = roadmap.crosswalk.box
     rng = np.random.default_rng(seed)
@@ -745,7 +749,7 @@ def sample_occluded(seed: int, params: OccludedParams, roadmap: RoadMap | None =
     pedestrian (behaviour, speed, time, start, where it leaves, pause or wait, pause point), then the random
     family's walkers (right, left) and oncoming cars.
     """
-    _check_seed(seed)
+    check_seed(seed)
     roadmap = roadmap or default_map()
     params.check_on(roadmap)
     p = params
@@ -867,9 +871,9 @@ class MultipleThreatParams:
 
     def __post_init__(self) -> None:
         for name, lo, hi in self._SCALARS:
-            _check_range(name, getattr(self, name), lo, hi)
+            check_range(name, getattr(self, name), lo, hi)
         for name, lo, hi in self._PAIRS:
-            object.__setattr__(self, name, _check_pair(name, getattr(self, name), lo, hi))
+            object.__setattr__(self, name, check_pair(name, getattr(self, name), lo, hi))
 
 
 THREAT_CAR_DECEL_MPS2 = 3.0  # how the stopping car's arrival is timed (SUMO's car brakes at up to 4.5 m/s^2)
@@ -884,7 +888,7 @@ def sample_multiple_threat(seed: int, params: MultipleThreatParams, roadmap: Roa
     """One draw of the multiple-threat family; the same seed gives the same scenario. Draws, from one
     ``numpy.random.default_rng(seed)``, in this order: the ego (time, at rest or not, speed), nobody or not, the
     pedestrian (speed, when, start, where it leaves), the car (speed, lead, stop for nobody)."""
-    _check_seed(seed)
+    check_seed(seed)
     roadmap = roadmap or default_map()
     if roadmap.lanes_per_direction["ego"] < 2 or roadmap.next_lane is None:
         raise ScenarioError(f"multiple_threat needs two car lanes in the ego's direction (this site has "

@@ -26,7 +26,8 @@ from occ_cosim.core.geometry import PathFrame, heading_unit, psi_to_sumo_angle_d
 from occ_cosim.core.params import EgoBody
 from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
-from occ_cosim.world.scenario import PARKED_TYPES, Scenario, StandingPedestrian
+from occ_cosim.world.darting import darting_plan, heading_towards
+from occ_cosim.world.scenario import PARKED_TYPES, SUMO_CLOCK_OFFSET_S, Scenario, StandingPedestrian
 
 EGO_ID = "ego"
 # Two SUMO steps insert the actors before the loop starts, so SUMO's clock (and its FCD) runs this many steps
@@ -192,6 +193,8 @@ class SumoWorld:
             self._add_parked(pv)
         for ped in sc.standing:
             self._add_standing(ped)
+        for d in sc.darting:
+            self._add_darting(d)
         for w in sc.walkers:
             edge, pos = sidewalk_edge_pos(self.map, w.from_side, w.start_s_m)
             tid = f"ped_{w.id}"
@@ -234,6 +237,7 @@ class SumoWorld:
                                self.frame.heading_rad if ahead else self.frame.heading_rad + math.pi)
         for ped in sc.standing:
             self._hold_standing(ped)
+        self._move_darting(self.time_s + self.config.step_s)
         self._traci.simulationStep()  # the second
         self._collect_collisions()
 
@@ -289,6 +293,37 @@ class SumoWorld:
                           cn + 0.5 * ped.length_m * fn, angle=psi_to_sumo_angle_deg(psi), keepRoute=2)
         t.person.setSpeed(ped.id, 0.0)
 
+    def _add_darting(self, d) -> None:
+        """A dart-out person: on its nearer sidewalk at its station, with a walk along it that it never makes (held
+        at speed 0, moved to its plan's pose at every step: ``_move_darting``)."""
+        t = self._traci
+        tid = f"ped_{d.id}"
+        t.vehicletype.copy("ped_scripted", tid)
+        t.vehicletype.setLength(tid, d.size_m)
+        t.vehicletype.setWidth(tid, d.size_m)
+        side = "right" if d.start_l_m < self.map.road.center[1] else "left"
+        edge, pos = sidewalk_edge_pos(self.map, side, d.s_m)
+        end_edge, end_pos = sidewalk_edge_pos(self.map, side, d.s_m + (1.0 if side == "right" else -1.0))
+        t.person.add(d.id, edge, pos, depart=0.0, typeID=tid)
+        t.person.appendWalkingStage(d.id, [edge] if end_edge == edge else [edge, end_edge], arrivalPos=end_pos)
+
+    def _move_darting(self, sumo_time_s: float) -> None:
+        """Put each dart-out person at its plan's pose for the snapshot at SUMO time ``sumo_time_s`` (episode time
+        that less ``SUMO_CLOCK_OFFSET_S``), facing the way it walks; SUMO reports a person by its front."""
+        if not self.scenario.darting:
+            return
+        t, frame = self._traci, self.frame
+        t_episode = sumo_time_s - SUMO_CLOCK_OFFSET_S
+        for d in self.scenario.darting:
+            l_m, way = d.l_at(t_episode)
+            psi = heading_towards(frame, way)
+            ce, cn = frame.to_world(d.s_m, l_m)
+            fe, fn = heading_unit(psi)
+            half = 0.5 * d.size_m
+            t.person.moveToXY(d.id, "", ce + half * fe, cn + half * fn, angle=psi_to_sumo_angle_deg(psi),
+                              keepRoute=2)
+            t.person.setSpeed(d.id, 0.0)
+
     def _insert_ego(self, ego: EgoPose) -> None:
         t = self._traci
         t.vehicle.add(EGO_ID, _ROUTE_EGO, typeID="ego", depart="now", departPos="0",
@@ -314,6 +349,7 @@ class SumoWorld:
         self._push_ego(ego)
         self._yield_to_ego(ego)
         self._same_way_yield(ego)
+        self._move_darting(self.time_s + self.config.step_s)
         self._traci.simulationStep()
         self._apply_pauses()
         new = self._collect_collisions()
@@ -536,6 +572,8 @@ class SumoWorld:
             # Depart and planned step-on times: depart_s on SUMO's clock (as every departure), the planned step-on
             # time on the episode's (SUMO's minus 0.3 s); for a kerb-waiter, when it reaches the kerb.
             "emerging": emerging,
+            # The dart-outs' scripted paths (the episode's clock), the time each would enter the ego lane.
+            "darting": [darting_plan(d, self.map) for d in self.scenario.darting],
         }
 
 

@@ -1,0 +1,224 @@
+"""Pedestrians who step into the road away from any crosswalk, and the ``dart_out`` family (docs/scenarios.md, "The
+dart_out family"): a child stepping out from a gap between parked cars, an adult from in front of a parked van,
+walking or running, as Euro NCAP's AEB pedestrian tests have them.
+
+SUMO's pedestrians keep to sidewalks and crossings, so these are scripted: SUMO holds each at the pose of its plan
+at every step (``person.moveToXY``, as it holds the study's standing pedestrians), its FCD records it, and the loop
+reads it back like any other person. SUMO's own cars do not see it on the road (it stays on its sidewalk lane for
+SUMO); the ego's collisions are the footprints' (docs/metrics.md)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from occ_cosim.core.params import EgoBody
+from occ_cosim.world.roadmap import RoadMap
+from occ_cosim.world.scenario import (Scenario, ScenarioError, check_pair, check_range, check_seed, draw_rows,
+                                      nominal_time_to_travel_s)
+
+KINDS = {"child": 0.3, "adult": 0.5}  # footprint side (m): SPEC 14
+CROSSWALK_CLEAR_M = 5.0  # a dart-out this far from any crosswalk at least: off the crosswalk, not at its kerb
+
+
+@dataclass(frozen=True)
+class DartingPedestrian:
+    """A person on a straight scripted path across the road at station ``s_m``: standing at ``start_l_m`` (in a gap
+    between parked vehicles, or on a sidewalk) until episode time ``start_s``, then walking at ``speed_mps`` to
+    ``end_l_m``; with ``back_after_s`` it stands there that long and walks back to ``start_l_m`` (a child who stops
+    at the kerb line between the cars and goes back), else it stays there. Its footprint is a square of
+    ``KINDS[kind]``; it faces the way it walks."""
+
+    id: str
+    s_m: float
+    start_l_m: float
+    end_l_m: float
+    start_s: float
+    speed_mps: float
+    kind: str = "child"
+    back_after_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ScenarioError(f"darting {self.id}: kind must be one of {', '.join(KINDS)} (got {self.kind!r})")
+        check_range(f"darting {self.id}: start_s", self.start_s, 0.0, 1e5)
+        check_range(f"darting {self.id}: speed_mps", self.speed_mps, 0.3, 3.5)
+        if self.back_after_s is not None:
+            check_range(f"darting {self.id}: back_after_s", self.back_after_s, 0.0, 600.0)
+        if abs(self.end_l_m - self.start_l_m) < 0.1:
+            raise ScenarioError(f"darting {self.id}: end_l_m must be at least 0.1 m from start_l_m (got "
+                                f"{self.start_l_m:g} and {self.end_l_m:g})")
+
+    @property
+    def size_m(self) -> float:
+        return KINDS[self.kind]
+
+    def check_on(self, roadmap: RoadMap) -> None:
+        """On the modelled road or its sidewalks, and away from every crosswalk (``CROSSWALK_CLEAR_M``)."""
+        road = roadmap.road
+        walkable = [road] + [ln.box for ln in roadmap.lanes]
+        l_lo, l_hi = min(b.l_min for b in walkable), max(b.l_max for b in walkable)
+        check_range(f"darting {self.id}: s_m", self.s_m, road.s_min + 2.0, road.s_max - 2.0)
+        for name in ("start_l_m", "end_l_m"):
+            check_range(f"darting {self.id}: {name}", getattr(self, name), l_lo, l_hi)
+        for cw in roadmap.crosswalks:
+            lo, hi = cw.near_s_m - CROSSWALK_CLEAR_M, cw.far_s_m + CROSSWALK_CLEAR_M
+            if lo < self.s_m < hi:
+                raise ScenarioError(f"darting {self.id}: s_m must be outside [{lo:g}, {hi:g}], at least "
+                                    f"{CROSSWALK_CLEAR_M:g} m from crosswalk {cw.id} (got {self.s_m:g})")
+
+    def l_at(self, t_s: float) -> tuple[float, float]:
+        """(l, direction it faces: +1 towards +l, -1 towards -l) at episode time ``t_s``."""
+        way = 1.0 if self.end_l_m > self.start_l_m else -1.0
+        span = abs(self.end_l_m - self.start_l_m)
+        t_out = self.start_s + span / self.speed_mps  # arrives at end_l_m
+        if t_s <= self.start_s:
+            return self.start_l_m, way
+        if t_s <= t_out:
+            return self.start_l_m + way * self.speed_mps * (t_s - self.start_s), way
+        if self.back_after_s is None or t_s <= t_out + self.back_after_s:
+            return self.end_l_m, way
+        back = min(self.speed_mps * (t_s - t_out - self.back_after_s), span)
+        return self.end_l_m - way * back, -way
+
+    def enters_lane_s(self, lane_l_min: float, lane_l_max: float) -> float | None:
+        """The episode time its footprint first overlaps the l-range [lane_l_min, lane_l_max] (None: never)."""
+        half, way = 0.5 * self.size_m, 1.0 if self.end_l_m > self.start_l_m else -1.0
+        lo, hi = self.start_l_m - half, self.start_l_m + half
+        if hi > lane_l_min and lo < lane_l_max:
+            return 0.0
+        far = self.end_l_m + way * half  # its leading edge at the end of its walk
+        edge = lane_l_min if way > 0 else lane_l_max
+        reach = (edge - (self.start_l_m + way * half)) * way
+        if reach <= 0.0 or (far - edge) * way <= 0.0:
+            return None
+        return self.start_s + reach / self.speed_mps
+
+
+# -- the family ------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DartOutParams:
+    """Parameters of the ``dart_out`` family (docs/scenarios.md). Pairs are (min, max) of a uniform draw; times on
+    the episode's clock. The ego comes from ``ego_distance_m`` before the dart-out's station, at rest with
+    ``ego_at_rest_probability``, else at a speed ~ U; it is timed on its nominal motion (``nominal_accel_mps2`` up to
+    the site's speed limit)."""
+
+    nobody_probability: float = 0.2
+    child_probability: float = 0.6     # else an adult, from in front of a parked van (a car where the row has none)
+    run_probability: float = 0.3       # running, else walking
+    child_walk_mps: tuple[float, float] = (1.0, 1.7)
+    adult_walk_mps: tuple[float, float] = (1.0, 1.8)
+    run_mps: tuple[float, float] = (2.0, 3.0)
+    stop_probability: float = 0.2      # stops at the kerb line between the cars and goes back after ~ U
+    stop_back_after_s: tuple[float, float] = (0.5, 2.0)
+    # When: the nominal ego's time to the dart-out's station as the person's footprint enters the ego lane ~ U.
+    enter_time_to_ego_s: tuple[float, float] = (0.0, 4.0)
+    ego_distance_m: tuple[float, float] = (25.0, 50.0)  # the ego's front bumper this far before the station
+    ego_at_rest_probability: float = 0.3
+    ego_speed_mps: tuple[float, float] = (3.0, 14.0)    # at most the site's limit
+    nominal_accel_mps2: float = 2.0
+    gap_min_m: float = 0.8             # the smallest gap between parked vehicles a person steps out of
+
+    _PAIRS = (("child_walk_mps", 0.3, 3.5), ("adult_walk_mps", 0.3, 3.5), ("run_mps", 0.3, 3.5),
+              ("stop_back_after_s", 0.0, 60.0), ("enter_time_to_ego_s", 0.0, 30.0), ("ego_distance_m", 5.0, 120.0),
+              ("ego_speed_mps", 0.0, 30.0))
+    _SCALARS = (("nobody_probability", 0.0, 1.0), ("child_probability", 0.0, 1.0), ("run_probability", 0.0, 1.0),
+                ("stop_probability", 0.0, 1.0), ("ego_at_rest_probability", 0.0, 1.0),
+                ("nominal_accel_mps2", 0.1, 10.0), ("gap_min_m", 0.4, 10.0))
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in self._SCALARS:
+            check_range(name, getattr(self, name), lo, hi)
+        for name, lo, hi in self._PAIRS:
+            object.__setattr__(self, name, check_pair(name, getattr(self, name), lo, hi))
+
+
+def dart_out_family(seed: int, roadmap: RoadMap, flow_params=None, occluded_params=None):
+    return sample_dart_out(seed, DartOutParams(), roadmap)
+
+
+def _gaps(rows, roadmap: RoadMap, gap_min_m: float, size_m: float) -> list[tuple[float, object]]:
+    """The right parking lane's gaps between consecutive parked vehicles where a person of ``size_m`` stands clear
+    of both, away from the crosswalks: (the gap's station, the vehicle behind it, the one the ego passes first)."""
+    right = sorted((pv for pv in rows if pv.box.center[1] < roadmap.ego_lane.l_min), key=lambda pv: pv.box.s_min)
+    out = []
+    for behind, ahead in zip(right, right[1:]):
+        gap = ahead.box.s_min - behind.box.s_max
+        s = 0.5 * (behind.box.s_max + ahead.box.s_min)
+        if gap < max(gap_min_m, size_m + 0.2):
+            continue
+        if any(cw.near_s_m - CROSSWALK_CLEAR_M < s < cw.far_s_m + CROSSWALK_CLEAR_M for cw in roadmap.crosswalks):
+            continue
+        out.append((s, behind))
+    return out
+
+
+def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
+    """One draw of the dart_out family; the same seed gives the same scenario. Draws, from one
+    ``numpy.random.default_rng(seed)``, in this order: the parked rows, nobody or not, child or adult, running or
+    not, its speed, stopping at the kerb line or not and for how long, the gap (among those that fit), when it
+    enters the ego lane, the ego (distance, at rest or not, speed)."""
+    check_seed(seed)
+    p = params
+    if not any(ln.side == "right" for ln in roadmap.parking_lanes):
+        raise ScenarioError("dart_out needs a parking lane on the ego's right (the parked rows it steps out of); "
+                            "this site has none")
+    rng = np.random.default_rng(seed)
+    rows = draw_rows(rng, roadmap, None)
+    nobody = rng.random() < p.nobody_probability
+    kind = "child" if rng.random() < p.child_probability else "adult"
+    running = rng.random() < p.run_probability
+    speed = float(rng.uniform(*(p.run_mps if running else p.child_walk_mps if kind == "child" else p.adult_walk_mps)))
+    stops = rng.random() < p.stop_probability
+    back_after = float(rng.uniform(*p.stop_back_after_s))
+    u_gap, tau = rng.random(), float(rng.uniform(*p.enter_time_to_ego_s))
+    ego_distance = float(rng.uniform(*p.ego_distance_m))
+    at_rest = rng.random() < p.ego_at_rest_probability
+    v_limit = roadmap.speed_limit_mps
+    ego_speed = 0.0 if at_rest else float(min(rng.uniform(*p.ego_speed_mps), v_limit))
+
+    size = KINDS[kind]
+    body, road, lane = EgoBody(), roadmap.road, roadmap.ego_lane
+    ego_front_min = road.s_min + 5.0 + body.cg_to_front_m
+    gaps = [(s, behind) for s, behind in _gaps(rows, roadmap, p.gap_min_m, size)
+            if s - ego_distance >= ego_front_min and s <= roadmap.goal_s_m - 5.0]
+    if kind == "adult":  # from in front of a van where the row has one
+        vans = [(s, behind) for s, behind in gaps if behind.kind != "car"]
+        gaps = vans or gaps
+    if not gaps:
+        raise ScenarioError(f"dart_out seed {seed}: no gap of at least {p.gap_min_m:g} m between parked vehicles "
+                            f"in the right parking lane fits (the site's rows are too short or too full)")
+    s_m, behind = gaps[min(int(u_gap * len(gaps)), len(gaps) - 1)]
+    ego_s = s_m - ego_distance - body.cg_to_front_m
+    # In the gap, its far side at the parked row's outer side; it walks across to the left sidewalk's middle, or
+    # stops with its leading edge at the row's outer side (the kerb line between the cars) and goes back.
+    start_l = behind.box.l_max - 0.5 * size - 0.3
+    kerb_l = behind.box.l_max - 0.5 * size
+    far = max(ln.box.l_max for ln in roadmap.sidewalks) - 1.0
+    end_l = kerb_l if stops else far
+    # Timed so that its footprint enters the ego lane when the nominal ego is tau from its station (for one that
+    # stops: when it would have); as early as it can where even setting off at once is too late.
+    t_ego = nominal_time_to_travel_s(s_m - (ego_s + body.cg_to_front_m), ego_speed, p.nominal_accel_mps2, v_limit)
+    to_lane = (lane.l_min - (start_l + 0.5 * size)) / speed
+    start_s = max(round(t_ego - tau - to_lane, 1), 0.0)
+    darting = () if nobody else (DartingPedestrian("dart.0", round(s_m, 3), round(start_l, 3), round(end_l, 3),
+                                                   start_s, round(speed, 3), kind,
+                                                   round(back_after, 3) if stops else None),)
+    return Scenario("dart_out", seed, parked=None, also_parked=rows, darting=darting, ego_start_s_m=round(ego_s, 3),
+                    ego_start_speed_mps=round(ego_speed, 3))
+
+
+def darting_plan(d: DartingPedestrian, roadmap: RoadMap) -> dict:
+    """What ``scenario --describe`` prints of a dart-out: its plan (not read back: it moves on SUMO's clock)."""
+    lane = roadmap.ego_lane
+    t_in = d.enters_lane_s(lane.l_min, lane.l_max)
+    return {"id": d.id, "kind": d.kind, "s": d.s_m, "start_l": d.start_l_m, "end_l": d.end_l_m,
+            "start_s": d.start_s, "speed_mps": d.speed_mps, "back_after_s": d.back_after_s,
+            "enters_ego_lane_s": None if t_in is None else round(t_in, 3), "size_m": d.size_m}
+
+
+def heading_towards(frame, way: float) -> float:
+    """The Gerdes heading of the path's +l (way +1) or -l (way -1)."""
+    return math.atan2(-way * frame.left_e, way * frame.left_n)

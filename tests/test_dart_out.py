@@ -1,0 +1,111 @@
+"""The dart_out family (docs/scenarios.md, "The dart_out family"): persons who step into the road between parked
+vehicles, away from any crosswalk, held by SUMO on their scripted paths, and the metrics about them."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from occ_cosim.core.params import EgoBody
+from occ_cosim.evaluation.runner import simulate
+from occ_cosim.sim.episode import LoopConfig
+from occ_cosim.world.darting import DartingPedestrian, DartOutParams, sample_dart_out
+from occ_cosim.world.scenario import ScenarioError, make_scenario, nominal_time_to_travel_s
+from occ_cosim.world.site import default_map, load_site
+from occ_cosim.world.sumo_world import SumoWorld, start_pose
+
+PARKING = load_site("parking")
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "occ_cosim.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def _with_person(crossing: bool, seeds=range(100, 200)):
+    m = PARKING.map
+    for seed in seeds:
+        sc = make_scenario("dart_out", seed=seed, roadmap=m)
+        if sc.darting and (sc.darting[0].back_after_s is None) == crossing and sc.darting[0].start_s > 1.0:
+            return sc
+    raise AssertionError("no such scenario in the seeds")
+
+
+def test_the_family_is_reproducible_and_times_its_persons_on_the_egos_approach():
+    """Same seed, same scenario; about one in five with nobody; away from the crosswalk, in a gap of the right
+    parking row; each who crosses enters the ego lane while the nominal ego is 0 to 4 s from its station."""
+    m, body = PARKING.map, EgoBody()
+    assert make_scenario("dart_out", seed=7, roadmap=m) == make_scenario("dart_out", seed=7, roadmap=m)
+    scenarios = [make_scenario("dart_out", seed=s, roadmap=m) for s in range(150)]
+    persons = [(sc, d) for sc in scenarios for d in sc.darting]
+    assert 0.1 < 1 - len(persons) / len(scenarios) < 0.3
+    kinds = {d.kind for _, d in persons}
+    assert kinds == {"child", "adult"} and any(d.back_after_s is not None for _, d in persons)
+    assert any(d.speed_mps > 2.0 for _, d in persons)  # some run
+    for sc, d in persons:
+        cw = m.crosswalk
+        assert d.s_m < cw.near_s_m - 5.0 or d.s_m > cw.far_s_m + 5.0
+        right_row = [pv.box for pv in sc.also_parked if pv.box.l_max < m.ego_lane.l_min]
+        assert not any(b.s_min < d.s_m < b.s_max for b in right_row)  # in a gap of the row
+        if d.back_after_s is None:
+            t_in = d.enters_lane_s(m.ego_lane.l_min, m.ego_lane.l_max)
+            t_ego = nominal_time_to_travel_s(d.s_m - (sc.ego_start_s_m + body.cg_to_front_m),
+                                             sc.ego_start_speed_mps, 2.0, m.speed_limit_mps)
+            assert -1e-6 <= t_ego - t_in <= 4.0 + 1e-6
+
+
+def test_sumo_holds_a_dart_out_on_its_scripted_path():
+    sc = _with_person(crossing=True)
+    d, m = sc.darting[0], PARKING.map
+    pose = start_pose(m.frame, sc.ego_start_s_m, 0.0, 0.0)
+    seen = []
+    with SumoWorld(sc, pose, roadmap=m) as world:
+        for k in range(int((d.start_s + 3.0) / 0.1)):
+            fp = world.step(pose).footprints
+            i = fp.ids.index(d.id)
+            s, l = m.frame.to_path(fp.center_e_m[i], fp.center_n_m[i])
+            seen.append((s, l, d.l_at(0.1 * k)[0], fp.length_m[i], fp.crosswalk_idx[i]))
+    s, l, l_plan, size, cw = map(np.array, zip(*seen))
+    assert np.allclose(s, d.s_m, atol=1e-9) and np.allclose(l, l_plan, atol=1e-9)
+    assert l[-1] > l[0] + 2.0 and np.all(size == d.size_m) and np.all(cw == -1)  # it walked, off the crosswalk
+
+
+def test_a_stopping_child_turns_back_at_the_kerb_line():
+    sc = _with_person(crossing=False)
+    d = sc.darting[0]
+    t_out = d.start_s + abs(d.end_l_m - d.start_l_m) / d.speed_mps
+    assert d.l_at(t_out + d.back_after_s + 10.0) == (d.start_l_m, -1.0)
+    assert d.enters_lane_s(PARKING.map.ego_lane.l_min, PARKING.map.ego_lane.l_max) is None
+
+
+def test_a_policy_meets_a_dart_out_in_a_closed_loop_episode_and_its_metrics_are_recorded():
+    sc = _with_person(crossing=True)
+    res, m = simulate(sc, "reach", LoopConfig(duration_s=12.0), site=PARKING)
+    assert sc.darting[0].id in {pid for tr in res.person_tracks for pid in tr["ids"]}
+    assert m["min_person_distance_m"] is not None and m["min_person_distance_m"] > 0.0
+    assert not m["collision"] and not m["avoidable_collision"] and m["collision_speed_mps"] is None
+
+
+def test_dart_out_input_is_checked_with_one_line_errors():
+    m = PARKING.map
+    with pytest.raises(ScenarioError, match="needs a parking lane on the ego's right"):
+        make_scenario("dart_out", seed=1, roadmap=default_map())
+    with pytest.raises(ScenarioError, match=r"darting d: s_m must be outside \[25, 38\]"):
+        DartingPedestrian("d", 31.0, -2.5, 8.0, 1.0, 1.5).check_on(m)
+    with pytest.raises(ScenarioError, match=r"darting d: speed_mps must be in \[0.3, 3.5\]"):
+        DartingPedestrian("d", 10.0, -2.5, 8.0, 1.0, 5.0)
+    with pytest.raises(ScenarioError, match="kind must be one of child, adult"):
+        DartingPedestrian("d", 10.0, -2.5, 8.0, 1.0, 1.5, kind="dog")
+    with pytest.raises(ScenarioError, match=r"run_mps"):
+        sample_dart_out(1, DartOutParams(run_mps=(2.0, 9.0)), m)
+
+
+def test_scenario_describe_prints_the_dart_out_plan(tmp_path):
+    sc = _with_person(crossing=True)
+    proc = cli("scenario", "dart_out", "--site", "parking", "--seed", sc.seed, "--describe")
+    assert proc.returncode == 0, proc.stderr
+    plan = json.loads(proc.stdout)["darting"][0]
+    d = sc.darting[0]
+    assert plan["id"] == d.id and plan["s"] == d.s_m and plan["start_s"] == d.start_s and plan["kind"] == d.kind
+    assert plan["enters_ego_lane_s"] > d.start_s
