@@ -6,7 +6,8 @@ cores, or Ray); the script then writes, complete or not at all:
 
 - ``results.md`` / ``results.json``: per family and policy the rates with Wilson 95 % intervals and the means (the
   batch tables), the time to goal against the oracle's, episode by episode, on the episodes where nobody stepped
-  onto the crosswalk in front of either car (``crossed_in_front`` false for both), and the evaluation goals, each
+  onto the crosswalk or into the ego lane in front of either car (``crossed_in_front`` and ``entered_lane_in_front``
+  false for both), and the evaluation goals, each
   met or missed by how much, with example episodes (seed, policy) for every miss;
 - ``results.png``: the rates with their intervals, and the paired time ratios' distributions.
 
@@ -56,11 +57,14 @@ def _ratio_goal(times: dict, family: str, policy: str, limit: float) -> list[dic
 def goals(rows: list[dict], family: str, times: dict) -> list[dict]:
     """The evaluation goals: reach yields to everyone it could have yielded to, collides with nobody and nothing,
     never deadlocks, never passes a vehicle stopped beside it before a crosswalk, and loses little time against the
-    oracle; the oracle never fails to yield. On ``occluded``,
+    oracle; the oracle never fails to yield (on ``dart_out``: no avoidable collision, in place of none). On
+    ``occluded``,
     the learned POMDP's goals for every ``pomdp`` policy evaluated: no deadlock, failed_to_yield below the
     baseline's (their intervals apart), mean time to goal within POMDP_RATIO times the oracle's."""
+    # A dart-out may step in too close for any car (docs/metrics.md): there the goal is no avoidable collision.
+    person = "avoidable_collision" if family.split("/")[-1] == "dart_out" else "collision"
     out = [_zero_goal(rows, family, policy, metric)
-           for policy, metric in (("reach", "failed_to_yield"), ("reach", "collision"), ("reach", "collision_vehicle"),
+           for policy, metric in (("reach", "failed_to_yield"), ("reach", person), ("reach", "collision_vehicle"),
                                   ("reach", "deadlock"), ("reach", "passed_stopped_vehicle"),
                                   ("oracle", "failed_to_yield"))]
     out += _ratio_goal(times, family, "reach", GOAL_RATIO)
@@ -161,10 +165,14 @@ def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
 
 
 def family_fits(family: str, site: str) -> bool:
-    """Whether a site can hold a family (the multiple-threat family needs two lanes in the ego's direction)."""
+    """Whether a site can hold a family (the multiple-threat family needs two lanes in the ego's direction, the
+    dart-out family a parking lane on its right)."""
     from occ_cosim.world.site import check_site_arg
 
-    return family != "multiple_threat" or check_site_arg(site).map.lanes_per_direction["ego"] >= 2
+    m = check_site_arg(site).map
+    if family == "dart_out":
+        return any(ln.side == "right" for ln in m.parking_lanes)
+    return family != "multiple_threat" or m.lanes_per_direction["ego"] >= 2
 
 
 def main(argv=None) -> int:

@@ -4,6 +4,7 @@ vehicles, away from any crosswalk, held by SUMO on their scripted paths, and the
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,3 +110,19 @@ def test_scenario_describe_prints_the_dart_out_plan(tmp_path):
     d = sc.darting[0]
     assert plan["id"] == d.id and plan["s"] == d.s_m and plan["start_s"] == d.start_s and plan["kind"] == d.kind
     assert plan["enters_ego_lane_s"] > d.start_s
+
+
+def test_the_ncap_matrix_times_each_case_to_meet_the_car_and_tells_avoided_from_impact_speed(tmp_path):
+    """scripts/ncap_matrix.py on its own test track: at 20 km/h every case is avoided (the child steps out of the
+    gap 1.2 s before the impact point, the car stops in 3.3 m); at 60 km/h the nearside child at 25 % is hit, and
+    more slowly than the test speed (the loop brakes as soon as it sees it)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    import ncap_matrix
+
+    assert ncap_matrix.main(["--out", str(tmp_path / "ncap"), "--speeds", "20,60", "--policies", "oracle"]) == 0
+    table = json.loads((tmp_path / "ncap" / "ncap.json").read_text())["oracle"]
+    assert not any(r["collision"] for r in table["20"].values())
+    hit = table["60"]["child 25 %"]
+    assert hit["collision"] and 0.0 < hit["impact_speed_kmh"] < 60.0
+    assert "| 60 | **" in (tmp_path / "ncap" / "ncap.md").read_text()
+    sys.path.pop(0)

@@ -582,3 +582,14 @@ def test_a_collision_is_avoidable_when_the_person_entered_the_lane_outside_the_s
 def test_no_contact_means_no_avoidable_collision_and_no_collision_speed():
     m = episode_metrics(_dart(100, n=200))  # the ego stops short of it: the log ends before it gets there
     assert not m["collision"] and not m["avoidable_collision"] and m["collision_speed_mps"] is None
+
+
+def test_a_person_in_the_ego_lane_ahead_away_from_the_crosswalk_entered_the_lane_in_front():
+    """entered_lane_in_front: the dart-out ahead of the car; not a person on the crosswalk (that is crossed_in_front),
+    nor one in the lane behind the car's rear."""
+    assert episode_metrics(_dart(100))["entered_lane_in_front"]
+    on_crosswalk = _result(10.0 * np.arange(400) * DT, tracks=[_person_track(k, 21.0, 0.0) for k in range(0, 400, 10)])
+    m = episode_metrics(on_crosswalk)
+    assert m["crossed_in_front"] and not m["entered_lane_in_front"]
+    behind = _result(10.0 * np.arange(400) * DT, tracks=[_person_track(k, -10.0, 0.0) for k in range(0, 400, 10)])
+    assert not episode_metrics(behind)["entered_lane_in_front"]

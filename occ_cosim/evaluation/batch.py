@@ -45,7 +45,8 @@ from occ_cosim.evaluation.workers import (SINGLE_THREAD_ENV, Interrupted, proces
 KEY_COLUMNS = ["episode", "policy", "scenario", "seed", "status", "error"]
 METRIC_COLUMNS = ["collision", "avoidable_collision", "collision_speed_mps", "collision_sumo_reported",
                   "collision_vehicle", "yield_violation", "failed_to_yield", "passed_stopped_vehicle",
-                  "unavoidable_conflicts", "persons_on_crosswalk", "crossed_in_front", "min_person_distance_m",
+                  "unavoidable_conflicts", "persons_on_crosswalk", "crossed_in_front", "entered_lane_in_front",
+                  "min_person_distance_m",
                   "pet_min_s", "ttc_min_s", "pass_speed_mps", "reached_goal",
                   "time_to_goal_s", "deadlock", "final_s_m", "final_l_m", "final_front_s_m", "final_speed_mps",
                   "peak_decel_mps2", "rms_jerk_mps3", "peak_abs_e_m", "min_parked_clearance_m",

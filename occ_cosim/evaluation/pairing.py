@@ -18,15 +18,20 @@ def _f(v: str) -> float:
     return float(v) if v not in ("", None) else math.nan
 
 
+def _in_front(row: dict) -> bool:
+    return _b(row["crossed_in_front"]) or _b(row.get("entered_lane_in_front", ""))
+
+
 def paired_times(rows: list[dict], policy: str) -> dict:
-    """Time to goal of ``policy`` against the oracle's on the episodes nobody crossed in front of either car."""
+    """Time to goal of ``policy`` against the oracle's on the episodes nobody crossed in front of either car (on a
+    crosswalk, or into the ego lane off one: a batch from before that metric has no column for it)."""
     by = {(r["episode"], r["policy"]): r for r in rows if r["status"] != "failed"}
     ratios, missed = [], []
     for (ep, pol), r in by.items():
         if pol != policy or (ep, "oracle") not in by:
             continue
         o = by[(ep, "oracle")]
-        if _b(r["crossed_in_front"]) or _b(o["crossed_in_front"]) or not _b(o["reached_goal"]):
+        if _in_front(r) or _in_front(o) or not _b(o["reached_goal"]):
             continue
         if not _b(r["reached_goal"]):
             missed.append(int(r["seed"]))

@@ -18,6 +18,7 @@ from occ_cosim.world.sumo_world import EGO_ID
 
 DEADLOCK_S = 3.0         # stopped this long with no reason to wait and the goal not reached
 STOPPED_MPS = 0.1
+AWAY_FROM_CROSSWALK_M = 2.0  # entered_lane_in_front: a person this far from every crosswalk's box, off its corners
 KERB_M = 1.5             # a person off the road this close to a crosswalk is waiting at its kerb: a reason to wait
 ONCOMING_AHEAD_M = 60.0  # a car in the opposing lane this close ahead (6 s at the limit) is a reason to wait too
 A_STOP_MPS2 = 7.0        # the hardest braking the actuator gives (a_x >= -7 m/s^2)
@@ -107,6 +108,25 @@ def person_collisions(res: EpisodeResult, body: EgoBody) -> dict[str, "PersonCol
             avoidable = d_in > 0.0 and could_stop_before(float(log["Ux_mps"][k_in]), d_in)
         out[pid] = PersonCollision(pid, k, float(log["Ux_mps"][k]), k_in, avoidable)
     return out
+
+
+def entered_lane_in_front(res: EpisodeResult, body: EgoBody) -> bool:
+    """Somebody away from every crosswalk (``AWAY_FROM_CROSSWALK_M``: SUMO's walking areas at a crosswalk's corners
+    reach a little into the road) was in the ego lane ahead of the ego's rear bumper at a SUMO step (a dart-out in
+    front of the car: like ``crossed_in_front``, an episode where a policy may rightly lose time)."""
+    n, lane, frame = len(res.log["t_s"]), res.roadmap.ego_lane, res.roadmap.frame
+    tracks = [tr for tr in res.person_tracks if 0 <= int(tr["k"]) < n and len(tr["ids"])]
+    if not tracks:
+        return False
+    ks = np.repeat([int(tr["k"]) for tr in tracks], [len(tr["ids"]) for tr in tracks])
+    off = np.concatenate([np.asarray(tr["crosswalk_idx"]) for tr in tracks]) < 0
+    pc = _path_corners(frame, np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks]))
+    rear = np.asarray(res.log["front_s_m"])[ks] - body.length_m
+    s_lo, s_hi = pc[..., 0].min(axis=1), pc[..., 0].max(axis=1)
+    for cw in res.roadmap.crosswalks:
+        off &= (s_hi < cw.box.s_min - AWAY_FROM_CROSSWALK_M) | (s_lo > cw.box.s_max + AWAY_FROM_CROSSWALK_M)
+    in_lane = (pc[..., 1].max(axis=1) > lane.l_min) & (pc[..., 1].min(axis=1) < lane.l_max)
+    return bool(np.any(off & in_lane & (s_hi > rear)))
 
 
 @dataclass(frozen=True)
@@ -593,6 +613,7 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
         "passed_stopped_vehicle": passed_stopped_vehicle(res, beside),
         "failed_to_yield": any(iv.conflict and not iv.excused for iv in intervals),
         "crossed_in_front": crossed_in_front(res, intervals, body),
+        "entered_lane_in_front": entered_lane_in_front(res, body),
         "unavoidable_conflicts": len({iv.person for iv in intervals if iv.conflict and iv.excused}),
         "persons_on_crosswalk": len({iv.person for iv in intervals}),
         "min_person_distance_m": _num(pd.min()) if pd.size else None,
