@@ -8,7 +8,7 @@ braking the car would hit the person there; per policy, whether it avoided the i
 The test track is the script's own: the parking street's cross-section (a 3.5 m lane each way, a 2.4 m kerbside
 parking lane and a 2 m sidewalk on both sides) on a 320 m straight with its crosswalk far beyond the test point,
 built by netconvert once per test speed with that speed as its limit (the car cruises at the test speed, as the
-protocol's driver holds it). Writes OUT/ncap.md and OUT/ncap.json, complete or not at all."""
+protocol's driver holds it). Writes OUT/ncap.md and OUT/ncap.json, each complete or absent."""
 
 from __future__ import annotations
 

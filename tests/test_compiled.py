@@ -258,7 +258,9 @@ def test_box_to_polygon_distance_matches_its_numpy_reference():
     ahead = 0.5 * length + gap + 0.25
     polys[t] = box_corners(ce[t] + ahead * fe[t], cn[t] + ahead * fn[t], psi[t], np.full(n // 4, 0.5),
                            np.full(n // 4, 0.5))
+    polys[-3:, 1, 0] = np.nan  # a NaN corner (corrupted data) is a distance of 0, as numpy's arithmetic gives
     got = boxes_distance_to_polygons(ce, cn, fe, fn, length, width, polys)
     want = _boxes_distance_reference(ce, cn, fe, fn, length, width, polys)
+    assert np.all(want[-3:] == 0.0)
     assert np.array_equal(got, want)
     assert (want == 0.0).sum() > n // 10 and (want > 0.0).sum() > n // 2  # both kinds of pair are there

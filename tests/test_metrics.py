@@ -593,3 +593,15 @@ def test_a_person_in_the_ego_lane_ahead_away_from_the_crosswalk_entered_the_lane
     assert m["crossed_in_front"] and not m["entered_lane_in_front"]
     behind = _result(10.0 * np.arange(400) * DT, tracks=[_person_track(k, -10.0, 0.0) for k in range(0, 400, 10)])
     assert not episode_metrics(behind)["entered_lane_in_front"]
+
+
+def test_the_lane_entry_of_a_collision_is_the_start_of_the_stay_it_was_hit_in():
+    """A person who stepped into the lane early, went back to the kerb and stepped in again just in front of the car
+    was entered the lane when the car could no longer stop: not avoidable (the first stay is not the one it was hit
+    in)."""
+    n, v = 400, 10.0
+    s = v * np.arange(n) * DT
+    where = lambda k: 0.0 if (20 <= k < 60 or k >= 300) else -2.5  # in at 0.2-0.6 s, back out, in again at 3 s
+    tracks = [_person_track(k, 40.0, where(k), size_m=0.3, pid="kid") for k in range(0, n, 10)]
+    m = episode_metrics(_result(s, ux_mps=np.full(n, v), tracks=tracks))
+    assert m["collision"] and not m["avoidable_collision"]

@@ -737,10 +737,15 @@ def boxes_distance_to_polygons(center_e, center_n, fwd_e, fwd_n, half_length, ha
     y = np.empty(k)
     for i in range(n):
         fe, fn = fwd_e[i], fwd_n[i]
+        nan = False
         for j in range(k):
             de, dn = polys[i, j, 0] - center_e[i], polys[i, j, 1] - center_n[i]
             x[j] = de * fe + dn * fn
             y[j] = dn * fe - de * fn
+            nan = nan or x[j] != x[j] or y[j] != y[j]
+        if nan:  # as numpy's: every comparison with NaN fails, no axis separates, the distance is 0
+            out[i] = 0.0
+            continue
         d_vert = np.inf
         for j in range(k):
             dx, dy = max(abs(x[j]) - half_length, 0.0), max(abs(y[j]) - half_width, 0.0)

@@ -521,7 +521,7 @@ def summarize(rows: list[dict]):
         ok = [r for r in rs if r["status"] == "ok"]
         rec = {"scenario": scenario, "policy": policy, "episodes": len(ok), "failed": len(rs) - len(ok)}
         for name in RATES:
-            k = sum(r[name] == "True" for r in ok)
+            k = sum(r.get(name, "") == "True" for r in ok)  # (a batch from before a metric has no column for it)
             lo, hi = wilson(k, len(ok))
             rec[f"{name}_rate"], rec[f"{name}_lo95"], rec[f"{name}_hi95"] = (k / len(ok) if ok else math.nan), lo, hi
         for name in MEANS:

@@ -99,12 +99,18 @@ def person_collisions(res: EpisodeResult, body: EgoBody) -> dict[str, "PersonCol
         if pid in out:
             continue
         k = int(ks[j])
-        entries = [i for i in range(len(ids)) if ids[i] == pid and in_lane[i]]
-        k_in = int(ks[entries[0]]) if entries else None
+        # Its entry: the start of the stay in the lane that the contact is part of (none if it was hit outside the
+        # lane; an earlier stay it left is not it).
+        entry = None
+        for i in reversed([i for i in range(j + 1) if ids[i] == pid]):
+            if not in_lane[i]:
+                break
+            entry = i
+        k_in = int(ks[entry]) if entry is not None else None
         if k_in is None:
             avoidable = False
         else:
-            d_in = float(s_lo[entries[0]] - log["front_s_m"][k_in])
+            d_in = float(s_lo[entry] - log["front_s_m"][k_in])
             avoidable = d_in > 0.0 and could_stop_before(float(log["Ux_mps"][k_in]), d_in)
         out[pid] = PersonCollision(pid, k, float(log["Ux_mps"][k]), k_in, avoidable)
     return out
@@ -258,7 +264,8 @@ def crosswalk_presence(res: EpisodeResult, near_m: float) -> tuple[np.ndarray, n
         b = cw.box
         e, n_ = frame.to_world(*b.center)
         cw_boxes.append((e, n_, frame.heading_rad, b.length_m, b.width_m))  # length along s, width along l
-    held = [(k, k_next, persons[int(k)]) for k, k_next in zip(steps, _hold_ends(steps, n)) if int(k) in persons]
+    held = [(k, k_next, persons[int(k)]) for k, k_next in zip(steps, _hold_ends(steps, n))
+            if int(k) in persons and len(persons[int(k)]["ids"])]
     if held:  # every person of every SUMO step at once
         corners = np.concatenate([np.asarray(tr["corners"], dtype=float) for _, _, tr in held])
         on_cw = np.concatenate([np.asarray(tr["crosswalk_idx"]) for _, _, tr in held]) >= 0

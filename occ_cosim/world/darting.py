@@ -43,6 +43,8 @@ class DartingPedestrian:
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ScenarioError(f"darting {self.id}: kind must be one of {', '.join(KINDS)} (got {self.kind!r})")
+        for name in ("s_m", "start_l_m", "end_l_m"):  # numbers first (the map checks their ranges)
+            check_range(f"darting {self.id}: {name}", getattr(self, name), -1e4, 1e4)
         check_range(f"darting {self.id}: start_s", self.start_s, 0.0, 1e5)
         check_range(f"darting {self.id}: speed_mps", self.speed_mps, 0.3, 3.5)
         if self.back_after_s is not None:

@@ -27,7 +27,7 @@ from occ_cosim.core.params import EgoBody
 from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
 from occ_cosim.world.darting import darting_plan, heading_towards
-from occ_cosim.world.scenario import PARKED_TYPES, SUMO_CLOCK_OFFSET_S, Scenario, StandingPedestrian
+from occ_cosim.world.scenario import PARKED_TYPES, Scenario, StandingPedestrian
 
 EGO_ID = "ego"
 # Two SUMO steps insert the actors before the loop starts, so SUMO's clock (and its FCD) runs this many steps
@@ -308,12 +308,13 @@ class SumoWorld:
         t.person.appendWalkingStage(d.id, [edge] if end_edge == edge else [edge, end_edge], arrivalPos=end_pos)
 
     def _move_darting(self, sumo_time_s: float) -> None:
-        """Put each dart-out person at its plan's pose for the snapshot at SUMO time ``sumo_time_s`` (episode time
-        that less ``SUMO_CLOCK_OFFSET_S``), facing the way it walks; SUMO reports a person by its front."""
+        """Put each dart-out person at its plan's pose for the snapshot at SUMO time ``sumo_time_s``, facing the way
+        it walks (SUMO reports a person by its front). The loop's t = 0 is the snapshot after the SETUP_STEPS and its
+        own first step (``SUMO_CLOCK_OFFSET_S`` at the 0.1 s step)."""
         if not self.scenario.darting:
             return
         t, frame = self._traci, self.frame
-        t_episode = sumo_time_s - SUMO_CLOCK_OFFSET_S
+        t_episode = sumo_time_s - (SETUP_STEPS + 1) * self.config.step_s
         for d in self.scenario.darting:
             l_m, way = d.l_at(t_episode)
             psi = heading_towards(frame, way)
