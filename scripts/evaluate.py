@@ -167,11 +167,12 @@ def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
 def family_fits(family: str, site: str) -> bool:
     """Whether a site can hold a family (the multiple-threat family needs two lanes in the ego's direction, the
     dart-out family a parking lane on its right)."""
+    from occ_cosim.world import darting
     from occ_cosim.world.site import check_site_arg
 
     m = check_site_arg(site).map
     if family == "dart_out":
-        return any(ln.side == "right" for ln in m.parking_lanes)
+        return darting.fits(m)
     return family != "multiple_threat" or m.lanes_per_direction["ego"] >= 2
 
 

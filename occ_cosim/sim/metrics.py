@@ -76,23 +76,56 @@ def person_distances(res: EpisodeResult, body: EgoBody) -> np.ndarray:
     return ego_distances(res, body, res.person_tracks)
 
 
-def person_collisions(res: EpisodeResult, body: EgoBody) -> dict[str, "PersonCollision"]:
-    """Every person the ego's footprint touched (docs/metrics.md, "avoidable_collision"): the first contact, the
-    ego's speed then, and the person's first entry into the ego lane, with whether the ego could still have stopped
-    before the person's station then (the ``could_stop_before`` rule of failed_to_yield)."""
-    tracks = [tr for tr in res.person_tracks if 0 <= int(tr["k"]) < len(res.log["t_s"])]
+@dataclass(frozen=True)
+class PersonSightings:
+    """Every person's footprint at every SUMO step within the log, flattened in step order (one entry a person and
+    step): the tracks they come from, the id, log row and time of each, its crosswalk index, and its footprint's
+    path-frame bounds. Made once per episode for the metrics that look at every sighting."""
+
+    tracks: list[dict]
+    ids: list[str]
+    k: np.ndarray
+    t_s: np.ndarray
+    crosswalk_idx: np.ndarray
+    s_lo: np.ndarray
+    s_hi: np.ndarray
+    l_lo: np.ndarray
+    l_hi: np.ndarray
+
+    def in_lane(self, lane) -> np.ndarray:
+        """Which footprints overlap the l-range of ``lane`` (a path-frame box)."""
+        return (self.l_hi > lane.l_min) & (self.l_lo < lane.l_max)
+
+
+def person_sightings(res: EpisodeResult) -> PersonSightings:
+    n = len(res.log["t_s"])
+    tracks = [tr for tr in res.person_tracks if 0 <= int(tr["k"]) < n and len(tr["ids"])]
+    counts = [len(tr["ids"]) for tr in tracks]
     if not tracks:
+        empty = np.zeros(0)
+        return PersonSightings([], [], np.zeros(0, dtype=int), empty, np.zeros(0, dtype=int), *(empty,) * 4)
+    pc = _path_corners(res.roadmap.frame, np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks]))
+    return PersonSightings(tracks, [pid for tr in tracks for pid in tr["ids"]],
+                           np.repeat(np.array([int(tr["k"]) for tr in tracks]), counts),
+                           np.repeat(np.array([float(tr["t_s"]) for tr in tracks]), counts),
+                           np.concatenate([np.asarray(tr["crosswalk_idx"]) for tr in tracks]),
+                           pc[..., 0].min(axis=1), pc[..., 0].max(axis=1), pc[..., 1].min(axis=1),
+                           pc[..., 1].max(axis=1))
+
+
+def person_collisions(res: EpisodeResult, body: EgoBody,
+                      seen: PersonSightings | None = None) -> dict[str, "PersonCollision"]:
+    """Every person the ego's footprint touched (docs/metrics.md, "avoidable_collision"): the first contact, the
+    ego's speed then, and the person's entry into the ego lane, with whether the ego could still have stopped
+    before the person's station then (the ``could_stop_before`` rule of failed_to_yield)."""
+    seen = seen or person_sightings(res)
+    if not seen.tracks:
         return {}
-    d = footprint_distances(res, body, tracks)
-    ids = [pid for tr in tracks for pid in tr["ids"]]
-    ks = np.repeat([int(tr["k"]) for tr in tracks], [len(tr["ids"]) for tr in tracks])
-    hit = np.flatnonzero(d <= 0.0)
+    hit = np.flatnonzero(footprint_distances(res, body, seen.tracks) <= 0.0)
     if not hit.size:
         return {}
-    log, lane, frame = res.log, res.roadmap.ego_lane, res.roadmap.frame
-    pc = _path_corners(frame, np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks]))
-    s_lo = pc[..., 0].min(axis=1)
-    in_lane = (pc[..., 1].max(axis=1) > lane.l_min) & (pc[..., 1].min(axis=1) < lane.l_max)
+    log, ids, ks, s_lo = res.log, seen.ids, seen.k, seen.s_lo
+    in_lane = seen.in_lane(res.roadmap.ego_lane)
     out: dict[str, PersonCollision] = {}
     for j in hit.tolist():  # in step order: the first contact of each person
         pid = ids[j]
@@ -116,23 +149,17 @@ def person_collisions(res: EpisodeResult, body: EgoBody) -> dict[str, "PersonCol
     return out
 
 
-def entered_lane_in_front(res: EpisodeResult, body: EgoBody) -> bool:
+def entered_lane_in_front(res: EpisodeResult, body: EgoBody, seen: PersonSightings | None = None) -> bool:
     """Somebody away from every crosswalk (``AWAY_FROM_CROSSWALK_M``: SUMO's walking areas at a crosswalk's corners
     reach a little into the road) was in the ego lane ahead of the ego's rear bumper at a SUMO step (a dart-out in
     front of the car: like ``crossed_in_front``, an episode where a policy may rightly lose time)."""
-    n, lane, frame = len(res.log["t_s"]), res.roadmap.ego_lane, res.roadmap.frame
-    tracks = [tr for tr in res.person_tracks if 0 <= int(tr["k"]) < n and len(tr["ids"])]
-    if not tracks:
-        return False
-    ks = np.repeat([int(tr["k"]) for tr in tracks], [len(tr["ids"]) for tr in tracks])
-    off = np.concatenate([np.asarray(tr["crosswalk_idx"]) for tr in tracks]) < 0
-    pc = _path_corners(frame, np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks]))
-    rear = np.asarray(res.log["front_s_m"])[ks] - body.length_m
-    s_lo, s_hi = pc[..., 0].min(axis=1), pc[..., 0].max(axis=1)
+    seen = seen or person_sightings(res)
+    off = seen.crosswalk_idx < 0
     for cw in res.roadmap.crosswalks:
-        off &= (s_hi < cw.box.s_min - AWAY_FROM_CROSSWALK_M) | (s_lo > cw.box.s_max + AWAY_FROM_CROSSWALK_M)
-    in_lane = (pc[..., 1].max(axis=1) > lane.l_min) & (pc[..., 1].min(axis=1) < lane.l_max)
-    return bool(np.any(off & in_lane & (s_hi > rear)))
+        off &= ((seen.s_hi < cw.box.s_min - AWAY_FROM_CROSSWALK_M)
+                | (seen.s_lo > cw.box.s_max + AWAY_FROM_CROSSWALK_M))
+    rear = np.asarray(res.log["front_s_m"])[seen.k] - body.length_m
+    return bool(np.any(off & seen.in_lane(res.roadmap.ego_lane) & (seen.s_hi > rear)))
 
 
 @dataclass(frozen=True)
@@ -500,26 +527,18 @@ def post_encroachment_s(res: EpisodeResult, body: EgoBody) -> float | None:
     return best if math.isfinite(best) else None
 
 
-def time_to_collision_s(res: EpisodeResult, body: EgoBody) -> float | None:
+def time_to_collision_s(res: EpisodeResult, body: EgoBody, seen: PersonSightings | None = None) -> float | None:
     """The smallest time to collision along the path, at constant speeds, with every person in the ego's corridor
     ahead at a SUMO step: the gap from the front bumper to the person's footprint over the closing speed (the ego's
     speed less the person's along the path, from its last step). None if nobody was ever in the corridor ahead
     while the ego closed on it within ``TTC_HORIZON_S``. Every sighting of the episode in one vectorised pass."""
-    log, frame = res.log, res.roadmap.frame
-    n = len(log["t_s"])
-    tracks = [tr for tr in res.person_tracks if 0 <= int(tr["k"]) < n]
-    if not tracks:
+    seen = seen or person_sightings(res)
+    if not seen.tracks:
         return None
+    log, k, s_lo, l_lo, l_hi = res.log, seen.k, seen.s_lo, seen.l_lo, seen.l_hi
     front, e, ux = np.asarray(log["front_s_m"]), np.asarray(log["e_m"]), np.asarray(log["Ux_mps"])
     half = 0.5 * body.width_m
-    counts = [len(tr["ids"]) for tr in tracks]
-    k = np.repeat(np.array([int(tr["k"]) for tr in tracks]), counts)
-    t_k = np.repeat(np.array([float(tr["t_s"]) for tr in tracks]), counts)
-    pc = _path_corners(frame, np.concatenate([np.asarray(tr["corners"], dtype=float) for tr in tracks]))
-    s_lo, s_hi = pc[..., 0].min(axis=1), pc[..., 0].max(axis=1)
-    l_lo, l_hi = pc[..., 1].min(axis=1), pc[..., 1].max(axis=1)
-    s_mid = 0.5 * (s_lo + s_hi)
-    v_s = _speeds_since_last([pid for tr in tracks for pid in tr["ids"]], t_k, s_mid)
+    v_s = _speeds_since_last(seen.ids, seen.t_s, 0.5 * (s_lo + seen.s_hi))
     gap = s_lo - front[k]
     closing = ux[k] - v_s
     ahead = (gap > 0.0) & (closing > 0.0) & (l_hi > e[k] - half) & (l_lo < e[k] + half)
@@ -581,8 +600,9 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
     # along the lane, ahead of the car (docs/metrics.md, "collision").
     sumo_hit = any(c.collider == EGO_ID and c.victim_is_person for c in res.sumo_collisions)
     pd = person_distances(res, body)
-    contacts = person_collisions(res, body) if np.any(pd <= 0.0) else {}
     overlap = bool(np.any(pd <= 0.0))
+    seen = person_sightings(res)
+    contacts = person_collisions(res, body, seen) if overlap else {}
     front = log["front_s_m"]
     intervals = crosswalk_intervals(res, body)
     # The front bumper on a crosswalk while a person is on that crosswalk (from the tracks; a log without them: on
@@ -620,12 +640,12 @@ def episode_metrics(res: EpisodeResult, body: EgoBody | None = None, seed: int |
         "passed_stopped_vehicle": passed_stopped_vehicle(res, beside),
         "failed_to_yield": any(iv.conflict and not iv.excused for iv in intervals),
         "crossed_in_front": crossed_in_front(res, intervals, body),
-        "entered_lane_in_front": entered_lane_in_front(res, body),
+        "entered_lane_in_front": entered_lane_in_front(res, body, seen),
         "unavoidable_conflicts": len({iv.person for iv in intervals if iv.conflict and iv.excused}),
         "persons_on_crosswalk": len({iv.person for iv in intervals}),
         "min_person_distance_m": _num(pd.min()) if pd.size else None,
         "pet_min_s": _opt(post_encroachment_s(res, body)),
-        "ttc_min_s": _opt(time_to_collision_s(res, body)),
+        "ttc_min_s": _opt(time_to_collision_s(res, body, seen)),
         "pass_speed_mps": _opt(pass_speed_mps(res, body, pd)),
         "reached_goal": time_to_goal is not None,
         "time_to_goal_s": time_to_goal,

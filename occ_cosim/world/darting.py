@@ -137,6 +137,11 @@ class DartOutParams:
             object.__setattr__(self, name, check_pair(name, getattr(self, name), lo, hi))
 
 
+def fits(roadmap: RoadMap) -> bool:
+    """Whether a site can hold the family: a parking lane on the ego's right, the parked rows it steps out of."""
+    return any(ln.side == "right" for ln in roadmap.parking_lanes)
+
+
 def dart_out_family(seed: int, roadmap: RoadMap, flow_params=None, occluded_params=None):
     return sample_dart_out(seed, DartOutParams(), roadmap)
 
@@ -164,7 +169,7 @@ def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
     enters the ego lane, the ego (distance, at rest or not, speed)."""
     check_seed(seed)
     p = params
-    if not any(ln.side == "right" for ln in roadmap.parking_lanes):
+    if not fits(roadmap):
         raise ScenarioError("dart_out needs a parking lane on the ego's right (the parked rows it steps out of); "
                             "this site has none")
     rng = np.random.default_rng(seed)

@@ -285,7 +285,7 @@ class SumoWorld:
         """Put a standing pedestrian on the crossing, facing along the crossing lane, and freeze it (speed 0)."""
         # The crossing lane runs from the left side to the right side (towards -l): SUMO reports a person moved
         # onto it with that heading, so we place it facing that way and its reported front stays consistent.
-        psi = math.atan2(self.frame.left_e, -self.frame.left_n)  # heading of -l
+        psi = heading_towards(self.frame, -1.0)  # heading of -l
         ce, cn = self.frame.to_world(ped.s_m, ped.l_m)
         fe, fn = heading_unit(psi)
         t = self._traci
