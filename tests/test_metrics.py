@@ -605,3 +605,10 @@ def test_the_lane_entry_of_a_collision_is_the_start_of_the_stay_it_was_hit_in():
     tracks = [_person_track(k, 40.0, where(k), size_m=0.3, pid="kid") for k in range(0, n, 10)]
     m = episode_metrics(_result(s, ux_mps=np.full(n, v), tracks=tracks))
     assert m["collision"] and not m["avoidable_collision"]
+
+
+def test_a_walker_at_the_sidewalks_kerb_side_has_not_entered_the_lane():
+    """SUMO's walkers on the sidewalk's innermost stripe overlap the ego lane's edge by a few centimetres: that is no
+    dart-out (entered_lane_in_front asks for the footprint's centre in the lane)."""
+    kerb = _result(10.0 * np.arange(400) * DT, tracks=[_person_track(k, 45.0, -2.0) for k in range(0, 400, 10)])
+    assert not episode_metrics(kerb)["entered_lane_in_front"]

@@ -151,15 +151,18 @@ def person_collisions(res: EpisodeResult, body: EgoBody,
 
 def entered_lane_in_front(res: EpisodeResult, body: EgoBody, seen: PersonSightings | None = None) -> bool:
     """Somebody away from every crosswalk (``AWAY_FROM_CROSSWALK_M``: SUMO's walking areas at a crosswalk's corners
-    reach a little into the road) was in the ego lane ahead of the ego's rear bumper at a SUMO step (a dart-out in
-    front of the car: like ``crossed_in_front``, an episode where a policy may rightly lose time)."""
+    reach a little into the road) had its footprint's centre in the ego lane ahead of the ego's rear bumper at a
+    SUMO step (a dart-out in front of the car: like ``crossed_in_front``, an episode where a policy may rightly lose
+    time)."""
     seen = seen or person_sightings(res)
     off = seen.crosswalk_idx < 0
     for cw in res.roadmap.crosswalks:
         off &= ((seen.s_hi < cw.box.s_min - AWAY_FROM_CROSSWALK_M)
                 | (seen.s_lo > cw.box.s_max + AWAY_FROM_CROSSWALK_M))
     rear = np.asarray(res.log["front_s_m"])[seen.k] - body.length_m
-    return bool(np.any(off & seen.in_lane(res.roadmap.ego_lane) & (seen.s_hi > rear)))
+    lane, centre = res.roadmap.ego_lane, 0.5 * (seen.l_lo + seen.l_hi)  # its centre in the lane: walkers on the
+    in_lane = (centre > lane.l_min) & (centre < lane.l_max)          # sidewalk's kerb side overlap it by 5 cm
+    return bool(np.any(off & in_lane & (seen.s_hi > rear)))
 
 
 @dataclass(frozen=True)
