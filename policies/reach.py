@@ -28,7 +28,7 @@ map, its own state. Where pedestrians can be hidden is read off the grid, not fr
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -37,7 +37,7 @@ from occ_cosim.world.roadmap import STANDING_MPS, STOPPED_BESIDE_M
 from occ_cosim.vehicle.speed import time_to_cover  # the car's own kinematics
 from policies.base import PolicyInput, SpeedCommand, SpeedPolicy
 
-UNOBSERVABLE = 2  # occupancy tile state (occ_cosim.perception.occupancy.UNOBSERVABLE)
+FREE, UNOBSERVABLE = 0, 2  # occupancy tile states (occ_cosim.perception.occupancy)
 AWAY_GAP_M = 1.0   # a person walking away from the crosswalk still counts while this close to it
 WALKING_MPS = 0.3  # slower than this, a person counts as standing (it may set off in any direction)
 
@@ -59,13 +59,19 @@ class ReachParams:
     # (stopped, most likely, for somebody it hides: the multiple-threat crash; passing it is forbidden in many
     # places); 1: it passes, reasoning on what it can see as everywhere else.
     pass_stopped_vehicle: float = 0.0
+    # 1: it also slows for every place off the crosswalks next to its way where somebody could stand unseen, or
+    # stands in view (dart-outs: children between parked cars); 0: crosswalks only.
+    places: float = 1.0
+    v_dart_mps: float = 3.0         # how fast somebody standing there in view could run into its way (runners)
+    v_hidden_mps: float = 1.0       # how fast somebody unseen there could (0: the car assumes nobody is)
 
     def __post_init__(self) -> None:
         ranges = {"v_ped_max_mps": (0.1, 10.0), "ped_speed_margin": (0.0, 10.0),
                   "t_memory_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "t_latency_s": (0.0, 2.0),
                   "noise_margin_m": (0.0, 2.0), "a_plan_mps2": (0.5, 10.0),
                   "t_buffer_s": (0.0, 10.0), "v_creep_mps": (0.0, 10.0),
-                  "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0), "pass_stopped_vehicle": (0.0, 1.0)}
+                  "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0), "pass_stopped_vehicle": (0.0, 1.0),
+                  "places": (0.0, 1.0), "v_dart_mps": (0.1, 10.0), "v_hidden_mps": (0.0, 10.0)}
         for f in fields(self):
             lo, hi = ranges[f.name]
             v = getattr(self, f.name)
@@ -104,11 +110,18 @@ class ReachPolicy(SpeedPolicy):
         return self.command(obs).scale
 
     def command(self, obs: PolicyInput) -> SpeedCommand:
-        p, roadmap, car = self.p, obs.roadmap, obs.car
-        if roadmap is None or obs.grid is None or car is None:  # not in a loop: nothing to reason about
+        if obs.roadmap is None or obs.grid is None or obs.car is None:  # not in a loop: nothing to reason about
             return SpeedCommand(1.0)
-        body = car.body
         sightings = self._sightings(obs)
+        cmd = self._crosswalks(obs, sightings)
+        if self.p.places >= 0.5:
+            cmd = self._slower(obs, cmd, self._places_cap(obs, sightings))
+        return cmd
+
+    def _crosswalks(self, obs: PolicyInput, sightings) -> SpeedCommand:
+        """The command for the crosswalks ahead (the module's docstring)."""
+        p, roadmap, car = self.p, obs.roadmap, obs.car
+        body = car.body
         hidden = None  # the unobservable tiles a pedestrian could be in (_hidden_tiles): read once, when needed
         front = obs.s_m + body.cg_to_front_m
         rear = front - body.length_m
@@ -159,6 +172,129 @@ class ReachPolicy(SpeedPolicy):
                                 cap_end_s_m=cw.near_s_m)
         return SpeedCommand(1.0)
 
+    def _places_cap(self, obs: PolicyInput, sightings) -> tuple[float, float, float, float] | None:
+        """The speed cap for the places off the crosswalks next to the car's way ahead (docs/policies.md, "Places off
+        the crosswalks"), as (v_cap, cap_s, cap_decel, cap_end), or None. Somebody at such a place, unseen at the
+        edge of unobservable space or seen, could be in the car's corridor ``t_p`` after setting off (at
+        ``v_dart_mps``; one seen walking, at about its pace). Seeing them set off, the car meets them only if it can
+        neither pass first nor stop before their station: at a speed v <= 2 a_brake (t_p - t_react) it can always do
+        one or the other (Autoware's occlusion-spot safe velocity). So it caps its speed there, never below
+        ``v_creep_mps``, from where it could no longer stop before the place until its front bumper is past it,
+        approached on a braking curve (``a_plan_mps2``; the car's firmest braking for a place it meets late). The
+        place that allows the lowest speed at the front bumper now is the one commanded."""
+        p, car = self.p, obs.car
+        front = obs.s_m + car.body.cg_to_front_m
+        t_react, a_b = p.t_react_s + p.t_latency_s, car.a_brake_mps2
+        # Farther than this a place allows the speed limit still: its braking curve from the limit, and its start.
+        within_m = (_stopping_m(car.v_max_mps, t_react, a_b)
+                    + max(car.v_max_mps ** 2 - p.v_creep_mps ** 2, 0.0) / (2.0 * p.a_plan_mps2) + 1.0)
+        s_at, t_p, seen = self._place_times(obs, sightings, front, within_m)
+        v_c = np.maximum(2.0 * a_b * (t_p - t_react), p.v_creep_mps)
+        keep = v_c < car.v_max_mps
+        if not keep.any():
+            return None
+        s_at, v_c, seen = s_at[keep], v_c[keep], seen[keep]
+        v_top = np.maximum(max(obs.speed_mps, 0.0), v_c)
+
+        def curve(a_c):  # (speed allowed at the front bumper, the cap's station) on a braking curve at a_c
+            # The curve's start: where stopping_m(v) less the curve's distance down to v_c, at its largest over the
+            # speeds it runs through, is left before the place (so that none of the curve commits the car).
+            v_star = np.clip(t_react / (1.0 / a_c - 1.0 / a_b), v_c, v_top) if a_c < a_b else v_top
+            cap_s = s_at - (_stopping_m(v_star, t_react, a_b) - (v_star * v_star - v_c * v_c) / (2.0 * a_c))
+            return np.sqrt(v_c * v_c + 2.0 * a_c * np.maximum(cap_s - front, 0.0)), cap_s
+
+        allowed, cap_s = curve(p.a_plan_mps2)
+        a_c = np.full(allowed.shape, p.a_plan_mps2)
+        # A person it sees from above the planned curve (stepping out ahead): the car's firmest braking to it. Not for
+        # an unseen one: the edge of what it sees moves as it drives, and braking hard for every edge that came
+        # nearer would shake the car for nobody.
+        late = seen & (allowed < obs.speed_mps - 1e-9)
+        if late.any():
+            allowed_b, cap_s_b = curve(a_b)
+            allowed, cap_s = np.where(late, allowed_b, allowed), np.where(late, cap_s_b, cap_s)
+            a_c = np.where(late, a_b, a_c)
+        k = int(np.argmin(allowed))
+        return float(v_c[k]), float(cap_s[k]), float(a_c[k]), float(s_at[k])
+
+    def _place_times(self, obs: PolicyInput, sightings, front_m: float, within_m: float):
+        """Stations (s) the car must be able to stop before, and the time ``t_p`` somebody there needs to be in the
+        car's corridor at that station, for every place off the crosswalks within ``within_m`` ahead of the front
+        bumper: each unobservable tile on the road or a sidewalk at the edge of what the car sees (a person there
+        steps into view first: a tile deeper in has its person come out through the edge), and each person seen or
+        remembered (``_sightings``) off the crosswalks."""
+        p, roadmap, body = self.p, obs.roadmap, obs.car.body
+        half_w = 0.5 * body.width_m  # the body itself: nearer than corridor_margin_m, the loop brakes anyway
+        plan_s = np.asarray(obs.plan_s_m, dtype=float)
+        plan_e = np.asarray(obs.plan_e_m, dtype=float)
+        lat_now = obs.ego.lat_m if obs.ego is not None else 0.0
+
+        def lane_offset(s_m):  # the car's planned lateral offset when its front reaches station s
+            if plan_s.size == 0:
+                return np.full(np.shape(s_m), lat_now)
+            return np.interp(np.asarray(s_m, dtype=float) - body.cg_to_front_m, plan_s, plan_e)
+
+        def off_crosswalks(s_lo, s_hi):
+            ok = np.ones(np.shape(s_lo), dtype=bool)
+            for cw in roadmap.crosswalks:
+                ok &= (s_hi < cw.box.s_min) | (s_lo > cw.box.s_max)
+            return ok
+
+        # Unobservable tiles with a free neighbour: where a hidden person would step into view.
+        g, model = obs.grid, obs.grid_model
+        half_tile = 0.5 / model.spec.tiles_per_m
+        hidden = g.tiles == UNOBSERVABLE
+        free = g.tiles == FREE
+        edge = np.zeros_like(hidden)
+        edge[1:] |= free[:-1]
+        edge[:-1] |= free[1:]
+        edge[:, 1:] |= free[:, :-1]
+        edge[:, :-1] |= free[:, 1:]
+        i, j = np.nonzero(hidden & edge)
+        s, l = model.tiles_path_coords_at(g, i, j)
+        r = half_tile + p.ped_radius_m
+        walk = [roadmap.road] + [w.box for w in roadmap.sidewalks]
+        keep = ((s - r > front_m) & (s - r <= front_m + within_m) & off_crosswalks(s - r, s + r)
+                & (l >= min(b.l_min for b in walk)) & (l <= max(b.l_max for b in walk)))
+        s, l = s[keep], l[keep]
+        gap = np.maximum(np.abs(l - lane_offset(s)) - half_w - r, 0.0)
+        stations, times = ([s - r], [gap / p.v_hidden_mps]) if p.v_hidden_mps > 0.0 else ([], [])
+        n_hidden = int(s.size) if stations else 0
+
+        for age_s, q in sightings:
+            s_near = q.s_m - 0.5 * q.length_m - p.noise_margin_m
+            if (q.on_crosswalk or not front_m < s_near <= front_m + within_m
+                    or not off_crosswalks(s_near, q.s_m + 0.5 * q.length_m + p.noise_margin_m)):
+                continue
+            e = float(lane_offset(q.s_m))
+            way = PathBox(front_m, front_m + 2.0 * within_m, e - half_w, e + half_w)
+            t_reach = self._seen_reach_s([(age_s, q)], way, p.v_dart_mps)
+            if math.isfinite(t_reach):
+                stations.append(np.array([s_near]))
+                times.append(np.array([t_reach]))
+        if not stations:
+            return np.empty(0), np.empty(0), np.empty(0, dtype=bool)
+        s_at = np.concatenate(stations)
+        return s_at, np.concatenate(times), np.arange(s_at.size) >= n_hidden
+
+    @staticmethod
+    def _slower(obs: PolicyInput, cmd: SpeedCommand, cap) -> SpeedCommand:
+        """``cmd`` with the cap ``cap`` (v_cap, cap_s, cap_decel, cap_end) in place of its own where that allows a
+        lower speed at the front bumper now (its stop line kept)."""
+        if cap is None:
+            return cmd
+        front = obs.s_m + obs.car.body.cg_to_front_m
+
+        def allowed(v_cap, cap_s, a, cap_end):
+            if v_cap is None or (cap_end is not None and front > cap_end):
+                return math.inf
+            d = -math.inf if cap_s is None else cap_s - front
+            return v_cap if d <= 0.0 else math.sqrt(v_cap * v_cap + 2.0 * a * d)
+
+        if allowed(*cap) >= allowed(cmd.v_cap_mps, cmd.cap_s_m, cmd.cap_decel_mps2 or 1.0, cmd.cap_end_s_m):
+            return cmd
+        v_cap, cap_s, a, cap_end = cap
+        return replace(cmd, v_cap_mps=v_cap, cap_s_m=cap_s, cap_decel_mps2=a, cap_end_s_m=cap_end)
+
     @staticmethod
     def _stopped_beside(obs: PolicyInput, cw) -> bool:
         """A vehicle standing in a lane of the ego's direction next to the one it is in, beside or ahead of it, its
@@ -201,20 +337,22 @@ class ReachPolicy(SpeedPolicy):
             del self._last_seen[pid]
         return [(obs.t_s - t, q) for t, q in self._last_seen.values()]
 
-    def _seen_reach_s(self, sightings: list[tuple[float, object]], box) -> float:
+    def _seen_reach_s(self, sightings: list[tuple[float, object]], box, v_max_mps: float | None = None) -> float:
         """Earliest time a person it sees could step onto the crosswalk: its footprint's gap over the speed it could
         walk at. A person standing may set off at ``v_ped_max_mps`` in any direction; one walking keeps about its
         pace, whatever way it turns: its measured speed, ``ped_speed_margin`` faster (at most ``v_ped_max_mps``).
         One walking away, more than ``AWAY_GAP_M`` off it, is no threat: it would have to stop and turn first, and
         is seen doing so. One lost from view ``age_s`` ago has walked on since: towards the crosswalk, it is that
-        much nearer (whichever way it turned); away from it, it is where it went."""
+        much nearer (whichever way it turned); away from it, it is where it went. ``v_max_mps`` (default
+        ``v_ped_max_mps``) is the fastest it could go."""
         p, best = self.p, math.inf
+        v_max = p.v_ped_max_mps if v_max_mps is None else v_max_mps
         for age_s, q in sightings:
             s_m, l_m = q.s_m, q.l_m
             speed = math.hypot(q.v_s_mps, q.v_l_mps)
-            v_mps = p.v_ped_max_mps
+            v_mps = v_max
             if speed > WALKING_MPS:
-                v_mps = min(p.v_ped_max_mps, speed * (1.0 + p.ped_speed_margin))
+                v_mps = min(v_max, speed * (1.0 + p.ped_speed_margin))
                 # Towards the box's nearest point, or away from it?
                 ds = min(max(s_m, box.s_min), box.s_max) - s_m
                 dl = min(max(l_m, box.l_min), box.l_max) - l_m

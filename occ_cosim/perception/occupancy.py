@@ -108,6 +108,12 @@ class OcclusionGrid:
         """Tile centres in the path frame, each (n_ahead, n_lateral)."""
         return self.frame.to_path(*self.tile_world_coords(sensor_e_m, sensor_n_m, heading_rad))
 
+    def tiles_path_coords_at(self, result: GridResult, i: np.ndarray, j: np.ndarray):
+        """Path-frame centres (s, l) of the tiles (i ahead, j lateral) of ``result``, each of i's shape."""
+        fe, fn = -math.sin(result.heading_rad), math.cos(result.heading_rad)
+        x, y = self._x[i], self._y[j]
+        return self.frame.to_path(result.sensor_e_m + x * fe - y * fn, result.sensor_n_m + x * fn + y * fe)
+
     def states_at(self, result: GridResult, s_m, l_m) -> np.ndarray:
         """The states of the tiles of ``result`` under path points (s, l) (arrays of one shape); -1 outside the
         grid."""
