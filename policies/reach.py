@@ -40,6 +40,9 @@ from policies.base import PolicyInput, SpeedCommand, SpeedPolicy
 FREE, UNOBSERVABLE = 0, 2  # occupancy tile states (occ_cosim.perception.occupancy)
 AWAY_GAP_M = 1.0   # a person walking away from the crosswalk still counts while this close to it
 WALKING_MPS = 0.3  # slower than this, a person counts as standing (it may set off in any direction)
+# A walker lost from view on a crosswalk is taken to walk on at this share of its measured pace: a velocity from two
+# sightings 0.1 s apart is off by up to about 15 % (0.96 to 1.20 m/s for a 1.05 m/s walker).
+LOST_PACE = 0.75
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,17 @@ class ReachParams:
             v = getattr(self, f.name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"reach: {f.name} must be in [{lo:g}, {hi:g}] (got {v!r})")
+
+
+def _still_crossing(q, age_s: float, crosswalks) -> bool:
+    """Whether a person last seen ``age_s`` ago walking on a crosswalk would still be on it, carried on at
+    ``LOST_PACE`` of its measured velocity."""
+    if not q.on_crosswalk or math.hypot(q.v_s_mps, q.v_l_mps) <= WALKING_MPS:
+        return False
+    s, l = q.s_m + LOST_PACE * q.v_s_mps * age_s, q.l_m + LOST_PACE * q.v_l_mps * age_s
+    hs, hl = 0.5 * q.length_m, 0.5 * q.width_m
+    return any(b.s_min - hs <= s <= b.s_max + hs and b.l_min - hl <= l <= b.l_max + hl
+               for b in (cw.box for cw in crosswalks))
 
 
 def _stopping_m(v_mps, t_react_s: float, a_brake_mps2: float):
@@ -330,10 +344,14 @@ class ReachPolicy(SpeedPolicy):
 
     def _sightings(self, obs: PolicyInput) -> list[tuple[float, object]]:
         """(seconds since seen, person) for every person seen now (0) and every person lost from view less than
-        ``t_memory_s`` ago: one that walks behind the parked vehicle towards the crosswalk is still coming."""
+        ``t_memory_s`` ago: one that walks behind the parked vehicle towards the crosswalk is still coming. One lost
+        from view walking on a crosswalk is remembered for as long as it would still be on it at ``LOST_PACE`` of
+        its measured pace (a walker lost on the far lanes of a wide road is still crossing them)."""
         for q in obs.persons:
             self._last_seen[q.id] = (obs.t_s, q)
-        for pid in [pid for pid, (t, _) in self._last_seen.items() if obs.t_s - t > self.p.t_memory_s]:
+        crosswalks = obs.roadmap.crosswalks
+        for pid in [pid for pid, (t, q) in self._last_seen.items()
+                    if obs.t_s - t > self.p.t_memory_s and not _still_crossing(q, obs.t_s - t, crosswalks)]:
             del self._last_seen[pid]
         return [(obs.t_s - t, q) for t, q in self._last_seen.values()]
 

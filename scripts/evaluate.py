@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """The evaluation (docs/metrics.md, "The evaluation"): the ``occluded`` and ``random`` families x the oracle, the
-baseline, the study's QMDP and ``reach`` (and any policy named with ``--policies``), paired by seed: episode i of a
-family runs the scenario drawn with seed S + i for every policy. Each family is one resumable batch directory (all
-cores, or Ray); the script then writes, complete or not at all:
+baseline, the study's QMDP and ``reach`` (and any policy named with ``--policies``; or those of ``--only``), paired
+by seed: episode i of a family runs the scenario drawn with seed S + i for every policy. Each family is one
+resumable batch directory (all cores, or Ray); the script then writes, complete or not at all:
 
 - ``results.md`` / ``results.json``: per family and policy the rates with Wilson 95 % intervals and the means (the
   batch tables), the time to goal against the oracle's, episode by episode, on the episodes where nobody stepped
@@ -63,12 +63,13 @@ def goals(rows: list[dict], family: str, times: dict) -> list[dict]:
     baseline's (their intervals apart), mean time to goal within POMDP_RATIO times the oracle's."""
     # A dart-out may step in too close for any car (docs/metrics.md): there the goal is no avoidable collision.
     person = "avoidable_collision" if family.split("/")[-1] == "dart_out" else "collision"
+    present = {r["policy"] for r in rows}  # with --only, the goals of the policies run
     out = [_zero_goal(rows, family, policy, metric)
            for policy, metric in (("reach", "failed_to_yield"), ("reach", person), ("reach", "collision_vehicle"),
                                   ("reach", "deadlock"), ("reach", "passed_stopped_vehicle"),
-                                  ("oracle", "failed_to_yield"))]
+                                  ("oracle", "failed_to_yield")) if policy in present]
     out += _ratio_goal(times, family, "reach", GOAL_RATIO)
-    if family.split("/")[-1] != "occluded":  # a family's name, or SITE/FAMILY with --sites
+    if family.split("/")[-1] != "occluded" or "baseline" not in present:  # a family, or SITE/FAMILY (--sites)
         return out
     base = rate(rows, "baseline", "failed_to_yield")
     for policy in sorted({r["policy"] for r in rows if r["policy"].split(":")[0] == "pomdp"}):
@@ -197,6 +198,9 @@ def main(argv=None) -> int:
     ap.add_argument("--perception", default="none", metavar="latency=S,dropout=P,noise=M",
                     help="perception faults for every policy but the oracle (default none; docs/perception.md)")
     ap.add_argument("--policies", default="", help="policies to add to oracle, baseline, qmdp, reach")
+    ap.add_argument("--only", default="", metavar="oracle,P,...",
+                    help="run these policies in place of those (the oracle among them: the times are paired "
+                         "against its); re-runs one policy after a change to it, the others' rows being unchanged")
     ap.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
     ap.add_argument("--ray-address", default=None)
@@ -210,6 +214,13 @@ def main(argv=None) -> int:
     ap.add_argument("--route", help="FROM_EDGE,TO_EDGE through a network file")
     args = ap.parse_args(argv)
     extra = tuple(p for p in args.policies.split(",") if p and p not in POLICIES)
+    run = POLICIES + extra
+    if args.only:
+        run = tuple(dict.fromkeys(p for p in args.only.split(",") if p))
+        if "oracle" not in run or args.policies:
+            print("evaluate.py: error: --only must name the oracle (the times are paired against it), and "
+                  "replaces --policies", file=sys.stderr)
+            return 2
     families = tuple(f for f in args.families.split(",") if f)
     sites = [s for s in (args.sites or "").split(",") if s]
     if sites and args.route:
@@ -230,7 +241,7 @@ def main(argv=None) -> int:
                     print(f"evaluate.py: {site}: {f} left out (the site cannot hold it)", file=sys.stderr)
                     continue
                 key = f"{site}/{f}" if sites else f
-                specs[key] = BatchSpec(f, args.episodes, POLICIES + extra, args.seed, args.duration, **traffic,
+                specs[key] = BatchSpec(f, args.episodes, run, args.seed, args.duration, **traffic,
                                        site=site, route=args.route, run_on=args.run_on, perception=args.perception)
     except ValueError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)

@@ -95,10 +95,11 @@ def test_reach_drives_the_moved_copy_as_it_drives_fremont(fremont_elsewhere, tmp
         for key in ("collision", "collision_vehicle", "failed_to_yield", "reached_goal", "deadlock"):
             assert a[key] == b[key], (scenario, key)
         # Not bit for bit: the grids differ by a few tiles (their centres rounded in another frame: 4114 and 4107
-        # unobservable at 2.2 s in the empty scene), and a tile of the crosswalk's shadow moves reach's cap.
-        assert abs(a["final_front_s_m"] - b["final_front_s_m"]) < 0.15 and abs(a["final_l_m"] - b["final_l_m"]) < 0.05
+        # unobservable at 2.2 s in the empty scene), and a tile of the shadows moves reach's caps by a tile (the
+        # shadow before the crosswalk and the one in front of the parked vehicle: 12.45 and 12.51 s to the goal).
+        assert abs(a["final_front_s_m"] - b["final_front_s_m"]) < 0.6 and abs(a["final_l_m"] - b["final_l_m"]) < 0.05
         if scenario == "empty":
-            assert a["reached_goal"] and abs(a["time_to_goal_s"] - b["time_to_goal_s"]) < 0.05
+            assert a["reached_goal"] and abs(a["time_to_goal_s"] - b["time_to_goal_s"]) < 0.1
         else:
             assert not a["reached_goal"] and a["final_front_s_m"] < 19.5  # stopped for the hidden pedestrian
     # the replay of the copy's run uses the copy's network, recorded in the run: the ego is replayed where the
