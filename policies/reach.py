@@ -21,6 +21,11 @@ assumed pedestrian speed and a safety time buffer). Then:
   bumper is on the crosswalk the policy lets the car clear it; the loop's own last line of defence still stops it
   for any person it sees in its path.
 
+Off the crosswalks (``places``), every place next to its way where somebody could stand unseen (the edge of the
+unobservable space on the road or a sidewalk) or stands in view gets a speed cap too: somebody there needs ``t_p``
+to be in the car's way, and at v <= 2 a_brake (t_p - t_react) the car can always either pass first or stop before
+the place once it sees them set off (Autoware's occlusion-spot safe velocity); never below ``v_creep_mps``.
+
 The policy uses only what the car perceives: the occupancy grid, the persons it sees (positions and velocities), the
 map, its own state. Where pedestrians can be hidden is read off the grid, not from the scenario.
 """

@@ -49,6 +49,20 @@ def test_the_evaluation_across_sites_writes_results_per_site_and_family_and_leav
         "parking/occluded", "arterial/occluded", "arterial/multiple_threat"}
 
 
+def test_the_evaluation_runs_only_the_policies_asked_for_and_refuses_a_run_without_the_oracle(tmp_path):
+    out = tmp_path / "only"
+    _script("evaluate.py", "--episodes", 2, "--seed", 5, "--duration", 4, "--oncoming-rate", 0, "--families",
+            "occluded", "--only", "oracle,reach:v_hidden_mps=0", "--out", out)
+    manifest = json.loads((out / "occluded" / "batch.json").read_text())
+    assert manifest["policies"] == ["oracle", "reach:v_hidden_mps=0"]
+    goals = json.loads((out / "results.json").read_text())["goals"]
+    assert {g["policy"] for g in goals} == {"oracle"}  # reach's goals are the default reach's
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "--episodes", "1", "--seed", "5",
+                           "--only", "reach", "--out", str(tmp_path / "no")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "--only must name the oracle" in proc.stderr
+    assert not (tmp_path / "no").exists()
+
+
 def test_the_robustness_study_writes_a_table_and_a_heat_map_per_policy_against_the_fault_free_oracle(tmp_path):
     out = tmp_path / "rob"
     _script("robustness.py", "--episodes", 1, "--seed", 5, "--duration", 4, "--policies", "reach", "--out", out)
