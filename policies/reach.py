@@ -39,7 +39,7 @@ import numpy as np
 
 from occ_cosim.core.geometry import PathBox
 from occ_cosim.world.roadmap import STANDING_MPS, STOPPED_BESIDE_M
-from occ_cosim.vehicle.speed import time_to_cover  # the car's own kinematics
+from occ_cosim.vehicle.speed import capped_time_to_cover, time_to_cover  # the car's own kinematics
 from policies.base import PolicyInput, SpeedCommand, SpeedPolicy
 
 FREE, UNOBSERVABLE = 0, 2  # occupancy tile states (occ_cosim.perception.occupancy)
@@ -132,13 +132,12 @@ class ReachPolicy(SpeedPolicy):
         if obs.roadmap is None or obs.grid is None or obs.car is None:  # not in a loop: nothing to reason about
             return SpeedCommand(1.0)
         sightings = self._sightings(obs)
-        cmd = self._crosswalks(obs, sightings)
-        if self.p.places >= 0.5:
-            cmd = self._slower(obs, cmd, self._places_cap(obs, sightings))
-        return cmd
+        cap = self._places_cap(obs, sightings) if self.p.places >= 0.5 else None
+        return self._slower(obs, self._crosswalks(obs, sightings, cap), cap)
 
-    def _crosswalks(self, obs: PolicyInput, sightings) -> SpeedCommand:
-        """The command for the crosswalks ahead (the module's docstring)."""
+    def _crosswalks(self, obs: PolicyInput, sightings, cap=None) -> SpeedCommand:
+        """The command for the crosswalks ahead (the module's docstring), its deadlines met driving under ``cap``
+        (the places' speed cap, ``_places_cap``) where there is one."""
         p, roadmap, car = self.p, obs.roadmap, obs.car
         body = car.body
         hidden = None  # the unobservable tiles a pedestrian could be in (_hidden_tiles): read once, when needed
@@ -158,10 +157,10 @@ class ReachPolicy(SpeedPolicy):
             # Two deadlines: the front bumper on the crosswalk before anyone could step onto it (the yield), and
             # the rear past its far edge before anyone could be in the car's way there (its corridor).
             # What it perceives is t_latency_s old: anyone may have come that much nearer since.
-            need_on_s = (time_to_cover(obs.speed_mps, d_near, car.a_go_mps2, car.v_max_mps) + p.t_buffer_s
-                         + p.t_latency_s)
-            need_s = (time_to_cover(obs.speed_mps, cw.far_s_m - rear, car.a_go_mps2, car.v_max_mps) + p.t_buffer_s
-                      + p.t_latency_s)
+            cover = (lambda d: time_to_cover(obs.speed_mps, d, car.a_go_mps2, car.v_max_mps)) if cap is None else (
+                lambda d: capped_time_to_cover(front, obs.speed_mps, d, car.a_go_mps2, car.v_max_mps, *cap))
+            need_on_s = cover(d_near) + p.t_buffer_s + p.t_latency_s
+            need_s = cover(cw.far_s_m - rear) + p.t_buffer_s + p.t_latency_s
             way = self._corridor(obs, cw)
             seen_first = (self._seen_reach_s(sightings, cw.box) < need_on_s
                           or self._seen_reach_s(sightings, way) < need_s)
@@ -213,7 +212,7 @@ class ReachPolicy(SpeedPolicy):
         if not keep.any():
             return None
         s_at, v_c, seen = s_at[keep], v_c[keep], seen[keep]
-        v_top = np.maximum(max(obs.speed_mps, 0.0), v_c)
+        v_top = np.maximum(car.v_max_mps, v_c)  # the fastest it may drive on the curve
 
         def curve(a_c):  # (speed allowed at the front bumper, the cap's station) on a braking curve at a_c
             # The curve's start: where stopping_m(v) less the curve's distance down to v_c, at its largest over the
@@ -380,7 +379,9 @@ class ReachPolicy(SpeedPolicy):
                 ds = min(max(s_m, box.s_min), box.s_max) - s_m
                 dl = min(max(l_m, box.l_min), box.l_max) - l_m
                 if ds * q.v_s_mps + dl * q.v_l_mps <= 0.0:
-                    s_m, l_m, age_s = s_m + q.v_s_mps * age_s, l_m + q.v_l_mps * age_s, 0.0
+                    # Where it went; one lost on a crosswalk at LOST_PACE (``_sightings``: it is still crossing).
+                    pace = LOST_PACE if q.on_crosswalk else 1.0
+                    s_m, l_m, age_s = s_m + pace * q.v_s_mps * age_s, l_m + pace * q.v_l_mps * age_s, 0.0
                     if float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box)) > AWAY_GAP_M:
                         continue
             gap = max(float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box)) - p.noise_margin_m, 0.0)

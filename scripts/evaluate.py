@@ -69,17 +69,18 @@ def goals(rows: list[dict], family: str, times: dict) -> list[dict]:
                                   ("reach", "deadlock"), ("reach", "passed_stopped_vehicle"),
                                   ("oracle", "failed_to_yield")) if policy in present]
     out += _ratio_goal(times, family, "reach", GOAL_RATIO)
-    if family.split("/")[-1] != "occluded" or "baseline" not in present:  # a family, or SITE/FAMILY (--sites)
+    if family.split("/")[-1] != "occluded":  # a family's name, or SITE/FAMILY with --sites
         return out
-    base = rate(rows, "baseline", "failed_to_yield")
+    base = rate(rows, "baseline", "failed_to_yield") if "baseline" in present else None
     for policy in sorted({r["policy"] for r in rows if r["policy"].split(":")[0] == "pomdp"}):
         out.append(_zero_goal(rows, family, policy, "deadlock"))
         f = rate(rows, policy, "failed_to_yield")
-        out.append({"family": family, "policy": policy, "goal": "failed_to_yield below the baseline's "
-                    "(upper bound below the baseline's lower bound)",
-                    "measured": f"{100 * f['rate']:.2f} % [{100 * f['lo']:.2f}, {100 * f['hi']:.2f}] against "
-                                f"{100 * base['rate']:.2f} % [{100 * base['lo']:.2f}, {100 * base['hi']:.2f}]",
-                    "met": f["hi"] < base["lo"], "examples": f["seeds"]})
+        if base is not None:  # the comparison needs the baseline run beside it
+            out.append({"family": family, "policy": policy, "goal": "failed_to_yield below the baseline's "
+                        "(upper bound below the baseline's lower bound)",
+                        "measured": f"{100 * f['rate']:.2f} % [{100 * f['lo']:.2f}, {100 * f['hi']:.2f}] against "
+                                    f"{100 * base['rate']:.2f} % [{100 * base['lo']:.2f}, {100 * base['hi']:.2f}]",
+                        "met": f["hi"] < base["lo"], "examples": f["seeds"]})
         out += _ratio_goal(times, family, policy, POMDP_RATIO)
     return out
 

@@ -2,6 +2,8 @@
 by the road and for the edge of what it cannot see next to its way, never below its creep speed, in closed-loop
 episodes on the shipped sites."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -68,3 +70,58 @@ def test_the_places_settings_are_range_checked(setting):
     key = setting.split("=")[0]
     with pytest.raises(ValueError, match=rf"reach: {key} must be in \["):
         parse_policy_spec(f"reach:{setting}")
+
+
+# -- the pieces, on data of their own --------------------------------------------------------------------------------
+def _walker_on_crosswalk(l_m: float, v_l_mps: float):
+    from policies.base import PersonSeen
+
+    return PersonSeen("w", s_m=45.0, l_m=l_m, length_m=0.5, width_m=0.5, v_l_mps=v_l_mps, on_crosswalk=True)
+
+
+def test_a_walker_lost_on_a_wide_crosswalk_is_kept_on_it_at_three_quarters_of_her_measured_pace():
+    from occ_cosim.core.geometry import PathBox
+    from policies.reach import LOST_PACE, ReachPolicy, _still_crossing
+
+    box = PathBox(43.5, 46.5, -5.0, 15.0)  # a 20 m crossing
+    crosswalks = [type("Crosswalk", (), {"box": box})()]
+    q = _walker_on_crosswalk(l_m=5.0, v_l_mps=1.2)  # lost in the middle; her measured 1.2 m/s may be 15 % fast
+    # At her measured pace she is off it (and 1 m past) at 9.4 s; at 75 % of it, 11.4 s.
+    t_full, t_kept = (15.0 + 0.25 + 1.0 - 5.0) / 1.2, (15.0 + 0.25 - 5.0) / (LOST_PACE * 1.2)
+    assert _still_crossing(q, t_kept - 0.1, crosswalks) and not _still_crossing(q, t_kept + 0.1, crosswalks)
+    policy = ReachPolicy()
+    assert policy._seen_reach_s([(t_full + 0.5, q)], box) == 0.0  # still on it, as far as the car knows
+    assert policy._seen_reach_s([(t_kept + 2.0, q)], box) == math.inf  # gone, at any pace
+    standing = _walker_on_crosswalk(l_m=5.0, v_l_mps=0.0)
+    assert not _still_crossing(standing, 1.0, crosswalks)  # no pace to carry her on: t_memory_s decides
+
+
+def test_the_places_cap_replaces_a_crosswalk_cap_only_where_it_allows_less_and_keeps_the_stop_line():
+    from occ_cosim.core.params import EgoBody
+    from policies.base import CarLimits, PolicyInput, SpeedCommand
+    from policies.reach import ReachPolicy
+
+    body = EgoBody()
+    obs = PolicyInput(speed_mps=8.0, s_m=10.0 - body.cg_to_front_m, n_unobservable=0, ped_detected=False,
+                      car=CarLimits(body, 8.33, 2.0, 7.0))  # front bumper at s = 10
+    crosswalk = SpeedCommand(1.0, stop_s_m=30.0, v_cap_mps=2.0, cap_s_m=25.0, cap_decel_mps2=4.0, cap_end_s_m=30.0)
+    nearer = (3.0, 12.0, 4.0, 14.0)   # allows sqrt(9 + 16) = 5 m/s now, the crosswalk's sqrt(4 + 120) = 11.1
+    farther = (3.0, 40.0, 4.0, 42.0)
+    merged = ReachPolicy._slower(obs, crosswalk, nearer)
+    assert (merged.v_cap_mps, merged.cap_s_m, merged.cap_decel_mps2, merged.cap_end_s_m) == nearer
+    assert merged.stop_s_m == 30.0
+    assert ReachPolicy._slower(obs, crosswalk, farther) == crosswalk
+    assert ReachPolicy._slower(obs, SpeedCommand(1.0), None) == SpeedCommand(1.0)
+
+
+def test_the_time_to_cover_under_a_cap_is_where_the_capped_track_gets_to():
+    from occ_cosim.vehicle.speed import capped_front_track, capped_time_to_cover, time_to_cover
+
+    cap = (2.0, 12.0, 4.0, 16.0)  # 2 m/s from s = 12 to 16, on a 4 m/s^2 curve
+    for front, v0, d in ((0.0, 8.0, 10.0), (0.0, 8.0, 25.0), (13.0, 2.0, 6.0), (20.0, 0.0, 3.0)):
+        t = capped_time_to_cover(front, v0, d, 2.0, 8.33, *cap)
+        s_t, _ = capped_front_track(front, v0, 2.0, 8.33, np.array([t]), *cap)
+        assert abs(s_t[0] - (front + d)) < 1e-6
+        assert t >= time_to_cover(v0, d, 2.0, 8.33) - 1e-9  # never sooner than without the cap
+    assert capped_time_to_cover(0.0, 8.0, 25.0, 2.0, 8.33, *cap) > time_to_cover(8.0, 25.0, 2.0, 8.33) + 1.0
+    assert capped_time_to_cover(0.0, 5.0, 7.0, 2.0, 8.33) == time_to_cover(5.0, 7.0, 2.0, 8.33)

@@ -97,7 +97,9 @@ def test_reach_drives_the_moved_copy_as_it_drives_fremont(fremont_elsewhere, tmp
         # Not bit for bit: the grids differ by a few tiles (their centres rounded in another frame: 4114 and 4107
         # unobservable at 2.2 s in the empty scene), and a tile of the shadows moves reach's caps by a tile (the
         # shadow before the crosswalk and the one in front of the parked vehicle: 12.45 and 12.51 s to the goal).
-        assert abs(a["final_front_s_m"] - b["final_front_s_m"]) < 0.6 and abs(a["final_l_m"] - b["final_l_m"]) < 0.05
+        tolerance_m = 0.6 if scenario == "empty" else 0.15  # the empty scene ends on at speed, 0.06 s apart
+        assert abs(a["final_front_s_m"] - b["final_front_s_m"]) < tolerance_m
+        assert abs(a["final_l_m"] - b["final_l_m"]) < 0.05
         if scenario == "empty":
             assert a["reached_goal"] and abs(a["time_to_goal_s"] - b["time_to_goal_s"]) < 0.1
         else:

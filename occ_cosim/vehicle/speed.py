@@ -73,9 +73,21 @@ def capped_front_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_
     2 ds / (v_i + v_i+1), exact for constant acceleration."""
     if v_cap_mps is None:
         return front_track(front_s_m, speed_mps, a_mps2, v_max_mps, t_s)
-    v0 = min(max(speed_mps, 0.0), v_max_mps)
     t_end = float(np.max(t_s)) if np.size(t_s) else 0.0
-    s = front_s_m + TRACK_DS_M * np.arange(int(math.ceil(v_max_mps * t_end / TRACK_DS_M)) + 2)
+    s, v, t_grid = _capped_grid(front_s_m, speed_mps, a_mps2, v_max_mps, int(math.ceil(v_max_mps * t_end / TRACK_DS_M)),
+                                v_cap_mps, cap_s_m, cap_decel_mps2, cap_end_s_m)
+    s_t = np.interp(t_s, t_grid, s)
+    v_t = np.interp(t_s, t_grid, v)
+    beyond = t_s > t_grid[-1]  # past the last station (only at v_max): on at the last speed
+    s_t = np.where(beyond, s[-1] + v[-1] * (t_s - t_grid[-1]), s_t)
+    return s_t, v_t
+
+
+def _capped_grid(front_s_m, speed_mps, a_mps2, v_max_mps, n_steps, v_cap_mps, cap_s_m, cap_decel_mps2, cap_end_s_m):
+    """``capped_front_track``'s stations (n_steps + 2 of them, ``TRACK_DS_M`` apart from the front bumper), the
+    speeds there and the times they are reached."""
+    v0 = min(max(speed_mps, 0.0), v_max_mps)
+    s = front_s_m + TRACK_DS_M * np.arange(n_steps + 2)
     v2 = np.minimum(v_max_mps * v_max_mps, v0 * v0 + 2.0 * a_mps2 * (s - front_s_m))
     start = front_s_m if cap_s_m is None else cap_s_m
     end = math.inf if cap_end_s_m is None else cap_end_s_m
@@ -84,12 +96,21 @@ def capped_front_track(front_s_m: float, speed_mps: float, a_mps2: float, v_max_
                     np.where(s <= end, v_cap_mps * v_cap_mps, v_cap_mps * v_cap_mps + 2.0 * a_mps2 * (s - end)))
     v = np.sqrt(np.minimum(v2, cap2))
     dt = 2.0 * TRACK_DS_M / np.maximum(v[:-1] + v[1:], 1e-9)
-    t_grid = np.concatenate([[0.0], np.cumsum(dt)])
-    s_t = np.interp(t_s, t_grid, s)
-    v_t = np.interp(t_s, t_grid, v)
-    beyond = t_s > t_grid[-1]  # past the last station (only at v_max): on at the last speed
-    s_t = np.where(beyond, s[-1] + v[-1] * (t_s - t_grid[-1]), s_t)
-    return s_t, v_t
+    return s, v, np.concatenate([[0.0], np.cumsum(dt)])
+
+
+def capped_time_to_cover(front_s_m: float, speed_mps: float, distance_m: float, a_mps2: float, v_max_mps: float,
+                         v_cap_mps: float | None = None, cap_s_m: float | None = None,
+                         cap_decel_mps2: float | None = None, cap_end_s_m: float | None = None) -> float:
+    """``time_to_cover`` under a speed cap (``capped_front_track``'s): the time for the front bumper, at station
+    ``front_s_m``, to drive ``distance_m``."""
+    if v_cap_mps is None:
+        return time_to_cover(speed_mps, distance_m, a_mps2, v_max_mps)
+    if distance_m <= 0.0:
+        return 0.0
+    s, _, t_grid = _capped_grid(front_s_m, speed_mps, a_mps2, v_max_mps, int(math.ceil(distance_m / TRACK_DS_M)),
+                                v_cap_mps, cap_s_m, cap_decel_mps2, cap_end_s_m)
+    return float(np.interp(front_s_m + distance_m, s, t_grid))
 
 
 class SpeedController:
