@@ -29,7 +29,7 @@ def test_reach_creeps_past_a_child_standing_at_the_kerb_and_does_not_stop():
     sc.check_on(PARKING.map)
     runs = {pol: simulate(sc, pol, LoopConfig(duration_s=15.0), site=PARKING)
             for pol in ("reach", "reach:places=0")}
-    (res, m), (res0, m0) = runs["reach"], runs["reach:places=0"]
+    (res, m), (res0, _) = runs["reach"], runs["reach:places=0"]
     front_at_kid = kid.s_m - 0.15  # the child's near side
     assert _speed_at(res0.log, front_at_kid) > 8.0  # crosswalks only: it drives by at the limit
     # It can stop for her, or pass first, whatever she does: 2.6 m/s (creep speed 2, reached on its braking curve).
