@@ -39,7 +39,7 @@ import numpy as np
 
 from occ_cosim.core.geometry import PathBox
 from occ_cosim.world.roadmap import STANDING_MPS, STOPPED_BESIDE_M
-from occ_cosim.vehicle.speed import capped_time_to_cover, time_to_cover  # the car's own kinematics
+from occ_cosim.vehicle.speed import SpeedParams, capped_time_to_cover  # the car's own kinematics
 from policies.base import PolicyInput, SpeedCommand, SpeedPolicy
 
 FREE, UNOBSERVABLE = 0, 2  # occupancy tile states (occ_cosim.perception.occupancy)
@@ -96,6 +96,12 @@ def _still_crossing(q, age_s: float, crosswalks) -> bool:
     hs, hl = 0.5 * q.length_m, 0.5 * q.width_m
     return any(b.s_min - hs <= s <= b.s_max + hs and b.l_min - hl <= l <= b.l_max + hl
                for b in (cw.box for cw in crosswalks))
+
+
+def _on_foot(roadmap, l_m: np.ndarray) -> np.ndarray:
+    """Which lateral offsets lie on the road or a sidewalk: where a pedestrian can be."""
+    walk = [roadmap.road] + [w.box for w in roadmap.sidewalks]
+    return (l_m >= min(b.l_min for b in walk)) & (l_m <= max(b.l_max for b in walk))
 
 
 def _stopping_m(v_mps, t_react_s: float, a_brake_mps2: float):
@@ -157,8 +163,9 @@ class ReachPolicy(SpeedPolicy):
             # Two deadlines: the front bumper on the crosswalk before anyone could step onto it (the yield), and
             # the rear past its far edge before anyone could be in the car's way there (its corridor).
             # What it perceives is t_latency_s old: anyone may have come that much nearer since.
-            cover = (lambda d: time_to_cover(obs.speed_mps, d, car.a_go_mps2, car.v_max_mps)) if cap is None else (
-                lambda d: capped_time_to_cover(front, obs.speed_mps, d, car.a_go_mps2, car.v_max_mps, *cap))
+            def cover(d_m):  # time_to_cover where there is no cap
+                return capped_time_to_cover(front, obs.speed_mps, d_m, car.a_go_mps2, car.v_max_mps, *(cap or ()))
+
             need_on_s = cover(d_near) + p.t_buffer_s + p.t_latency_s
             need_s = cover(cw.far_s_m - rear) + p.t_buffer_s + p.t_latency_s
             way = self._corridor(obs, cw)
@@ -212,7 +219,7 @@ class ReachPolicy(SpeedPolicy):
         if not keep.any():
             return None
         s_at, v_c, seen = s_at[keep], v_c[keep], seen[keep]
-        v_top = np.maximum(car.v_max_mps, v_c)  # the fastest it may drive on the curve
+        v_top = car.v_max_mps  # the fastest it may drive on the curve (above every kept place's v_c)
 
         def curve(a_c):  # (speed allowed at the front bumper, the cap's station) on a braking curve at a_c
             # The curve's start: where stopping_m(v) less the curve's distance down to v_c, at its largest over the
@@ -270,9 +277,8 @@ class ReachPolicy(SpeedPolicy):
         i, j = np.nonzero(hidden & edge)
         s, l = model.tiles_path_coords_at(g, i, j)
         r = half_tile + p.ped_radius_m
-        walk = [roadmap.road] + [w.box for w in roadmap.sidewalks]
         keep = ((s - r > front_m) & (s - r <= front_m + within_m) & off_crosswalks(s - r, s + r)
-                & (l >= min(b.l_min for b in walk)) & (l <= max(b.l_max for b in walk)))
+                & _on_foot(roadmap, l))
         s, l = s[keep], l[keep]
         gap = np.maximum(np.abs(l - lane_offset(s)) - half_w - r, 0.0)
         stations, times = ([s - r], [gap / p.v_hidden_mps]) if p.v_hidden_mps > 0.0 else ([], [])
@@ -308,7 +314,8 @@ class ReachPolicy(SpeedPolicy):
             d = -math.inf if cap_s is None else cap_s - front
             return v_cap if d <= 0.0 else math.sqrt(v_cap * v_cap + 2.0 * a * d)
 
-        if allowed(*cap) >= allowed(cmd.v_cap_mps, cmd.cap_s_m, cmd.cap_decel_mps2 or 1.0, cmd.cap_end_s_m):
+        a_cmd = cmd.cap_decel_mps2 or SpeedParams.a_comf_mps2  # as the speed profile applies it
+        if allowed(*cap) >= allowed(cmd.v_cap_mps, cmd.cap_s_m, a_cmd, cmd.cap_end_s_m):
             return cmd
         v_cap, cap_s, a, cap_end = cap
         return replace(cmd, v_cap_mps=v_cap, cap_s_m=cap_s, cap_decel_mps2=a, cap_end_s_m=cap_end)
@@ -398,8 +405,7 @@ class ReachPolicy(SpeedPolicy):
             return np.empty(0), np.empty(0), half_tile
         s, l = obs.grid_model.tile_path_coords(g.sensor_e_m, g.sensor_n_m, g.heading_rad)
         s, l = s[hidden], l[hidden]
-        walk = [roadmap.road] + [w.box for w in roadmap.sidewalks]
-        on_foot = (l >= min(b.l_min for b in walk)) & (l <= max(b.l_max for b in walk))
+        on_foot = _on_foot(roadmap, l)
         return s[on_foot], l[on_foot], half_tile
 
     @staticmethod

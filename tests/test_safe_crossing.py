@@ -12,7 +12,8 @@ from occ_cosim.world.site import default_map
 from occ_cosim.evaluation.runner import simulate
 from occ_cosim.world.scenario import OccludedParams, Scenario, WalkingPedestrian, make_scenario
 from occ_cosim.world.scripted_world import ScriptedActor, ScriptedWorld
-from policies.reach import ReachPolicy, time_to_cover
+from occ_cosim.vehicle.speed import time_to_cover
+from policies.reach import ReachPolicy
 from policies.registry import REGISTERED, parse_policy_spec
 from policies.base import SpeedCommand, SpeedPolicy
 

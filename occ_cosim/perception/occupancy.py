@@ -67,6 +67,12 @@ class GridResult:
     heading_rad: float            # of the grid's "ahead" axis (Gerdes heading)
 
 
+def _grid_to_world(sensor_e_m: float, sensor_n_m: float, heading_rad: float, x, y):
+    """Grid-frame points (x ahead, y left of the sensor) in the world frame (east, north)."""
+    fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
+    return sensor_e_m + x * fe - y * fn, sensor_n_m + x * fn + y * fe
+
+
 class OcclusionGrid:
     """Computes grids for one grid spec; build once, call ``compute`` every perception step."""
 
@@ -100,9 +106,7 @@ class OcclusionGrid:
 
     def tile_world_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
         """Tile centres in the world frame (east, north), each (n_ahead, n_lateral)."""
-        fe, fn = -math.sin(heading_rad), math.cos(heading_rad)
-        x, y = self._x[:, None], self._y[None, :]
-        return sensor_e_m + x * fe - y * fn, sensor_n_m + x * fn + y * fe
+        return _grid_to_world(sensor_e_m, sensor_n_m, heading_rad, self._x[:, None], self._y[None, :])
 
     def tile_path_coords(self, sensor_e_m: float, sensor_n_m: float, heading_rad: float):
         """Tile centres in the path frame, each (n_ahead, n_lateral)."""
@@ -110,9 +114,8 @@ class OcclusionGrid:
 
     def tiles_path_coords_at(self, result: GridResult, i: np.ndarray, j: np.ndarray):
         """Path-frame centres (s, l) of the tiles (i ahead, j lateral) of ``result``, each of i's shape."""
-        fe, fn = -math.sin(result.heading_rad), math.cos(result.heading_rad)
-        x, y = self._x[i], self._y[j]
-        return self.frame.to_path(result.sensor_e_m + x * fe - y * fn, result.sensor_n_m + x * fn + y * fe)
+        return self.frame.to_path(*_grid_to_world(result.sensor_e_m, result.sensor_n_m, result.heading_rad,
+                                                  self._x[i], self._y[j]))
 
     def states_at(self, result: GridResult, s_m, l_m) -> np.ndarray:
         """The states of the tiles of ``result`` under path points (s, l) (arrays of one shape); -1 outside the
