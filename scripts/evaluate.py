@@ -167,15 +167,11 @@ def _figure(path: Path, rows_of: dict, spec_of: dict) -> None:
 
 
 def family_fits(family: str, site: str) -> bool:
-    """Whether a site can hold a family (the multiple-threat family needs two lanes in the ego's direction, the
-    dart-out family a parking lane on its right)."""
-    from occ_cosim.world import darting
+    """Whether a site can hold a family: the multiple-threat family needs two lanes in the ego's direction; every
+    other family fits every site."""
     from occ_cosim.world.site import check_site_arg
 
-    m = check_site_arg(site).map
-    if family == "dart_out":
-        return darting.fits(m)
-    return family != "multiple_threat" or m.lanes_per_direction["ego"] >= 2
+    return family != "multiple_threat" or check_site_arg(site).map.lanes_per_direction["ego"] >= 2
 
 
 def main(argv=None) -> int:

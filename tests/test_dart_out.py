@@ -56,6 +56,51 @@ def test_the_family_is_reproducible_and_times_its_persons_on_the_egos_approach()
             assert -1e-6 <= t_ego - t_in <= 4.0 + 1e-6
 
 
+def test_on_a_road_without_a_parking_lane_the_person_steps_out_between_two_vehicles_parked_in_the_ego_lane():
+    """Fremont Road has no parking lane: the family parks two vehicles at the ego lane's kerb (a van first for an
+    adult) with a gap between them, clear of the crosswalk, and times the person stepping out of the gap (past the
+    vehicles' outer side) on the nominal ego's approach, 0 to 4 s from its station."""
+    m, body = default_map(), EgoBody()
+    assert make_scenario("dart_out", seed=3, roadmap=m) == make_scenario("dart_out", seed=3, roadmap=m)
+    lane, cw = m.ego_lane, m.crosswalk
+    persons = 0
+    for seed in range(120):
+        sc = make_scenario("dart_out", seed=seed, roadmap=m)
+        first, second = (pv.box for pv in sc.also_parked)
+        assert lane.l_min < first.l_min < first.l_max < lane.l_max and first.s_max < second.s_min
+        assert all(b.s_max < cw.near_s_m - 1.0 or b.s_min > cw.far_s_m + 1.0 for b in (first, second))
+        assert sc.ego_start_s_m + body.cg_to_front_m < first.s_min
+        for d in sc.darting:
+            persons += 1
+            assert first.s_max < d.s_m < second.s_min and (d.s_m < cw.near_s_m - 5.0 or d.s_m > cw.far_s_m + 5.0)
+            assert sc.also_parked[0].kind == ("van" if d.kind == "adult" else "car")
+            assert d.start_l_m + 0.5 * d.size_m < first.l_max  # hidden in the gap
+            if d.back_after_s is None:
+                side = max(first.l_max, second.l_max)
+                t_out = d.start_s + (side - d.start_l_m - 0.5 * d.size_m) / d.speed_mps
+                t_ego = nominal_time_to_travel_s(d.s_m - (sc.ego_start_s_m + body.cg_to_front_m),
+                                                 sc.ego_start_speed_mps, 2.0, m.speed_limit_mps)
+                assert -0.06 <= t_ego - t_out <= 4.06 or d.start_s == 0.0  # start_s is rounded to 0.1 s
+    assert 80 < persons < 110
+
+
+def test_reach_meets_a_fremont_dart_out_and_a_hit_from_the_gap_is_judged_from_its_stepping_out():
+    """On Fremont the child in the gap stands in the ego lane from the start, hidden; the oracle, driving on at the
+    limit, is hit by the child stepping past the parked cars' side when it can no longer stop (unavoidable);
+    reach, slowing for the hidden gap, is not. ``scenario --describe`` times its entry from that side."""
+    site = load_site("fremont")
+    sc = make_scenario("dart_out", seed=25000023, roadmap=site.map)
+    _, m = simulate(sc, "oracle", LoopConfig(duration_s=10.0), site=site)
+    assert m["collision"] and not m["avoidable_collision"] and m["collision_speed_mps"] > 8.0
+    _, m = simulate(sc, "reach", LoopConfig(duration_s=10.0), site=site)
+    assert not m["collision"] and m["min_person_distance_m"] > 0.0
+    proc = cli("scenario", "dart_out", "--site", "fremont", "--seed", sc.seed, "--describe")
+    assert proc.returncode == 0, proc.stderr
+    d, side = sc.darting[0], max(pv.box.l_max for pv in sc.also_parked)
+    expected = d.start_s + (side - d.start_l_m - 0.5 * d.size_m) / d.speed_mps
+    assert json.loads(proc.stdout)["darting"][0]["enters_ego_lane_s"] == pytest.approx(expected, abs=1e-3)
+
+
 def test_sumo_holds_a_dart_out_on_its_scripted_path():
     sc = _with_person(crossing=True)
     d, m = sc.darting[0], PARKING.map
@@ -90,8 +135,8 @@ def test_a_policy_meets_a_dart_out_in_a_closed_loop_episode_and_its_metrics_are_
 
 def test_dart_out_input_is_checked_with_one_line_errors():
     m = PARKING.map
-    with pytest.raises(ScenarioError, match="needs a parking lane on the ego's right"):
-        make_scenario("dart_out", seed=1, roadmap=default_map())
+    with pytest.raises(ScenarioError, match="no station on this site's ego lane holds a parked pair"):
+        sample_dart_out(1, DartOutParams(ego_distance_m=(110.0, 120.0)), default_map())
     with pytest.raises(ScenarioError, match=r"darting d: s_m must be outside \[25, 38\]"):
         DartingPedestrian("d", 31.0, -2.5, 8.0, 1.0, 1.5).check_on(m)
     with pytest.raises(ScenarioError, match=r"darting d: speed_mps must be in \[0.3, 3.5\]"):

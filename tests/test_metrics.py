@@ -12,6 +12,7 @@ from occ_cosim.world.footprints import crosswalk_index
 from occ_cosim.core.geometry import PathBox, box_corners
 from occ_cosim.sim.metrics import A_STOP_MPS2, T_REACT_S, crosswalk_intervals, episode_metrics, person_distances
 from occ_cosim.core.params import EgoBody
+from occ_cosim.world.scenario import ParkedVehicle, Scenario
 from occ_cosim.world.site import default_map
 from occ_cosim.world.sumo_world import CollisionReport
 
@@ -567,8 +568,8 @@ def _dart(k_in: int, v_mps: float = 10.0, n: int = 400, s_person_m: float = 40.0
 
 
 @pytest.mark.parametrize("k_in, avoidable", [(100, True), (300, False)])
-def test_a_collision_is_avoidable_when_the_person_entered_the_lane_outside_the_stopping_distance(k_in, avoidable):
-    """avoidable_collision: the person's first entry into the ego lane came while the ego could still stop before
+def test_a_collision_is_avoidable_when_the_person_entered_the_path_outside_the_stopping_distance(k_in, avoidable):
+    """avoidable_collision: the person's first entry into the car's path came while the ego could still stop before
     the person's station (at 10 m/s: 9.1 m; at row 100 the gap is 40 - 0.15 - 10 - 3.5 = 26 m, at row 300 6 m),
     and collision_speed_mps is the ego's speed at the first contact."""
     m = episode_metrics(_dart(k_in))
@@ -593,6 +594,29 @@ def test_a_person_in_the_ego_lane_ahead_away_from_the_crosswalk_entered_the_lane
     assert m["crossed_in_front"] and not m["entered_lane_in_front"]
     behind = _result(10.0 * np.arange(400) * DT, tracks=[_person_track(k, -10.0, 0.0) for k in range(0, 400, 10)])
     assert not episode_metrics(behind)["entered_lane_in_front"]
+
+
+def test_beside_vehicles_parked_in_the_ego_lane_a_person_enters_it_past_their_outer_side():
+    """Between two vehicles parked in the ego lane (a 1.5 m gap, shorter than a car) a child stands in that lane from
+    the start, hidden; the lane it may be said to enter is the part beyond the vehicles' outer side (l = 0.3), which
+    it steps into at row 300, when the car, passing at 1.3 m left of the lane's centre, can no longer stop: not
+    avoidable, and a dart-out in front. Standing still in the gap, it never entered the lane."""
+    n, v = 400, 10.0
+    s = v * np.arange(n) * DT
+    pair = (ParkedVehicle("a", PathBox(35.0, 39.25, -1.5, 0.3)), ParkedVehicle("b", PathBox(40.75, 45.0, -1.5, 0.3)))
+    sc = Scenario("dart_out", 0, parked=None, also_parked=pair)
+    where = lambda k: -0.5 if k < 300 else 0.6
+    tracks = [_person_track(k, 40.0, where(k), size_m=0.3, pid="kid") for k in range(0, n, 10)]
+    res = _result(s, ux_mps=np.full(n, v), e_m=1.3, tracks=tracks)
+    res.scenario = sc
+    m = episode_metrics(res)
+    assert m["collision"] and not m["avoidable_collision"] and m["entered_lane_in_front"]
+    res.scenario = None  # the plain lane: it was in it from the start, when the car could have stopped
+    assert episode_metrics(res)["avoidable_collision"]
+    still = _result(s, ux_mps=np.full(n, v), e_m=1.3,
+                    tracks=[_person_track(k, 40.0, -0.5, size_m=0.3, pid="kid") for k in range(0, n, 10)])
+    still.scenario = sc
+    assert not episode_metrics(still)["entered_lane_in_front"]
 
 
 def test_the_lane_entry_of_a_collision_is_the_start_of_the_stay_it_was_hit_in():

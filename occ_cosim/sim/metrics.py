@@ -14,6 +14,7 @@ from occ_cosim.vehicle.gap import GapParams, parked_ahead, pass_conflict
 from occ_cosim.core.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_boxes
 from occ_cosim.core.params import EgoBody
 from occ_cosim.world.roadmap import STANDING_MPS, STOPPED_BESIDE_M
+from occ_cosim.world.scenario import lane_free_from_l
 from occ_cosim.world.sumo_world import EGO_ID
 
 DEADLOCK_S = 3.0         # stopped this long with no reason to wait and the goal not reached
@@ -92,10 +93,6 @@ class PersonSightings:
     l_lo: np.ndarray
     l_hi: np.ndarray
 
-    def in_lane(self, lane) -> np.ndarray:
-        """Which footprints overlap the l-range of ``lane`` (a path-frame box)."""
-        return (self.l_hi > lane.l_min) & (self.l_lo < lane.l_max)
-
 
 def person_sightings(res: EpisodeResult) -> PersonSightings:
     n = len(res.log["t_s"])
@@ -116,8 +113,9 @@ def person_sightings(res: EpisodeResult) -> PersonSightings:
 def person_collisions(res: EpisodeResult, body: EgoBody,
                       seen: PersonSightings | None = None) -> dict[str, "PersonCollision"]:
     """Every person the ego's footprint touched (docs/metrics.md, "avoidable_collision"): the first contact, the
-    ego's speed then, and the person's entry into the ego lane, with whether the ego could still have stopped
-    before the person's station then (the ``could_stop_before`` rule of failed_to_yield)."""
+    ego's speed then, and the person's entry into the ego lane (its free part, ``in_free_lane``), with whether the
+    ego could still have stopped before the person's station then (the ``could_stop_before`` rule of
+    failed_to_yield)."""
     seen = seen or person_sightings(res)
     if not seen.tracks:
         return {}
@@ -125,7 +123,7 @@ def person_collisions(res: EpisodeResult, body: EgoBody,
     if not hit.size:
         return {}
     log, ids, ks, s_lo = res.log, seen.ids, seen.k, seen.s_lo
-    in_lane = seen.in_lane(res.roadmap.ego_lane)
+    in_lane = in_free_lane(res, body, seen)
     out: dict[str, PersonCollision] = {}
     for j in hit.tolist():  # in step order: the first contact of each person
         pid = ids[j]
@@ -149,27 +147,39 @@ def person_collisions(res: EpisodeResult, body: EgoBody,
     return out
 
 
+def in_free_lane(res: EpisodeResult, body: EgoBody, seen: PersonSightings, centre_only: bool = False) -> np.ndarray:
+    """Which sightings are in the ego lane's free part (``lane_free_from_l``: beside vehicles parked in the lane,
+    beyond their outer side): the footprint overlaps it (its centre is in it with ``centre_only``: SUMO's walkers on
+    a sidewalk's kerb side overlap the lane by 5 cm)."""
+    parked = ([pv.box for pv in res.scenario.parked_vehicles] if res.scenario is not None else
+              [res.parked] if res.parked is not None else [])
+    lane = res.roadmap.ego_lane
+    lo, hi = lane_free_from_l(lane, parked, 0.5 * (seen.s_lo + seen.s_hi), body.length_m), lane.l_max
+    if centre_only:
+        centre = 0.5 * (seen.l_lo + seen.l_hi)
+        return (centre > lo) & (centre < hi)
+    return (seen.l_hi > lo) & (seen.l_lo < hi)
+
+
 def entered_lane_in_front(res: EpisodeResult, body: EgoBody, seen: PersonSightings | None = None) -> bool:
     """Somebody away from every crosswalk (``AWAY_FROM_CROSSWALK_M``: SUMO's walking areas at a crosswalk's corners
-    reach a little into the road) had its footprint's centre in the ego lane ahead of the ego's rear bumper at a
-    SUMO step (a dart-out in front of the car: like ``crossed_in_front``, an episode where a policy may rightly lose
-    time)."""
+    reach a little into the road) had its footprint's centre in the ego lane's free part (``in_free_lane``) ahead of
+    the ego's rear bumper at a SUMO step (a dart-out in front of the car: like ``crossed_in_front``, an episode
+    where a policy may rightly lose time)."""
     seen = seen or person_sightings(res)
     off = seen.crosswalk_idx < 0
     for cw in res.roadmap.crosswalks:
         off &= ((seen.s_hi < cw.box.s_min - AWAY_FROM_CROSSWALK_M)
                 | (seen.s_lo > cw.box.s_max + AWAY_FROM_CROSSWALK_M))
     rear = np.asarray(res.log["front_s_m"])[seen.k] - body.length_m
-    lane, centre = res.roadmap.ego_lane, 0.5 * (seen.l_lo + seen.l_hi)  # its centre in the lane: walkers on the
-    in_lane = (centre > lane.l_min) & (centre < lane.l_max)          # sidewalk's kerb side overlap it by 5 cm
-    return bool(np.any(off & in_lane & (seen.s_hi > rear)))
+    return bool(np.any(off & in_free_lane(res, body, seen, centre_only=True) & (seen.s_hi > rear)))
 
 
 @dataclass(frozen=True)
 class PersonCollision:
     """The ego's first contact with one person: log row ``k``, its speed then, the row ``k_in_lane`` of the person's
-    first SUMO step in the ego lane (None if it never was) and whether the ego could still stop before the person's
-    near edge then."""
+    first SUMO step of that stay in the ego lane (None if it never was) and whether the ego could still stop before
+    the person's near edge then."""
 
     person: str
     k: int

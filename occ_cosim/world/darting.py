@@ -16,8 +16,10 @@ import numpy as np
 
 from occ_cosim.core.params import EgoBody
 from occ_cosim.world.roadmap import RoadMap
-from occ_cosim.world.scenario import (Scenario, ScenarioError, check_pair, check_range, check_seed, draw_rows,
-                                      nominal_time_to_travel_s)
+from occ_cosim.core.geometry import PathBox
+from occ_cosim.world.scenario import (ROW_CLEAR_M, ROW_GAP_M, ROW_KERB_OFFSET_M, ROW_KINDS, ParkedVehicle, Scenario,
+                                      ScenarioError, check_pair, check_range, check_seed, draw_rows,
+                                      lane_free_from_l, nominal_time_to_travel_s)
 
 KINDS = {"child": 0.3, "adult": 0.5}  # footprint side (m): SPEC 14
 CROSSWALK_CLEAR_M = 5.0  # a dart-out this far from any crosswalk at least: off the crosswalk, not at its kerb
@@ -137,8 +139,9 @@ class DartOutParams:
             object.__setattr__(self, name, check_pair(name, getattr(self, name), lo, hi))
 
 
-def fits(roadmap: RoadMap) -> bool:
-    """Whether a site can hold the family: a parking lane on the ego's right, the parked rows it steps out of."""
+def has_right_parking(roadmap: RoadMap) -> bool:
+    """Where the person steps out: a gap in the parked row of a parking lane on the ego's right where the site has
+    one, else the gap of a pair of vehicles the family parks at the ego lane's kerb (``_kerb_pair``)."""
     return any(ln.side == "right" for ln in roadmap.parking_lanes)
 
 
@@ -166,12 +169,10 @@ def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
     """One draw of the dart_out family; the same seed gives the same scenario. Draws, from one
     ``numpy.random.default_rng(seed)``, in this order: the parked rows, nobody or not, child or adult, running or
     not, its speed, stopping at the kerb line or not and for how long, the gap (among those that fit), when it
-    enters the ego lane, the ego (distance, at rest or not, speed)."""
+    enters the ego lane, the ego (distance, at rest or not, speed); then, on a site without a right parking lane,
+    the pair of vehicles at the ego lane's kerb (``_kerb_pair``)."""
     check_seed(seed)
     p = params
-    if not fits(roadmap):
-        raise ScenarioError("dart_out needs a parking lane on the ego's right (the parked rows it steps out of); "
-                            "this site has none")
     rng = np.random.default_rng(seed)
     rows = draw_rows(rng, roadmap, None)
     nobody = rng.random() < p.nobody_probability
@@ -189,27 +190,34 @@ def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
     size = KINDS[kind]
     body, road, lane = EgoBody(), roadmap.road, roadmap.ego_lane
     ego_front_min = road.s_min + 5.0 + body.cg_to_front_m
-    gaps = [(s, behind) for s, behind in _gaps(rows, roadmap, p.gap_min_m, size)
-            if s - ego_distance >= ego_front_min and s <= roadmap.goal_s_m - 5.0]
-    if kind == "adult":  # from in front of a van where the row has one
-        vans = [(s, behind) for s, behind in gaps if behind.kind != "car"]
-        gaps = vans or gaps
-    if not gaps:
-        raise ScenarioError(f"dart_out seed {seed}: no gap of at least {p.gap_min_m:g} m between parked vehicles "
-                            f"in the right parking lane fits (the site's rows are too short or too full)")
-    s_m, behind = gaps[min(int(u_gap * len(gaps)), len(gaps) - 1)]
+    if has_right_parking(roadmap):
+        gaps = [(s, behind) for s, behind in _gaps(rows, roadmap, p.gap_min_m, size)
+                if s - ego_distance >= ego_front_min and s <= roadmap.goal_s_m - 5.0]
+        if kind == "adult":  # from in front of a van where the row has one
+            vans = [(s, behind) for s, behind in gaps if behind.kind != "car"]
+            gaps = vans or gaps
+        if not gaps:
+            raise ScenarioError(f"dart_out seed {seed}: no gap of at least {p.gap_min_m:g} m between parked "
+                                f"vehicles in the right parking lane fits (the site's rows are too short or too full)")
+        s_m, behind = gaps[min(int(u_gap * len(gaps)), len(gaps) - 1)]
+        cover_l = lane.l_min  # it comes out of cover where it steps into the ego lane
+    else:
+        rows = _kerb_pair(rng, p, roadmap, kind, u_gap, ego_front_min + ego_distance)
+        behind = rows[0]
+        s_m = 0.5 * (behind.box.s_max + rows[1].box.s_min)
+        cover_l = max(pv.box.l_max for pv in rows)  # ... or, between vehicles in the lane, past their outer side
     ego_s = s_m - ego_distance - body.cg_to_front_m
-    # In the gap, its far side at the parked row's outer side; it walks across to the left sidewalk's middle, or
-    # stops with its leading edge at the row's outer side (the kerb line between the cars) and goes back.
+    # In the gap, its far side 0.3 m inside the vehicles' outer side; it walks across to the left sidewalk's middle,
+    # or stops with its leading edge at that side (the kerb line between the cars) and goes back.
     start_l = behind.box.l_max - 0.5 * size - 0.3
     kerb_l = behind.box.l_max - 0.5 * size
     far = max(ln.box.l_max for ln in roadmap.sidewalks) - 1.0
     end_l = kerb_l if stops else far
-    # Timed so that its footprint enters the ego lane when the nominal ego is tau from its station (for one that
+    # Timed so that its footprint comes out of cover when the nominal ego is tau from its station (for one that
     # stops: when it would have); as early as it can where even setting off at once is too late.
     t_ego = nominal_time_to_travel_s(s_m - (ego_s + body.cg_to_front_m), ego_speed, p.nominal_accel_mps2, v_limit)
-    to_lane = (lane.l_min - (start_l + 0.5 * size)) / speed
-    start_s = max(round(t_ego - tau - to_lane, 1), 0.0)
+    to_cover = (cover_l - (start_l + 0.5 * size)) / speed
+    start_s = max(round(t_ego - tau - to_cover, 1), 0.0)
     darting = () if nobody else (DartingPedestrian("dart.0", round(s_m, 3), round(start_l, 3), round(end_l, 3),
                                                    start_s, round(speed, 3), kind,
                                                    round(back_after, 3) if stops else None),)
@@ -217,10 +225,53 @@ def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
                     ego_start_speed_mps=round(ego_speed, 3))
 
 
-def darting_plan(d: DartingPedestrian, roadmap: RoadMap) -> dict:
-    """What ``scenario --describe`` prints of a dart-out: its plan (not read back: it moves on SUMO's clock)."""
+def _kerb_pair(rng: np.random.Generator, p: DartOutParams, roadmap: RoadMap, kind: str, u_gap: float,
+               s_lowest: float) -> tuple[ParkedVehicle, ParkedVehicle]:
+    """Two vehicles parked at the ego lane's kerb with a gap between them (Euro NCAP's obstructed child: two parked
+    cars; an adult steps out in front of a van): the one the ego passes first (a van for an adult), a gap ~
+    ``ROW_GAP_M`` and a car, each ``ROW_KERB_OFFSET_M`` off the kerb. Draws, in this order: the first's length and
+    width, the gap, the second's length and width, the two kerb offsets. The gap's station is the ``u_gap``
+    quantile of the stations where it is at least ``s_lowest``, at most 5 m before the goal,
+    ``CROSSWALK_CLEAR_M`` from every crosswalk and both vehicles ``ROW_CLEAR_M`` off it."""
+    first = "van" if kind == "adult" else "car"
+    sizes = {k: (lr, wr) for k, _, lr, wr in ROW_KINDS}
+    len_1, wid_1 = (float(rng.uniform(*r)) for r in sizes[first])
+    gap = max(float(rng.uniform(*ROW_GAP_M)), p.gap_min_m, KINDS[kind] + 0.2)
+    len_2, wid_2 = (float(rng.uniform(*r)) for r in sizes["car"])
+    offsets = [float(rng.uniform(*ROW_KERB_OFFSET_M)) for _ in range(2)]
+    road, lane = roadmap.road, roadmap.ego_lane
+    lo, hi = max(s_lowest, road.s_min + 3.0 + len_1 + 0.5 * gap), min(roadmap.goal_s_m - 5.0,
+                                                                      road.s_max - 3.0 - len_2 - 0.5 * gap)
+    free = [(lo, hi)]
+    for cw in roadmap.crosswalks:  # the station's own clearance, and the vehicles'
+        cut = (min(cw.near_s_m - CROSSWALK_CLEAR_M, cw.near_s_m - ROW_CLEAR_M - 0.5 * gap - len_2),
+               max(cw.far_s_m + CROSSWALK_CLEAR_M, cw.far_s_m + ROW_CLEAR_M + 0.5 * gap + len_1))
+        free = [piece for a, b in free for piece in ((a, min(b, cut[0])), (max(a, cut[1]), b)) if piece[1] > piece[0]]
+    total = sum(b - a for a, b in free)
+    if total <= 0.0:
+        raise ScenarioError(f"dart_out: no station on this site's ego lane holds a parked pair {CROSSWALK_CLEAR_M:g} m "
+                            f"from every crosswalk with the ego starting {p.ego_distance_m[0]:g}-"
+                            f"{p.ego_distance_m[1]:g} m before it (the road is too short)")
+    at = u_gap * total
+    for a, b in free:
+        if at <= b - a:
+            s = a + at
+            break
+        at -= b - a
+    boxes = []
+    for (s_min, s_max), wid, offset in (((s - 0.5 * gap - len_1, s - 0.5 * gap), wid_1, offsets[0]),
+                                        ((s + 0.5 * gap, s + 0.5 * gap + len_2), wid_2, offsets[1])):
+        l_min = lane.l_min + offset
+        boxes.append(PathBox(round(s_min, 3), round(s_max, 3), round(l_min, 3), round(l_min + wid, 3)))
+    return (ParkedVehicle("pair.0", boxes[0], first), ParkedVehicle("pair.1", boxes[1], "car"))
+
+
+def darting_plan(d: DartingPedestrian, sc: Scenario, roadmap: RoadMap) -> dict:
+    """What ``scenario --describe`` prints of a dart-out: its plan (not read back: it moves on SUMO's clock), with
+    when it enters the ego lane (its free part, beyond vehicles parked in it: ``lane_free_from_l``)."""
     lane = roadmap.ego_lane
-    t_in = d.enters_lane_s(lane.l_min, lane.l_max)
+    free_l = float(lane_free_from_l(lane, [pv.box for pv in sc.parked_vehicles], d.s_m, EgoBody().length_m))
+    t_in = d.enters_lane_s(free_l, lane.l_max)
     return {"id": d.id, "kind": d.kind, "s": d.s_m, "start_l": d.start_l_m, "end_l": d.end_l_m,
             "start_s": d.start_s, "speed_mps": d.speed_mps, "back_after_s": d.back_after_s,
             "enters_ego_lane_s": None if t_in is None else round(t_in, 3), "size_m": d.size_m}

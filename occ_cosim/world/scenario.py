@@ -142,6 +142,23 @@ class ParkedVehicle:
                                     f"{cw.far_s_m:g}]; got s in [{b.s_min:g}, {b.s_max:g}])")
 
 
+def lane_free_from_l(lane: PathBox, parked: list[PathBox], s_m, car_length_m: float) -> np.ndarray:
+    """Where ``lane``'s free part begins at each station of ``s_m`` (path frame l, m): the lane's right edge, or,
+    along vehicles parked in it, their outer side (beside a vehicle, and in a gap between two that is shorter than
+    ``car_length_m``, where no car could drive in). A person standing there is out of a car's way and out of its
+    sight; it enters the lane, for the metrics, when it steps past that side (docs/metrics.md,
+    "avoidable_collision")."""
+    s_m = np.asarray(s_m, dtype=float)
+    boxes = sorted((b for b in parked if b.l_max > lane.l_min and b.l_min < lane.l_max), key=lambda b: b.s_min)
+    free = np.full(s_m.shape, lane.l_min)
+    for b in boxes:
+        free = np.where((s_m >= b.s_min) & (s_m <= b.s_max), np.maximum(free, b.l_max), free)
+    for a, b in zip(boxes, boxes[1:]):
+        if b.s_min - a.s_max < car_length_m:
+            free = np.where((s_m > a.s_max) & (s_m < b.s_min), np.maximum(free, max(a.l_max, b.l_max)), free)
+    return free
+
+
 @dataclass(frozen=True)
 class StandingPedestrian:
     """A pedestrian standing still on the crossing for the whole run (the study's assumption)."""

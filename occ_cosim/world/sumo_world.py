@@ -574,7 +574,7 @@ class SumoWorld:
             # time on the episode's (SUMO's minus 0.3 s); for a kerb-waiter, when it reaches the kerb.
             "emerging": emerging,
             # The dart-outs' scripted paths (the episode's clock), the time each would enter the ego lane.
-            "darting": [darting_plan(d, self.map) for d in self.scenario.darting],
+            "darting": [darting_plan(d, self.scenario, self.map) for d in self.scenario.darting],
         }
 
 
