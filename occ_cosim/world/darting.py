@@ -21,7 +21,7 @@ from occ_cosim.world.scenario import (ROW_CLEAR_M, ROW_GAP_M, ROW_KERB_OFFSET_M,
                                       ScenarioError, check_pair, check_range, check_seed, draw_rows,
                                       lane_free_from_l, nominal_time_to_travel_s)
 
-KINDS = {"child": 0.3, "adult": 0.5}  # footprint side (m): SPEC 14
+KINDS = {"child": 0.3, "adult": 0.5}  # footprint side (m): docs/scenarios.md, "The dart_out family"
 CROSSWALK_CLEAR_M = 5.0  # a dart-out this far from any crosswalk at least: off the crosswalk, not at its kerb
 
 
