@@ -183,34 +183,43 @@ def bench_episode(site) -> dict:
     }
 
 
-def bench_batch(site, n_episodes: int = 40) -> dict:
-    """Throughput of the batch's local process pool with 1 and 2 workers: over the whole batch (pool start
-    included), and steady (after each worker's first episode, so process start and imports are left out)."""
+def bench_batch(site, n_episodes: int = 240) -> dict:
+    """Throughput of the batch's local process pool with 1 and 2 workers, each timed twice in the order 1, 2, 2, 1
+    (a second batch runs a few per cent faster than the first) and summed: over the whole batch (pool start
+    included), and steady (after each worker's first episode, so process start and imports are left out). The
+    process's forkserver is started first, untimed: it starts once per batch, and the first pool would pay it
+    alone. Episodes end at the goal (about 0.05 s each here), so a batch of a few dozen would measure the pool's
+    start and its last episode more than its throughput."""
     from occ_cosim.evaluation.batch import BatchSpec, pool_results
     from policies.study_qmdp import load_or_solve
 
     load_or_solve()
     spec = BatchSpec("random", n_episodes, ("qmdp",), seed=100, duration_s=15.0, **site.record())
-    whole, steady, first = {}, {}, {}
-    for workers in (1, 2):
+    warm = BatchSpec("random", 1, ("qmdp",), seed=99, duration_s=15.0, **site.record())
+    for _ in pool_results(warm.manifest(), warm.tasks(), 1):
+        pass
+    whole_s, steady_s, first = {1: 0.0, 2: 0.0}, {1: 0.0, 2: 0.0}, {1: [], 2: []}
+    for workers in (1, 2, 2, 1):
         t0 = time.perf_counter()
         arrivals = []
         for row, _ in pool_results(spec.manifest(), spec.tasks(), workers):
             if row["status"] != "ok":  # a failed episode is no throughput
                 raise RuntimeError(f"bench batch: episode {row['episode']} failed: {row['error']}")
             arrivals.append(time.perf_counter() - t0)
-        whole[workers] = n_episodes / arrivals[-1]
-        first[workers] = arrivals[0]
-        steady[workers] = (n_episodes - workers) / (arrivals[-1] - arrivals[workers - 1])
+        whole_s[workers] += arrivals[-1]
+        steady_s[workers] += arrivals[-1] - arrivals[workers - 1]
+        first[workers].append(arrivals[0])
+    whole = {w: 2 * n_episodes / whole_s[w] for w in whole_s}
+    steady = {w: 2 * (n_episodes - w) / steady_s[w] for w in steady_s}
     return {
         "batch_episodes_per_s": {"1_worker": round(whole[1], 3), "2_workers": round(whole[2], 3)},
         "batch_episodes_per_s_steady": {"1_worker": round(steady[1], 3), "2_workers": round(steady[2], 3)},
         "speedup_2_workers": round(whole[2] / whole[1], 3),
         "speedup_2_workers_steady": round(steady[2] / steady[1], 3),
         # A worker's first episode: the pool's process start, imports, compiled kernels from their cache, SUMO start.
-        "first_episode_s": {"1_worker": round(first[1], 3), "2_workers": round(first[2], 3)},
+        "first_episode_s": {"1_worker": [round(x, 3) for x in first[1]], "2_workers": [round(x, 3) for x in first[2]]},
         "episodes": n_episodes,
-        "goals": {"speedup_2_workers": ">= 1.9"},
+        "goals": {"speedup_2_workers": ">= 1.9", "speedup_2_workers_steady": ">= 1.9"},
     }
 
 
