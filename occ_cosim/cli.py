@@ -55,15 +55,16 @@ def _family_params(args: argparse.Namespace, scenario: str) -> tuple[RandomFlowP
     pedestrians/s per sidewalk; occluded: 0.01; oncoming cars: none)."""
     ped, oncoming, same = args.ped_rate, args.oncoming_rate, getattr(args, "same_way_rate", None) or 0.0
     behind = getattr(args, "behind_rate", None) or 0.0
+    lead = getattr(args, "lead_probability", None) or 0.0
     if scenario == "occluded":
         return RANDOM_DEFAULTS, OccludedParams(
             flow_ped_rate_per_s=OCCLUDED_DEFAULTS.flow_ped_rate_per_s if ped is None else ped,
             oncoming_rate_per_s=OCCLUDED_DEFAULTS.oncoming_rate_per_s if oncoming is None else oncoming,
-            same_way_rate_per_s=same, behind_rate_per_s=behind)
+            same_way_rate_per_s=same, behind_rate_per_s=behind, lead_probability=lead)
     return RandomFlowParams(
         ped_rate_per_s=RANDOM_DEFAULTS.ped_rate_per_s if ped is None else ped,
         oncoming_rate_per_s=RANDOM_DEFAULTS.oncoming_rate_per_s if oncoming is None else oncoming,
-        same_way_rate_per_s=same, behind_rate_per_s=behind), OCCLUDED_DEFAULTS
+        same_way_rate_per_s=same, behind_rate_per_s=behind, lead_probability=lead), OCCLUDED_DEFAULTS
 
 
 def _duration(args: argparse.Namespace, scenario: str | None) -> float:
@@ -424,6 +425,9 @@ def _flow_args(p: argparse.ArgumentParser, families: str = "random and occluded 
                    help=f"the {families} cars driving the ego's way in each lane beside its own (default 0)")
     p.add_argument("--behind-rate", type=float,
                    help=f"the {families} cars driving the ego's way in its own lane, entering behind it (default 0)")
+    p.add_argument("--lead-probability", type=float,
+                   help=f"the {families} chance of a car ahead of the ego in its own lane at the start, which it "
+                        "follows (default 0)")
 
 
 def _loop_args(p: argparse.ArgumentParser, duration_help: str) -> None:
@@ -481,6 +485,9 @@ def _add_scenario(sub) -> None:
     p.add_argument("--behind-rate", type=float,
                    help="random and occluded families: cars per second driving the ego's way in its own lane, "
                         "entering behind it and following it (Poisson; default 0: none)")
+    p.add_argument("--lead-probability", type=float,
+                   help="random and occluded families: the chance of a car ahead of the ego in its own lane at the "
+                        "start, which it follows (default 0: none)")
     _site_args(p)
     p.set_defaults(func=_scenario_cmd)
 

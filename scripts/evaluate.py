@@ -190,6 +190,8 @@ def main(argv=None) -> int:
                          "default 0)")
     ap.add_argument("--behind-rate", type=float, default=0.0,
                     help="cars per second driving the ego's way in its own lane, entering behind it (default 0)")
+    ap.add_argument("--lead-probability", type=float, default=0.0,
+                    help="the chance of a car ahead of the ego in its own lane at the start (default 0)")
     ap.add_argument("--run-on", action="store_true",
                     help="run every episode to its duration (default: end at the goal once nobody is on a crosswalk)")
     ap.add_argument("--perception", default="none", metavar="latency=S,dropout=P,noise=M",
@@ -227,10 +229,12 @@ def main(argv=None) -> int:
     try:
         traffic = dict(flow=RandomFlowParams(oncoming_rate_per_s=args.oncoming_rate,
                                              same_way_rate_per_s=args.same_way_rate,
-                                             behind_rate_per_s=args.behind_rate),
+                                             behind_rate_per_s=args.behind_rate,
+                                             lead_probability=args.lead_probability),
                        occluded=OccludedParams(oncoming_rate_per_s=args.oncoming_rate,
                                                same_way_rate_per_s=args.same_way_rate,
-                                               behind_rate_per_s=args.behind_rate))
+                                               behind_rate_per_s=args.behind_rate,
+                                               lead_probability=args.lead_probability))
         specs = {}
         for site in sites or [args.site]:
             for f in families:

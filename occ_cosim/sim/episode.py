@@ -40,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from occ_cosim.world.footprints import Footprints
+from occ_cosim.vehicle.follow import FollowParams, follow_stop_s_m, lead_vehicle
 from occ_cosim.vehicle.gap import GapParams, gap_stop
 from occ_cosim.core.geometry import PathBox, path_boxes
 from occ_cosim.vehicle.mpc import LateralMpc, MpcParams, MpcResult
@@ -162,6 +163,7 @@ class Sensed:
     seen_on: dict[str, int] | None = None  # the crosswalk of each person detected on one then (None: on_crosswalk)
     seen_now: dict[str, PersonSeen] | None = None  # ``seen`` carried on by ``age_s`` (None: seen), for the stops
     traffic: tuple[PathBox, ...] = ()  # the obstacles that are traffic, not parked (the policy's ``vehicles``)
+    lead: PathBox | None = None  # the car ahead it follows (``occ_cosim.vehicle.follow``), not in ``obstacles``
 
 
 class Command(NamedTuple):
@@ -213,6 +215,8 @@ class Episode:
         self.mpc = LateralMpc(mpc, self.vehicle.p, self.body, self.map.frame, road=self.map.road)
         self.speed = SpeedController(speed or SpeedParams(v_max_mps=self.map.speed_limit_mps))  # the road's limit
         self.gap = gap or GapParams(a_go_mps2=self.speed.p.a_accel_mps2, v_max_mps=self.speed.p.v_max_mps)
+        self.follow = FollowParams()
+        self._ego_lanes = tuple(ln.box for ln in self.map.car_lanes("ego"))
         # What the policy is told of the car: the loop's own body and limits (policies keep no copies).
         self.car = CarLimits(self.body, self.speed.p.v_max_mps, self.speed.p.a_accel_mps2, self.speed.p.a_brake_mps2)
         self.grid = OcclusionGrid(grid, self.map) if world is not None else None
@@ -226,7 +230,8 @@ class Episode:
         self.tracker = PersonTracker(self.map, self.cfg.sumo_step_s, policy.knows_ground_truth, self.grid,
                                      velocity_window_steps(faults, self.cfg.sumo_step_s), bool(faults.noise_m))
         self.safety = SafetyLayer(self.map, self.body, self.speed.p.a_brake_mps2)
-        self._parked_ids = frozenset(pv.id for pv in scenario.parked_vehicles) if scenario is not None else frozenset()
+        self._parked_ids = (frozenset(pv.id for pv in scenario.parked_vehicles) if scenario is not None else frozenset()
+                            ) | getattr(world, "parked_ids", frozenset())  # a scripted world's standing vehicles
 
     # -- the loop, steppable -------------------------------------------------------------------------------------------
     # reset() starts the episode and takes the first perception step; step() runs one decision period: the decision
@@ -376,6 +381,10 @@ class Episode:
         on = {fp.ids[i]: int(fp.crosswalk_idx[i]) for i in idx if fp.crosswalk_idx[i] >= 0}
         obstacles, step = self._vehicle_obstacles(fp), k // self._every_sumo
         traffic = self._traffic(fp, obstacles)
+        lead = lead_vehicle(x.s_m + self.body.cg_to_front_m, x.lat_m, self.body.width_m, traffic, self._ego_lanes,
+                            self.follow) if traffic else None
+        if lead is not None:  # followed, not gone round: the lateral plan is not given it
+            obstacles = tuple(ob for ob in obstacles if ob is not lead)
         if self.policy.knows_ground_truth:
             sensed = Sensed(result.observation, obstacles, on, self.tracker.persons(fp, idx, step), result)
         elif self._sensor is None:
@@ -386,7 +395,7 @@ class Episode:
         else:
             sensed = self._sense_faulty(fp, idx, step, t, result, obstacles, on)
         self.timing["perception"] += time.perf_counter() - c1
-        return replace(sensed, traffic=traffic) if traffic else sensed
+        return replace(sensed, traffic=traffic, lead=lead) if traffic else sensed
 
     def _sense_faulty(self, fp: Footprints, idx: np.ndarray, step: int, t: float, result: GridResult,
                       obstacles: tuple[PathBox, ...], on: dict[str, int]) -> Sensed:
@@ -461,7 +470,7 @@ class Episode:
               steering: Steering, gap_s_m: float | None = None) -> list[float]:
         """Where the speed profile must stop: the near edge of each crosswalk a known pedestrian is on, the
         policy's stop line, the obstacle the lateral plan cannot clear, the wait behind the parked vehicle for a
-        gap in the oncoming traffic, past the goal the road's end, and, wherever the ego is, before any person
+        gap in the oncoming traffic, behind the car ahead in its lane (moving with it), past the goal the road's end, and, wherever the ego is, before any person
         it sees in its path (the car's own last line of defence; in the sandbox, optionally the first crosswalk)."""
         stops = self.safety.crosswalk_stops(x, known)
         if x.s_m >= self.map.goal_s_m:  # past the goal (a run that goes on), the road's end: stop before it
@@ -474,6 +483,8 @@ class Episode:
             stops.append(steering.blocked_s_m)
         if gap_s_m is not None:  # an oncoming car would meet it going round the parked vehicle: wait for a gap
             stops.append(gap_s_m)
+        if sensed.lead is not None:  # a car ahead in its lane: follow it
+            stops.append(follow_stop_s_m(sensed.lead, x.ux_mps, self.follow))
         last = steering.last if steering.last is not None and not steering.last.fallback else None
         return stops + self.safety.path_stops(x, sensed.seen if sensed.seen_now is None else sensed.seen_now, last)
 

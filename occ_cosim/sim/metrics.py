@@ -10,6 +10,7 @@ import numpy as np
 
 from occ_cosim.core import compiled
 from occ_cosim.sim.episode import EpisodeResult
+from occ_cosim.vehicle.follow import ONCOMING_MPS, FollowParams
 from occ_cosim.vehicle.gap import GapParams, parked_ahead, pass_conflict
 from occ_cosim.core.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_boxes
 from occ_cosim.core.params import EgoBody
@@ -22,6 +23,7 @@ STOPPED_MPS = 0.1
 AWAY_FROM_CROSSWALK_M = 2.0  # entered_lane_in_front: a person this far from every crosswalk's box, off its corners
 KERB_M = 1.5             # a person off the road this close to a crosswalk is waiting at its kerb: a reason to wait
 ONCOMING_AHEAD_M = 60.0  # a car in the opposing lane this close ahead (6 s at the limit) is a reason to wait too
+FOLLOW_WAIT_M = 20.0     # a car the ego follows this close ahead of its front (centre): the ego waits behind it
 A_STOP_MPS2 = 7.0        # the hardest braking the actuator gives (a_x >= -7 m/s^2)
 T_REACT_S = 0.2          # reaction time charged before the brakes act
 _GAP = GapParams()       # the loop's gap rule under the default speed controller (deadlock: the fastest pass)
@@ -432,14 +434,26 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
     # (the wait for a gap, docs/model.md "Oncoming traffic").
     # On a road with two lanes its way the ego goes round in the next lane: only the fastest pass's conflict with
     # the cars driving its way there counts (a car ahead in that lane is no reason to wait).
+    # A car the ego follows (the loop's rule, occ_cosim.vehicle.follow), standing or slow, within FOLLOW_WAIT_M
+    # ahead of its front: it waits behind it.
     ego_lane, (lane, same_way) = roadmap.ego_lane, roadmap.pass_lane
-    for k, k_next, corners, cs, cl, v_s in _vehicle_steps(res):
+    parked = {pv.id for pv in res.scenario.parked_vehicles} if res.scenario is not None else set()
+    ego_lanes = [ln.box for ln in roadmap.car_lanes("ego")]
+    e, half = np.asarray(log["e_m"]), 0.5 * body.width_m + FollowParams().width_margin_m + 0.5 * 1.8
+    for k, k_next, corners, cs, cl, v_s, ids in _vehicle_steps(res, with_ids=True):
         if reason[k] or (rows is not None and not rows[k:k_next].any()):
             continue
         in_lane = (cl > lane.l_min) & (cl < lane.l_max)
         ahead = (cs > front[k] - body.length_m) & (cs < front[k] + ONCOMING_AHEAD_M)
         if (not same_way and (in_lane & ahead).any()) or ((ux[k:k_next] < STOPPED_MPS).any() and _fastest_pass_blocked(
                 front[k], body, frame, corners, v_s, ego_lane, lane, same_way)):
+            reason[k:k_next] = True
+            continue
+        traffic = np.array([vid not in parked for vid in ids], dtype=bool)
+        follows = (traffic & (cs > front[k]) & (cs < front[k] + FOLLOW_WAIT_M) & (np.abs(cl - e[k]) < half)
+                   & (v_s >= ONCOMING_MPS))
+        if follows.any() and any(ln.s_min <= s <= ln.s_max and ln.l_min <= l <= ln.l_max
+                                 for s, l in zip(cs[follows], cl[follows]) for ln in ego_lanes):
             reason[k:k_next] = True
     return reason
 

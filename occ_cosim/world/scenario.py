@@ -68,7 +68,7 @@ class ScenarioError(ValueError):
 
 
 # The families' traffic the ego's way came after their first manifests: at 0 a manifest leaves it out.
-TRAFFIC_ADDED_LATER = ("same_way_rate_per_s", "behind_rate_per_s")
+TRAFFIC_ADDED_LATER = ("same_way_rate_per_s", "behind_rate_per_s", "lead_probability")
 
 
 def without_unset_traffic(params: dict) -> dict:
@@ -305,9 +305,11 @@ class RandomFlowParams:
     # Poisson rate of cars driving the ego's way in its own lane, entering at the road's start behind it at a speed
     # ~ U[oncoming_speed_mps]; they keep their lane and follow it by SUMO's car following (0: none)
     behind_rate_per_s: float = 0.0
+    lead_probability: float = 0.0      # a car ahead of the ego in its own lane at the start (``LEAD_GAP_M``)
 
     def __post_init__(self) -> None:
         check_range("horizon_s", self.horizon_s, 1.0, 3600.0)
+        check_range("lead_probability", self.lead_probability, 0.0, 1.0)
         check_range("same_way_rate_per_s", self.same_way_rate_per_s, 0.0, 1.0)
         check_range("behind_rate_per_s", self.behind_rate_per_s, 0.0, 1.0)
         check_range("ped_rate_per_s", self.ped_rate_per_s, 0.0, 2.0)
@@ -376,6 +378,7 @@ class OccludedParams:
     oncoming_speed_mps: tuple[float, float] = (7.0, 10.0)
     same_way_rate_per_s: float = 0.0
     behind_rate_per_s: float = 0.0
+    lead_probability: float = 0.0
 
     _PAIRS = (("occluder_length_m", 2.5, 12.0), ("occluder_width_m", 1.4, 2.6), ("occluder_gap_m", 0.0, 30.0),
               ("occluder_kerb_offset_m", 0.0, 1.0), ("ego_distance_m", 5.0, 100.0), ("ego_speed_mps", 0.0, 20.0),
@@ -389,7 +392,7 @@ class OccludedParams:
                 ("wait_before_crosswalk_m", 0.6, 10.0),
                 ("flow_horizon_s", 1.0, 3600.0), ("flow_ped_rate_per_s", 0.0, 2.0),
                 ("oncoming_rate_per_s", 0.0, 1.0), ("same_way_rate_per_s", 0.0, 1.0),
-                ("behind_rate_per_s", 0.0, 1.0))
+                ("behind_rate_per_s", 0.0, 1.0), ("lead_probability", 0.0, 1.0))
 
     def __post_init__(self) -> None:
         for name, lo, hi in self._SCALARS:
@@ -433,7 +436,7 @@ class OccludedParams:
                                 walk_speed_sd_mps=self.walk_speed_sd_mps, oncoming_rate_per_s=self.oncoming_rate_per_s,
                                 oncoming_speed_mps=self.oncoming_speed_mps,
                                 same_way_rate_per_s=self.same_way_rate_per_s,
-                                behind_rate_per_s=self.behind_rate_per_s)
+                                behind_rate_per_s=self.behind_rate_per_s, lead_probability=self.lead_probability)
 
 
 @dataclass(frozen=True)
@@ -674,8 +677,9 @@ def sample_random(seed: int, params: RandomFlowParams, roadmap: RoadMap | None =
     oncoming = _oncoming_cars(rng, params)
     rows = draw_rows(rng, roadmap, parked)
     same = _same_way_cars(rng, params, roadmap)
-    return Scenario("random", seed, parked=parked, walkers=walkers, traffic=oncoming + same, flow_params=params,
-                    also_parked=rows)
+    lead = _lead_car(rng, params, roadmap, EgoBody().cg_to_front_m, (parked,) + tuple(pv.box for pv in rows))
+    return Scenario("random", seed, parked=parked, walkers=walkers, traffic=oncoming + same + lead,
+                    flow_params=params, also_parked=rows)
 
 
 def _flow_walkers(rng: np.random.Generator, params: RandomFlowParams, cw: PathBox) -> tuple[WalkingPedestrian, ...]:
@@ -716,6 +720,44 @@ def _oncoming_cars(rng: np.random.Generator, params: RandomFlowParams) -> tuple[
 
 
 # -- the occluded family ----------------------------------------------------------------------------------------------
+# A car ahead (``lead_probability``): its rear this far ahead of the ego's front bumper, past any vehicle parked in
+# the ego's lane there; driving the ego's way in its lane at up to a speed ~ U(LEAD_SPEED_MPS).
+LEAD_GAP_M = (8.0, 30.0)
+LEAD_SPEED_MPS = (3.0, 9.0)
+LEAD_LENGTH_M = 5.0       # SUMO's passenger car (vtypes.add.xml), with room
+LEAD_DEPART_DECEL_MPS2 = 4.0  # SUMO lets it depart only at a speed it can stop from before the crossing ahead
+
+
+def _lead_car(rng: np.random.Generator, params: RandomFlowParams, roadmap: RoadMap, ego_front_s_m: float,
+              parked: tuple[PathBox, ...]) -> tuple[TrafficCar, ...]:
+    """With ``lead_probability``, one car ahead of the ego in its own lane at the start (``lead.0``), drawn last:
+    whether, its gap, its speed. It departs at that speed or slower, as SUMO lets it before the crossing ahead, and
+    keeps its lane (SUMO's car following and its yielding at the crossings drive it); the ego follows it
+    (docs/model.md, "A car ahead")."""
+    if params.lead_probability <= 0.0:
+        return ()
+    there = rng.random() < params.lead_probability
+    gap, speed = float(rng.uniform(*LEAD_GAP_M)), float(rng.uniform(*LEAD_SPEED_MPS))
+    if not there:
+        return ()
+    lane = roadmap.ego_lane
+    front = ego_front_s_m + gap + LEAD_LENGTH_M
+    # Past every vehicle parked in the ego lane ahead (SUMO's cars wait behind one for ever), and off the crosswalks.
+    in_lane = [(b, True) for b in parked if b.l_max > lane.l_min + 0.5 and b.l_min < lane.l_max - 0.5]
+    crossings = [(PathBox(cw.near_s_m - 1.0, cw.far_s_m + 1.0, lane.l_min, lane.l_max), False)
+                 for cw in roadmap.crosswalks]
+    for box, is_parked in sorted(in_lane + crossings, key=lambda bp: bp[0].s_min):
+        if box.s_max > ego_front_s_m and (is_parked or box.s_min < front + 2.0):
+            front = max(front, box.s_max + 2.0 + LEAD_LENGTH_M)
+    ahead = [cw.near_s_m - front for cw in roadmap.crosswalks if cw.near_s_m > front]
+    depart = min(speed, math.sqrt(2.0 * LEAD_DEPART_DECEL_MPS2 * max(min(ahead, default=1e3) - 2.0, 0.0)))
+    if front > roadmap.road.s_max - 10.0:
+        return ()
+    return (TrafficCar("lead.0", 0.0, round(depart, 3), lane="ego", lane_number=0,
+                       depart_pos_m=round(front - roadmap.road.s_min, 3), keep_lane=True,
+                       max_speed_mps=round(max(speed, depart), 3)),)
+
+
 def nominal_ego_s_m(t_s, start_s_m: float, start_speed_mps: float, accel_mps2: float = 2.0,
                     v_max_mps: float = 10.0):
     """The ego's centre-of-gravity station at episode time ``t_s`` on its nominal motion: from its start speed at
@@ -791,7 +833,8 @@ def sample_occluded(seed: int, params: OccludedParams, roadmap: RoadMap | None =
     oncoming = _oncoming_cars(rng, flow)
     rows = draw_rows(rng, roadmap, parked)
     same = _same_way_cars(rng, flow, roadmap)
-    return Scenario("occluded", seed, parked=parked, walkers=walkers, traffic=oncoming + same, flow_params=flow,
+    lead = _lead_car(rng, flow, roadmap, ego_s + EgoBody().cg_to_front_m, (parked,) + tuple(pv.box for pv in rows))
+    return Scenario("occluded", seed, parked=parked, walkers=walkers, traffic=oncoming + same + lead, flow_params=flow,
                     ego_start_s_m=ego_s, ego_start_speed_mps=ego_speed, emerging=tuple(plan), occluded_params=p,
                     also_parked=rows)
 

@@ -56,6 +56,11 @@ class ScriptedWorld:
         self.time_s = 0.0
         self.steps = 0
 
+    @property
+    def parked_ids(self) -> frozenset[str]:
+        """The vehicles that never move: parked (gone round, not followed: docs/model.md, "A car ahead")."""
+        return frozenset(a.id for a in self.actors if not a.person and a.v_s_mps == 0.0 and a.v_l_mps == 0.0)
+
     def footprints(self) -> Footprints:
         live = [a for a in self.actors if a.appear_s <= self.time_s < a.leave_s]
         sl = np.array([a.at(self.time_s) for a in live]).reshape(-1, 2)

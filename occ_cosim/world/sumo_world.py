@@ -217,8 +217,15 @@ class SumoWorld:
             t.person.setSpeed(w.id, w.speed_mps)
         for car in sc.traffic:
             first = self.map.car_lanes(car.lane, car.lane_number)[0]
-            t.vehicle.add(car.id, _ROUTE_OPPOSING if car.lane == "opposing" else _ROUTE_EGO, typeID="car",
-                          depart=f"{car.depart_s:.1f}", departPos=f"{car.depart_pos_m:g}",
+            route, pos = _ROUTE_OPPOSING if car.lane == "opposing" else _ROUTE_EGO, f"{car.depart_pos_m:g}"
+            s_depart = first.box.s_min + car.depart_pos_m
+            if car.lane == "ego" and s_depart > first.box.s_max:  # beyond its route's first edge: from the one there
+                first = next(ln for ln in self.map.car_lanes("ego", car.lane_number)
+                             if ln.box.s_min <= s_depart <= ln.box.s_max)
+                route, pos = f"route_{car.id}", f"{self.map.lane_position(first, s_depart):.3f}"
+                edges = list(self.map.ego_route)
+                t.route.add(route, edges[edges.index(first.edge):])
+            t.vehicle.add(car.id, route, typeID="car", depart=f"{car.depart_s:.1f}", departPos=pos,
                           departSpeed=f"{car.speed_mps:.3f}", departLane=str(first.index))
             t.vehicle.setMaxSpeed(car.id, max(car.speed_mps if car.max_speed_mps is None else car.max_speed_mps, 0.1))
             if car.keep_lane:
