@@ -137,6 +137,10 @@ def test_dart_out_input_is_checked_with_one_line_errors():
     m = PARKING.map
     with pytest.raises(ScenarioError, match="no station on this site's ego lane holds a parked pair"):
         sample_dart_out(1, DartOutParams(ego_distance_m=(110.0, 120.0)), default_map())
+    with pytest.raises(ScenarioError, match=r"ego_distance_m must be in \[11, 120\] on a site without a parking"):
+        sample_dart_out(1, DartOutParams(ego_distance_m=(5.0, 8.0)), default_map())  # it would start in the pair
+    with pytest.raises(ScenarioError, match=r"gap_min_m must be in \[0.4, 4.6\) on a site without a parking"):
+        sample_dart_out(1, DartOutParams(gap_min_m=5.0), default_map())
     with pytest.raises(ScenarioError, match=r"darting d: s_m must be outside \[25, 38\]"):
         DartingPedestrian("d", 31.0, -2.5, 8.0, 1.0, 1.5).check_on(m)
     with pytest.raises(ScenarioError, match=r"darting d: speed_mps must be in \[0.3, 3.5\]"):

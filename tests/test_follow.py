@@ -13,7 +13,9 @@ from occ_cosim.vehicle.follow import FollowParams, follow_stop_s_m, lead_vehicle
 from occ_cosim.world.scenario import OccludedParams, RandomFlowParams, ScenarioError, TrafficCar, make_scenario
 from occ_cosim.world.site import load_site
 
-LANES = (PathBox(-40.0, 100.0, -1.75, 1.75), PathBox(-40.0, 100.0, 1.75, 5.25))
+# The ego's direction's two lanes, each cut at a crosswalk (s 19.5 to 22.5), as a network's lanes are.
+LANES = (PathBox(-40.0, 19.5, -1.75, 1.75), PathBox(22.5, 100.0, -1.75, 1.75), PathBox(-40.0, 19.5, 1.75, 5.25),
+         PathBox(22.5, 100.0, 1.75, 5.25))
 
 
 def test_the_car_to_follow_is_the_nearest_ahead_in_the_cars_way_not_coming_towards_it():
@@ -26,6 +28,9 @@ def test_the_car_to_follow_is_the_nearest_ahead_in_the_cars_way_not_coming_towar
     assert lead_vehicle(5.0, 0.0, 1.85, (beside, oncoming, behind), LANES) is None
     # Going round a parked vehicle in the next lane, it follows the car ahead there.
     assert lead_vehicle(5.0, 3.5, 1.85, (ahead, beside), LANES) is beside
+    # On the crosswalk, between two lanes' ends, it is still the car ahead.
+    crossing = PathBox(18.0, 22.5, -0.9, 0.9, v_s_mps=3.0)
+    assert lead_vehicle(5.0, 0.0, 1.85, (crossing,), LANES) is crossing
     # Off the road's car lanes (a car on no lane of the ego's way) it follows nothing.
     assert lead_vehicle(5.0, 7.0, 1.85, (PathBox(10.0, 14.5, 6.1, 7.9, v_s_mps=3.0),), LANES) is None
 
@@ -33,10 +38,14 @@ def test_the_car_to_follow_is_the_nearest_ahead_in_the_cars_way_not_coming_towar
 def test_the_stop_line_behind_a_car_ahead_allows_for_its_braking_a_standstill_gap_and_a_time_gap():
     p = FollowParams()
     standing = PathBox(30.0, 34.5, -0.9, 0.9, v_s_mps=0.0)
-    assert follow_stop_s_m(standing, 0.0, p) == pytest.approx(30.0 - p.standstill_m)
+    assert follow_stop_s_m(standing, 10.0, 0.0, p) == pytest.approx(30.0 - p.standstill_m)
     moving = dataclasses.replace(standing, v_s_mps=5.0)
-    assert follow_stop_s_m(moving, 5.0, p) == pytest.approx(
-        30.0 + 25.0 / (2 * p.lead_decel_mps2) - p.standstill_m - p.time_gap_s * 5.0)
+    must = 30.0 + 25.0 / (2 * p.lead_decel_mps2) - p.standstill_m
+    assert follow_stop_s_m(moving, 10.0, 5.0, p) == pytest.approx(must - p.time_gap_s * 5.0)
+    # Closer than the time gap: where it must be able to stop; closer than that: at the bumper (its hardest
+    # braking), never behind it, where the speed profile would drop it.
+    assert follow_stop_s_m(moving, 26.0, 9.0, p) == pytest.approx(must)
+    assert follow_stop_s_m(standing, 29.0, 0.3, p) == pytest.approx(29.0)
 
 
 def test_the_ego_follows_a_slow_car_in_its_lane_instead_of_going_round_it():
@@ -61,6 +70,18 @@ def test_the_ego_follows_a_slow_car_in_its_lane_instead_of_going_round_it():
     assert log["Ux_mps"][-1] == pytest.approx(2.0, abs=0.3)
 
 
+def test_the_ego_brakes_for_a_slow_car_it_comes_up_on_fast():
+    """The ego at 10 m/s, a car at 2 m/s 8 m ahead: inside the time gap from the start, it brakes (before, the stop
+    line fell behind its bumper, was dropped, and the ego drove into the car)."""
+    site = load_site("parking")
+    sc = dataclasses.replace(make_scenario("random", seed=5, roadmap=site.map), ego_start_speed_mps=8.0)
+    lead = TrafficCar("lead.0", 0.0, 2.0, lane="ego", depart_pos_m=sc.ego_start_s_m - site.map.road.s_min + 14.5,
+                      keep_lane=True, max_speed_mps=2.0)
+    sc = dataclasses.replace(sc, traffic=tuple(sc.traffic) + (lead,))
+    _, m = simulate(sc, "oracle", LoopConfig(duration_s=6.0), site=site)
+    assert not m["collision_vehicle"] and m["min_vehicle_clearance_m"] > 0.5
+
+
 def test_the_families_start_a_car_ahead_with_lead_probability_past_the_parked_vehicle_and_off_the_crosswalk():
     for site in ("fremont", "parking"):
         m = load_site(site).map
@@ -76,3 +97,6 @@ def test_the_families_start_a_car_ahead_with_lead_probability_past_the_parked_ve
     assert plain == make_scenario("random", seed=3, roadmap=m, flow_params=RandomFlowParams(lead_probability=0.0))
     with pytest.raises(ScenarioError, match=r"lead_probability must be in \[0, 1\]"):
         RandomFlowParams(lead_probability=1.5)
+    on_crosswalk = TrafficCar("c", 0.0, 3.0, lane="ego", depart_pos_m=cw.near_s_m + 1.0 - m.road.s_min)
+    with pytest.raises(ScenarioError, match="depart_pos_m must put it on a lane of the ego's way"):
+        on_crosswalk.check_on(m)

@@ -484,7 +484,7 @@ class Episode:
         if gap_s_m is not None:  # an oncoming car would meet it going round the parked vehicle: wait for a gap
             stops.append(gap_s_m)
         if sensed.lead is not None:  # a car ahead in its lane: follow it
-            stops.append(follow_stop_s_m(sensed.lead, x.ux_mps, self.follow))
+            stops.append(follow_stop_s_m(sensed.lead, x.s_m + self.body.cg_to_front_m, x.ux_mps, self.follow))
         last = steering.last if steering.last is not None and not steering.last.fallback else None
         return stops + self.safety.path_stops(x, sensed.seen if sensed.seen_now is None else sensed.seen_now, last)
 

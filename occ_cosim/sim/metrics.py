@@ -10,7 +10,7 @@ import numpy as np
 
 from occ_cosim.core import compiled
 from occ_cosim.sim.episode import EpisodeResult
-from occ_cosim.vehicle.follow import ONCOMING_MPS, FollowParams
+from occ_cosim.vehicle.follow import ONCOMING_MPS, FollowParams, in_ego_direction
 from occ_cosim.vehicle.gap import GapParams, parked_ahead, pass_conflict
 from occ_cosim.core.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_boxes
 from occ_cosim.core.params import EgoBody
@@ -438,7 +438,7 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
     # ahead of its front: it waits behind it.
     ego_lane, (lane, same_way) = roadmap.ego_lane, roadmap.pass_lane
     parked = {pv.id for pv in res.scenario.parked_vehicles} if res.scenario is not None else set()
-    ego_lanes = [ln.box for ln in roadmap.car_lanes("ego")]
+    ego_lanes = tuple(ln.box for ln in roadmap.car_lanes("ego"))
     e, half = np.asarray(log["e_m"]), 0.5 * body.width_m + FollowParams().width_margin_m + 0.5 * 1.8
     for k, k_next, corners, cs, cl, v_s, ids in _vehicle_steps(res, with_ids=True):
         if reason[k] or (rows is not None and not rows[k:k_next].any()):
@@ -452,8 +452,7 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
         traffic = np.array([vid not in parked for vid in ids], dtype=bool)
         follows = (traffic & (cs > front[k]) & (cs < front[k] + FOLLOW_WAIT_M) & (np.abs(cl - e[k]) < half)
                    & (v_s >= ONCOMING_MPS))
-        if follows.any() and any(ln.s_min <= s <= ln.s_max and ln.l_min <= l <= ln.l_max
-                                 for s, l in zip(cs[follows], cl[follows]) for ln in ego_lanes):
+        if follows.any() and any(in_ego_direction(float(l), ego_lanes) for l in cl[follows]):
             reason[k:k_next] = True
     return reason
 

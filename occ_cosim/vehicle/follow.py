@@ -31,6 +31,12 @@ class FollowParams:
                             ("lead_decel_mps2", 0.5, 15.0), ("width_margin_m", 0.0, 2.0)))
 
 
+def in_ego_direction(l_m: float, lanes: tuple[PathBox, ...]) -> bool:
+    """Whether lateral position ``l_m`` is on one of ``lanes`` (the car lanes of the ego's direction) across the
+    road: by l only, so that a car on a crosswalk, between two lanes' ends, is still on its lane."""
+    return any(ln.l_min <= l_m <= ln.l_max for ln in lanes)
+
+
 def lead_vehicle(front_s_m: float, lat_m: float, width_m: float, traffic: tuple[PathBox, ...],
                  lanes: tuple[PathBox, ...], params: FollowParams = FollowParams()) -> PathBox | None:
     """The car ahead to follow among ``traffic`` (path-frame boxes moving along s at ``v_s_mps``; no parked
@@ -42,16 +48,18 @@ def lead_vehicle(front_s_m: float, lat_m: float, width_m: float, traffic: tuple[
             continue
         if box.l_max <= lat_m - half or box.l_min >= lat_m + half:
             continue
-        s_c, l_c = 0.5 * (box.s_min + box.s_max), 0.5 * (box.l_min + box.l_max)
-        if not any(ln.s_min <= s_c <= ln.s_max and ln.l_min <= l_c <= ln.l_max for ln in lanes):
+        if not in_ego_direction(0.5 * (box.l_min + box.l_max), lanes):
             continue
         if best is None or box.s_min < best.s_min:
             best = box
     return best
 
 
-def follow_stop_s_m(lead: PathBox, ux_mps: float, params: FollowParams = FollowParams()) -> float:
-    """The station the front bumper's speed profile stops at behind ``lead``."""
+def follow_stop_s_m(lead: PathBox, front_s_m: float, ux_mps: float, params: FollowParams = FollowParams()) -> float:
+    """The station the front bumper's speed profile stops at behind ``lead``: the time gap short of where the ego
+    must be able to stop (the lead's stop less the standstill gap); closer than the time gap, that station
+    itself, and never behind the bumper (the profile drops a stop behind it: there it brakes its hardest)."""
     v_lead = max(lead.v_s_mps, 0.0)
-    return (lead.s_min + v_lead * v_lead / (2.0 * params.lead_decel_mps2) - params.standstill_m
-            - params.time_gap_s * max(ux_mps, 0.0))
+    must = lead.s_min + v_lead * v_lead / (2.0 * params.lead_decel_mps2) - params.standstill_m
+    comfort = must - params.time_gap_s * max(ux_mps, 0.0)
+    return comfort if comfort >= front_s_m else max(must, front_s_m)

@@ -202,6 +202,7 @@ def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
         s_m, behind = gaps[min(int(u_gap * len(gaps)), len(gaps) - 1)]
         cover_l = lane.l_min  # it comes out of cover where it steps into the ego lane
     else:
+        _check_pair_fits(p)
         rows = _kerb_pair(rng, p, roadmap, kind, u_gap, ego_front_min + ego_distance)
         behind = rows[0]
         s_m = 0.5 * (behind.box.s_max + rows[1].box.s_min)
@@ -223,6 +224,23 @@ def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
                                                    round(back_after, 3) if stops else None),)
     return Scenario("dart_out", seed, parked=None, also_parked=rows, darting=darting, ego_start_s_m=round(ego_s, 3),
                     ego_start_speed_mps=round(ego_speed, 3))
+
+
+PAIR_EGO_CLEAR_M = 3.0  # the ego's front at least this far behind the pair's first vehicle
+
+
+def _check_pair_fits(p: DartOutParams) -> None:
+    """The family's ranges where it parks its own pair: the ego starts behind the pair (half the widest gap and
+    the longest first vehicle behind the gap's centre), and the gap is shorter than a car (a longer one would be a
+    free stretch of the lane, which the metrics take it to enter at once)."""
+    longest = max(lengths[1] for kind, _, lengths, _ in ROW_KINDS if kind != "bus")
+    least = 0.5 * max(ROW_GAP_M[1], p.gap_min_m, max(KINDS.values()) + 0.2) + longest + PAIR_EGO_CLEAR_M
+    if p.ego_distance_m[0] < least:
+        raise ScenarioError(f"ego_distance_m must be in [{least:g}, 120] on a site without a parking lane on the "
+                            f"ego's right (the parked pair stands behind the gap; got {p.ego_distance_m[0]:g})")
+    if p.gap_min_m >= EgoBody().length_m:
+        raise ScenarioError(f"gap_min_m must be in [0.4, {EgoBody().length_m:g}) on a site without a parking lane "
+                            f"on the ego's right (got {p.gap_min_m:g})")
 
 
 def _kerb_pair(rng: np.random.Generator, p: DartOutParams, roadmap: RoadMap, kind: str, u_gap: float,
@@ -252,7 +270,7 @@ def _kerb_pair(rng: np.random.Generator, p: DartOutParams, roadmap: RoadMap, kin
         raise ScenarioError(f"dart_out: no station on this site's ego lane holds a parked pair {CROSSWALK_CLEAR_M:g} m "
                             f"from every crosswalk with the ego starting {p.ego_distance_m[0]:g}-"
                             f"{p.ego_distance_m[1]:g} m before it (the road is too short)")
-    at = u_gap * total
+    at, s = u_gap * total, free[-1][1]  # the last station if rounding leaves some over
     for a, b in free:
         if at <= b - a:
             s = a + at

@@ -278,6 +278,13 @@ class TrafficCar:
                        for ln in roadmap.car_lanes(self.lane, self.lane_number)):
                 raise ScenarioError(f"car {self.id}: stop_s_m must be on its lane, not on a junction or crosswalk "
                                     f"(got {self.stop_s_m:g})")
+        if self.lane == "ego" and self.depart_pos_m > 0.0:  # it departs on the ego-way lane that holds that station
+            lanes = roadmap.car_lanes("ego", self.lane_number)
+            s_depart = lanes[0].box.s_min + self.depart_pos_m
+            if not any(ln.box.s_min <= s_depart <= ln.box.s_max for ln in lanes):
+                raise ScenarioError(f"car {self.id}: depart_pos_m must put it on a lane of the ego's way, not on a "
+                                    f"junction or crosswalk or past the road's end (got {self.depart_pos_m:g}: s = "
+                                    f"{s_depart:g})")
 
 
 @dataclass(frozen=True)
