@@ -636,3 +636,17 @@ def test_a_walker_at_the_sidewalks_kerb_side_has_not_entered_the_lane():
     dart-out (entered_lane_in_front asks for the footprint's centre in the lane)."""
     kerb = _result(10.0 * np.arange(400) * DT, tracks=[_person_track(k, 45.0, -2.0) for k in range(0, 400, 10)])
     assert not episode_metrics(kerb)["entered_lane_in_front"]
+
+
+def test_a_car_the_ego_follows_standing_ahead_is_a_reason_to_wait_and_a_parked_one_is_not():
+    """Stopped from 1 s to the end behind a car standing 3 m ahead in its lane (s = 17.4 m centre, front at
+    12.1 m): a car it follows (traffic) is a reason to wait, no deadlock; the same car as one of the scenario's
+    parked vehicles (to be gone round) is none."""
+    s, ux = _stop_then_go(stop_s=20.0, total_s=9.0)
+    cars = [_vehicle_track(k, 17.4, 0.0, vid="queued") for k in range(0, len(s), 10)]
+    res = _result(s, ux, vehicle_tracks=cars)
+    res.scenario = Scenario("random", 0, parked=None)
+    assert not episode_metrics(res)["deadlock"]
+    parked = ParkedVehicle("queued", PathBox(15.15, 19.65, -0.9, 0.9))
+    res.scenario = Scenario("random", 0, parked=None, also_parked=(parked,))
+    assert episode_metrics(res)["deadlock"]

@@ -434,10 +434,10 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
     # (the wait for a gap, docs/model.md "Oncoming traffic").
     # On a road with two lanes its way the ego goes round in the next lane: only the fastest pass's conflict with
     # the cars driving its way there counts (a car ahead in that lane is no reason to wait).
-    # A car the ego follows (the loop's rule, occ_cosim.vehicle.follow), standing or slow, within FOLLOW_WAIT_M
-    # ahead of its front: it waits behind it.
+    # A car the ego follows (the loop's rule, occ_cosim.vehicle.follow) within FOLLOW_WAIT_M ahead of its front: it
+    # waits behind it. Only with the scenario, which tells its parked vehicles from the traffic.
     ego_lane, (lane, same_way) = roadmap.ego_lane, roadmap.pass_lane
-    parked = {pv.id for pv in res.scenario.parked_vehicles} if res.scenario is not None else set()
+    parked = {pv.id for pv in res.scenario.parked_vehicles} if res.scenario is not None else None
     ego_lanes = tuple(ln.box for ln in roadmap.car_lanes("ego"))
     e, half = np.asarray(log["e_m"]), 0.5 * body.width_m + FollowParams().width_margin_m + 0.5 * 1.8
     for k, k_next, corners, cs, cl, v_s, ids in _vehicle_steps(res, with_ids=True):
@@ -448,6 +448,8 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
         if (not same_way and (in_lane & ahead).any()) or ((ux[k:k_next] < STOPPED_MPS).any() and _fastest_pass_blocked(
                 front[k], body, frame, corners, v_s, ego_lane, lane, same_way)):
             reason[k:k_next] = True
+            continue
+        if parked is None:
             continue
         traffic = np.array([vid not in parked for vid in ids], dtype=bool)
         follows = (traffic & (cs > front[k]) & (cs < front[k] + FOLLOW_WAIT_M) & (np.abs(cl - e[k]) < half)
