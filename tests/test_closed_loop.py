@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from occ_cosim.evaluation.batch import BatchError, BatchSpec, read_rows, run_batch, run_episode, wilson
+from occ_cosim.evaluation.batch import (BatchError, BatchSpec, code_fingerprint, read_rows, run_batch, run_episode,
+                                      wilson)
 from occ_cosim.evaluation.runner import RunDir, simulate
 from occ_cosim.world.site import default_map
 from occ_cosim.world.scenario import STUDY_PARKED, make_scenario
@@ -294,6 +295,16 @@ def test_batch_rejects_bad_input_and_leaves_existing_results_untouched(batch_one
     proc = cli("batch", *BATCH, "--out", batch_one_worker)
     assert proc.returncode == 2 and "already holds a batch" in proc.stderr
     assert {p.name: p.read_bytes() for p in batch_one_worker.iterdir()} == before
+    # Begun by other code (batch.json records a fingerprint of it): resuming would mix two versions' rows.
+    assert json.loads(before["batch.json"])["code"] == code_fingerprint()
+    older = tmp_path / "older"
+    older.mkdir()
+    for name, data in before.items():
+        (older / name).write_bytes(data)
+    manifest = json.loads(before["batch.json"])
+    (older / "batch.json").write_text(json.dumps({**manifest, "code": "0123456789ab"}))
+    proc = cli("batch", *BATCH, "--out", older, "--resume")
+    assert proc.returncode == 2 and "was begun by other code (code 0123456789ab" in proc.stderr
     with pytest.raises(BatchError, match=r"workers must be an integer in \[1, 4096\]"):
         run_batch(BatchSpec(episodes=1), tmp_path / "y", workers=0)
     with pytest.raises(BatchError, match="executor must be one of local, ray"):

@@ -6,8 +6,8 @@ Episode ``i`` of a batch with seed ``S`` runs the scenario drawn with seed ``S +
 process pool (the default, all cores) or Ray tasks on a cluster (``executor="ray"``), each task one episode.
 
 Files in the output directory:
-- ``batch.json``: what the batch is (scenario, episodes, policies, seed, loop and flow settings); a directory holding
-  another batch's rows is refused.
+- ``batch.json``: what the batch is (scenario, episodes, policies, seed, loop and flow settings) and the code that
+  began it (``code_fingerprint``); a directory holding another batch's rows, or rows of other code, is refused.
 - ``episodes.csv``: one row per (episode, policy). Appended, flushed and synced as each episode finishes, so a killed
   batch loses at most the episodes in flight; ``resume`` skips the rows present (a torn last line is dropped). A
   batch stopped by SIGINT or SIGTERM ends its workers, says how many rows it wrote and exits with 130 or 143;
@@ -387,6 +387,24 @@ def append_results(source, write, total: int, done: int, path: Path, progress: b
 
 
 # -- the batch ------------------------------------------------------------------------------------------------------
+def code_fingerprint() -> str:
+    """A hash of the code that runs the episodes (every ``.py`` file of ``occ_cosim`` and ``policies``, by relative
+    path and content; 12 hex digits). ``batch.json`` records it, and a batch resumes only with the code that began
+    it: rows of two versions of the loop or a policy would read as one batch."""
+    import hashlib
+
+    import occ_cosim
+    import policies
+
+    digest = hashlib.sha1()
+    for package in (occ_cosim, policies):
+        root = Path(package.__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            digest.update(f"{package.__name__}/{path.relative_to(root).as_posix()}\n".encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
     """Check the output directory before anything is written to it."""
     manifest_path = out / "batch.json"
@@ -400,11 +418,16 @@ def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
         except (OSError, ValueError):
             raise BatchError(f"out: {out} holds episode rows without a readable batch.json; refusing to mix batches")
         old.setdefault("run_on", RAN_ON_BEFORE_THE_OPTION)
+        code = old.pop("code", None)
         mine = json.loads(json.dumps(spec.manifest()))  # as it reads back from batch.json (tuples -> lists)
         diff = sorted(k for k in set(old) | set(mine) if old.get(k) != mine.get(k))
         if diff:
             raise BatchError(f"out: {out} holds another batch's rows (it differs in {', '.join(diff)}); choose another "
                              f"directory")
+        if code != code_fingerprint():
+            raise BatchError(f"out: {out} was begun by other code (code {code or 'not recorded'}, this is "
+                             f"{code_fingerprint()}): its rows and new ones would mix two versions; resume with that "
+                             f"code, or choose another directory")
     elif resume and out.exists() and any(out.iterdir()):
         raise BatchError(f"out: {out} holds files but no batch to resume")
 
@@ -464,7 +487,7 @@ def _run(spec: BatchSpec, out: Path, workers: int, executor: str, progress: bool
     """The batch proper, once the output directory has been checked (and Ray reached)."""
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "batch.json").exists():
-        write_text(out / "batch.json", json.dumps(spec.manifest(), indent=2) + "\n")
+        write_text(out / "batch.json", json.dumps({**spec.manifest(), "code": code_fingerprint()}, indent=2) + "\n")
     from occ_cosim.evaluation.runner import site_policy
     from policies.registry import parse_policy_spec
 
