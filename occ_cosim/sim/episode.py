@@ -470,8 +470,9 @@ class Episode:
               steering: Steering, gap_s_m: float | None = None) -> list[float]:
         """Where the speed profile must stop: the near edge of each crosswalk a known pedestrian is on, the
         policy's stop line, the obstacle the lateral plan cannot clear, the wait behind the parked vehicle for a
-        gap in the oncoming traffic, behind the car ahead in its lane (moving with it), past the goal the road's end, and, wherever the ego is, before any person
-        it sees in its path (the car's own last line of defence; in the sandbox, optionally the first crosswalk)."""
+        gap in the oncoming traffic, behind the car ahead in its lane (moving with it), past the goal the road's
+        end, and, wherever the ego is, before any person it sees in its path (the car's own last line of defence; in
+        the sandbox, optionally the first crosswalk)."""
         stops = self.safety.crosswalk_stops(x, known)
         if x.s_m >= self.map.goal_s_m:  # past the goal (a run that goes on), the road's end: stop before it
             stops.append(self.map.road.s_max)

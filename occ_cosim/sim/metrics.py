@@ -10,7 +10,7 @@ import numpy as np
 
 from occ_cosim.core import compiled
 from occ_cosim.sim.episode import EpisodeResult
-from occ_cosim.vehicle.follow import ONCOMING_MPS, FollowParams, in_ego_direction
+from occ_cosim.vehicle.follow import lead_vehicle
 from occ_cosim.vehicle.gap import GapParams, parked_ahead, pass_conflict
 from occ_cosim.core.geometry import box_distance_to_polygons, boxes_distance_to_polygons, path_boxes
 from occ_cosim.core.params import EgoBody
@@ -23,7 +23,7 @@ STOPPED_MPS = 0.1
 AWAY_FROM_CROSSWALK_M = 2.0  # entered_lane_in_front: a person this far from every crosswalk's box, off its corners
 KERB_M = 1.5             # a person off the road this close to a crosswalk is waiting at its kerb: a reason to wait
 ONCOMING_AHEAD_M = 60.0  # a car in the opposing lane this close ahead (6 s at the limit) is a reason to wait too
-FOLLOW_WAIT_M = 20.0     # a car the ego follows this close ahead of its front (centre): the ego waits behind it
+FOLLOW_WAIT_M = 20.0     # the car the ego follows, its rear this close ahead of the front: the ego waits behind it
 A_STOP_MPS2 = 7.0        # the hardest braking the actuator gives (a_x >= -7 m/s^2)
 T_REACT_S = 0.2          # reaction time charged before the brakes act
 _GAP = GapParams()       # the loop's gap rule under the default speed controller (deadlock: the fastest pass)
@@ -438,8 +438,7 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
     # waits behind it. Only with the scenario, which tells its parked vehicles from the traffic.
     ego_lane, (lane, same_way) = roadmap.ego_lane, roadmap.pass_lane
     parked = {pv.id for pv in res.scenario.parked_vehicles} if res.scenario is not None else None
-    ego_lanes = tuple(ln.box for ln in roadmap.car_lanes("ego"))
-    e, half = np.asarray(log["e_m"]), 0.5 * body.width_m + FollowParams().width_margin_m + 0.5 * 1.8
+    ego_lanes, e = tuple(ln.box for ln in roadmap.car_lanes("ego")), np.asarray(log["e_m"])
     for k, k_next, corners, cs, cl, v_s, ids in _vehicle_steps(res, with_ids=True):
         if reason[k] or (rows is not None and not rows[k:k_next].any()):
             continue
@@ -451,10 +450,10 @@ def _reason_to_wait(res: EpisodeResult, body: EgoBody, beside: np.ndarray | None
             continue
         if parked is None:
             continue
-        traffic = np.array([vid not in parked for vid in ids], dtype=bool)
-        follows = (traffic & (cs > front[k]) & (cs < front[k] + FOLLOW_WAIT_M) & (np.abs(cl - e[k]) < half)
-                   & (v_s >= ONCOMING_MPS))
-        if follows.any() and any(in_ego_direction(float(l), ego_lanes) for l in cl[follows]):
+        traffic = [i for i, vid in enumerate(ids) if vid not in parked]
+        lead = lead_vehicle(float(front[k]), float(e[k]), body.width_m,
+                            path_boxes(frame, corners[traffic], v_s[traffic]), ego_lanes) if traffic else None
+        if lead is not None and lead.s_min < front[k] + FOLLOW_WAIT_M:
             reason[k:k_next] = True
     return reason
 

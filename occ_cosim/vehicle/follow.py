@@ -3,8 +3,9 @@ front bumper whose footprint overlaps the car's width about its lateral position
 direction, and not coming towards it. The speed controller stops behind where that car would stop if it braked now
 at ``lead_decel_mps2``, ``standstill_m`` plus ``time_gap_s`` of the ego's speed short of it: a moving stop line (the
 safe-distance idea of Gipps' car-following model). At equal speeds the gap settles at the standstill gap, the speed
-profile's stop margin and the time gap; a lead that brakes harder brings the stop line closer, and the controller's
-late-stop braking (up to its firmest) takes over.
+profile's stop margin and the time gap. Closer than the time gap the line is where the ego must be able to stop,
+and closer than that the front bumper itself, never behind it (``follow_stop_s_m``): the controller's late-stop
+braking (up to its firmest) takes over.
 
 The lateral plan does not go round such a car (it is not parked): the MPC is given the other obstacles only.
 """

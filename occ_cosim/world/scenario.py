@@ -684,6 +684,7 @@ def sample_random(seed: int, params: RandomFlowParams, roadmap: RoadMap | None =
     oncoming = _oncoming_cars(rng, params)
     rows = draw_rows(rng, roadmap, parked)
     same = _same_way_cars(rng, params, roadmap)
+    # The random family's ego starts at s = 0 (Scenario.ego_start_s_m).
     lead = _lead_car(rng, params, roadmap, EgoBody().cg_to_front_m, (parked,) + tuple(pv.box for pv in rows))
     return Scenario("random", seed, parked=parked, walkers=walkers, traffic=oncoming + same + lead,
                     flow_params=params, also_parked=rows)
@@ -726,7 +727,6 @@ def _oncoming_cars(rng: np.random.Generator, params: RandomFlowParams) -> tuple[
                  for k, t in enumerate(_poisson_times(rng, params.oncoming_rate_per_s, params.horizon_s)))
 
 
-# -- the occluded family ----------------------------------------------------------------------------------------------
 # A car ahead (``lead_probability``): its rear this far ahead of the ego's front bumper, past any vehicle parked in
 # the ego's lane there; driving the ego's way in its lane at up to a speed ~ U(LEAD_SPEED_MPS).
 LEAD_GAP_M = (8.0, 30.0)
@@ -765,6 +765,7 @@ def _lead_car(rng: np.random.Generator, params: RandomFlowParams, roadmap: RoadM
                        max_speed_mps=round(max(speed, depart), 3)),)
 
 
+# -- the occluded family ----------------------------------------------------------------------------------------------
 def nominal_ego_s_m(t_s, start_s_m: float, start_speed_mps: float, accel_mps2: float = 2.0,
                     v_max_mps: float = 10.0):
     """The ego's centre-of-gravity station at episode time ``t_s`` on its nominal motion: from its start speed at
