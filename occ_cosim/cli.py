@@ -667,5 +667,26 @@ def main(argv: list[str] | None = None) -> int:
         return stop.exit_status
 
 
+# The commands that run one episode or less: they make little cyclic garbage, so their process needs no collector.
+_SHORT_COMMANDS = frozenset({"run", "drive", "scenario", "grid", "site", "solve"})
+
+
+def entry() -> None:
+    """The ``occ-cosim`` program: ``main`` in a process of its own, with Python's cyclic garbage collector set for
+    one. A full collection walks every object alive, and a command's imports and numba's cached kernels make some
+    180 000 that live until exit, walked again as they are made and once more as the interpreter exits: about 0.4 s
+    of a 2 s ``occ-cosim run`` (docs/design.md, "How fast"). What the imports made is frozen (collections skip it),
+    a short command runs without collections, and what a command made is frozen before the process exits. ``main``
+    itself, called from Python, leaves the collector alone."""
+    import gc
+
+    gc.freeze()
+    if sys.argv[1:2] and sys.argv[1] in _SHORT_COMMANDS:
+        gc.disable()
+    status = main()
+    gc.freeze()
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -125,6 +125,9 @@ def process_pool(workers: int):
 
 # -- in each worker -------------------------------------------------------------------------------------------------
 def _worker_init(batch_pid: int) -> None:
+    import gc
+
+    gc.freeze()  # the preloaded modules live as long as the worker: its collections need not walk them
     # Blocked, not only ignored: OSQP sets a handler of its own for the length of each solve.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
