@@ -57,6 +57,25 @@ def test_run_writes_a_complete_run_directory_and_the_oracle_yields_to_the_hidden
     assert 'id="ego"' in fcd and 'id="parked"' in fcd  # the ego is in SUMO's record, for replay
 
 
+def test_a_run_directory_with_a_colon_in_its_path_gets_its_fcd(tmp_path, monkeypatch):
+    # SUMO takes an output name with ':' for host:port; the run reaches such a folder through a link.
+    links = tmp_path / "tmp"
+    links.mkdir()
+    monkeypatch.setenv("TMPDIR", str(links))
+    out = tmp_path / "runs 12:30" / "run"
+    proc = cli("run", "--scenario", "hidden", "--policy", "oracle", "--duration", 3, "--quiet", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    fcd = (out / "fcd.xml").read_text()
+    assert 'id="ego"' in fcd and fcd.rstrip().endswith("</fcd-export>")
+    assert "<person " in (out / "person_fcd.xml").read_text() and (out / "collisions.xml").exists()
+    assert not list(links.iterdir())  # the links are gone with the simulation
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "a:b"))
+    (tmp_path / "a:b").mkdir()
+    proc = cli("run", "--scenario", "hidden", "--policy", "oracle", "--duration", 3, "--out", tmp_path / "c:d" / "r")
+    assert proc.returncode == 1 and "set TMPDIR to a folder without ':'" in proc.stderr
+    assert not (tmp_path / "c:d" / "r").exists()
+
+
 def test_the_same_seed_gives_the_same_log_bit_for_bit(tmp_path):
     for k in (1, 2):
         proc = cli("run", "--scenario", "random", "--seed", 7, "--policy", "baseline", "--duration", 6,

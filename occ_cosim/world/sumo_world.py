@@ -14,7 +14,9 @@ the same process instead of letting libsumo silently replace the first; parallel
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import shutil
+import tempfile
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +115,29 @@ def sumo_command(scenario: Scenario, config: SumoWorldConfig, net_file: Path, bi
     return cmd + list(config.extra_args)
 
 
+def _through_links(config: SumoWorldConfig) -> tuple[SumoWorldConfig, Path | None]:
+    """The config with its output files reachable by SUMO. SUMO takes an output file name with a ':' in it for
+    host:port, a socket to write to, so a run directory such as ``runs/12:30`` could not take its FCD. Each folder of
+    such a file is reached instead through a symbolic link without ':', in a temporary folder (returned, to be
+    removed when SUMO has closed its files); SUMO writes through it into the folder itself."""
+    fields = ("fcd_file", "person_fcd_file", "collision_file")
+    colon = {f: getattr(config, f) for f in fields if getattr(config, f) is not None and ":" in str(getattr(config, f))}
+    if not colon:
+        return config, None
+    links = Path(tempfile.mkdtemp(prefix="occ-cosim-sumo-out-"))
+    if ":" in str(links):
+        shutil.rmtree(links)
+        raise SumoWorldError(f"SUMO cannot write to a path with ':' in it ({next(iter(colon.values()))}), and the "
+                             f"temporary folder {links.parent} has one too: set TMPDIR to a folder without ':'")
+    by_folder: dict[Path, Path] = {}
+    for path in colon.values():
+        folder = path.parent.resolve()
+        if folder not in by_folder:
+            by_folder[folder] = links / f"d{len(by_folder)}"
+            by_folder[folder].symlink_to(folder, target_is_directory=True)
+    return replace(config, **{f: by_folder[p.parent.resolve()] / p.name for f, p in colon.items()}), links
+
+
 def sidewalk_edge_pos(roadmap: RoadMap, side: str, s_m: float) -> tuple[str, float]:
     """The sidewalk edge and position along it for a path-frame station on the given side of the road."""
     lane = roadmap.sidewalk_at(side, s_m)
@@ -132,6 +157,7 @@ class SumoWorld:
         self._binary = binary
         self._initial_ego = ego
         self._traci = None
+        self._links: Path | None = None  # see _through_links
         self._paused_until: dict[str, float] = {}
         self._pause_done: set[str] = set()
         self._walkers = {w.id: w for w in scenario.walkers}
@@ -162,7 +188,8 @@ class SumoWorld:
         self._traci = traci
         _active_world = self
         try:
-            traci.start(sumo_command(self.scenario, self.config, self.map.net_file, self._binary))
+            config, self._links = _through_links(self.config)
+            traci.start(sumo_command(self.scenario, config, self.map.net_file, self._binary))
             self._load_scenario()
         except BaseException:
             self.close()
@@ -178,6 +205,9 @@ class SumoWorld:
         if _active_world is self:
             _active_world = None
         self._traci = None
+        if self._links is not None:  # SUMO has closed its files: the links are no longer needed
+            shutil.rmtree(self._links, ignore_errors=True)
+            self._links = None
 
     @property
     def time_s(self) -> float:
