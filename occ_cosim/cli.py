@@ -673,17 +673,21 @@ _SHORT_COMMANDS = frozenset({"run", "drive", "scenario", "grid", "site", "solve"
 
 def entry() -> None:
     """The ``occ-cosim`` program: ``main`` in a process of its own, with Python's cyclic garbage collector set for
-    one. A full collection walks every object alive, and a command's imports and numba's cached kernels make some
-    180 000 that live until exit, walked again as they are made and once more as the interpreter exits: about 0.4 s
-    of a 2 s ``occ-cosim run`` (docs/design.md, "How fast"). What the imports made is frozen (collections skip it),
-    a short command runs without collections, and what a command made is frozen before the process exits. ``main``
-    itself, called from Python, leaves the collector alone."""
+    one. A full collection walks every object alive; the imports and numba's cached kernels make some 180 000 that
+    live until exit, and they were walked as they were made (0.3 s of a 2 s ``occ-cosim run``, timed with
+    ``gc.callbacks``) and once more as the interpreter exited (0.3 s). What is alive when the command starts (this
+    module's imports) is frozen, so collections skip it; a command that runs one episode or less runs without
+    collections (a 600 s episode peaks at the same memory either way; a first run that compiles the kernels takes
+    about 0.13 GB more); at the end one collection frees what the command left (its finalizers run) and the
+    survivors are frozen, so the interpreter's own last collection has nothing to walk (docs/design.md, "How
+    fast"). ``main`` itself, called from Python, leaves the collector alone."""
     import gc
 
     gc.freeze()
     if sys.argv[1:2] and sys.argv[1] in _SHORT_COMMANDS:
         gc.disable()
     status = main()
+    gc.collect()
     gc.freeze()
     sys.exit(status)
 

@@ -198,13 +198,22 @@ def test_bad_run_input_is_still_status_2_and_writes_nothing(tmp_path, capsys, ar
 @pytest.mark.parametrize("command, collecting", [("run", False), ("site", False), ("batch", True), ("learn", True)])
 def test_program_runs_short_commands_without_the_collector(command, collecting):
     # The program (``entry``) freezes what the imports made, turns the collector off for a command that runs one
-    # episode or less, and exits with main's status; main itself, called from Python, leaves the collector alone.
-    probe = ("import gc, sys; from occ_cosim import cli; "
-             "cli.main = lambda: print(gc.isenabled(), gc.get_freeze_count() > 0) or 3; "
-             f"sys.argv = ['occ-cosim', {command!r}]; cli.entry()")
+    # episode or less, frees what the command left in cycles before it exits (their finalizers run) and exits with
+    # main's status; main itself, called from Python, leaves the collector alone.
+    probe = ("import gc, sys\n"
+             "from occ_cosim import cli\n"
+             "class Cycle:\n"
+             "    def __del__(self): print('finalized')\n"
+             "def probe():\n"
+             "    print(gc.isenabled(), gc.get_freeze_count() > 0)\n"
+             "    c = Cycle(); c.me = c\n"
+             "    return 3\n"
+             "cli.main = probe\n"
+             f"sys.argv = ['occ-cosim', {command!r}]\n"
+             "cli.entry()\n")
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
     assert proc.returncode == 3, proc.stderr
-    assert proc.stdout.split() == [str(collecting), "True"]
+    assert proc.stdout.split() == [str(collecting), "True", "finalized"]
     in_python = subprocess.run([sys.executable, "-c", "import gc; from occ_cosim import cli; "
                                 "cli.main(['site', 'fremont', '--describe']); print(gc.isenabled(), gc.get_freeze_count())"],
                                capture_output=True, text=True)

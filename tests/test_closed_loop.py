@@ -68,12 +68,13 @@ def test_a_run_directory_with_a_colon_in_its_path_gets_its_fcd(tmp_path, monkeyp
     fcd = (out / "fcd.xml").read_text()
     assert 'id="ego"' in fcd and fcd.rstrip().endswith("</fcd-export>")
     assert "<person " in (out / "person_fcd.xml").read_text() and (out / "collisions.xml").exists()
-    assert not list(links.iterdir())  # the links are gone with the simulation
+    assert not list(links.glob("occ-cosim-sumo-out-*"))  # the links are gone with the simulation
     monkeypatch.setenv("TMPDIR", str(tmp_path / "a:b"))
     (tmp_path / "a:b").mkdir()
     proc = cli("run", "--scenario", "hidden", "--policy", "oracle", "--duration", 3, "--out", tmp_path / "c:d" / "r")
-    assert proc.returncode == 1 and "set TMPDIR to a folder without ':'" in proc.stderr
-    assert not (tmp_path / "c:d" / "r").exists()
+    assert proc.returncode == 1 and len(proc.stderr.strip().splitlines()) == 1
+    assert "set TMPDIR to a folder without ':'" in proc.stderr
+    assert not (tmp_path / "c:d" / "r").exists() and not list((tmp_path / "a:b").glob("occ-cosim-sumo-out-*"))
 
 
 def test_the_same_seed_gives_the_same_log_bit_for_bit(tmp_path):

@@ -124,17 +124,24 @@ def _through_links(config: SumoWorldConfig) -> tuple[SumoWorldConfig, Path | Non
     colon = {f: getattr(config, f) for f in fields if getattr(config, f) is not None and ":" in str(getattr(config, f))}
     if not colon:
         return config, None
+    named = next((p for p in colon.values() if ":" in p.name), None)
+    if named is not None:
+        raise SumoWorldError(f"SUMO cannot write to a file whose name has ':' in it ({named.name}): rename it")
     links = Path(tempfile.mkdtemp(prefix="occ-cosim-sumo-out-"))
-    if ":" in str(links):
-        shutil.rmtree(links)
-        raise SumoWorldError(f"SUMO cannot write to a path with ':' in it ({next(iter(colon.values()))}), and the "
-                             f"temporary folder {links.parent} has one too: set TMPDIR to a folder without ':'")
     by_folder: dict[Path, Path] = {}
-    for path in colon.values():
-        folder = path.parent.resolve()
-        if folder not in by_folder:
-            by_folder[folder] = links / f"d{len(by_folder)}"
-            by_folder[folder].symlink_to(folder, target_is_directory=True)
+    try:
+        if ":" in str(links):
+            raise SumoWorldError(f"SUMO cannot write to a path with ':' in it ({next(iter(colon.values())).parent}), "
+                                 f"and the temporary folder {links.parent} has one too: set TMPDIR to a folder "
+                                 "without ':'")
+        for path in colon.values():
+            folder = path.parent.resolve()
+            if folder not in by_folder:
+                by_folder[folder] = links / f"d{len(by_folder)}"
+                by_folder[folder].symlink_to(folder, target_is_directory=True)
+    except BaseException:
+        shutil.rmtree(links, ignore_errors=True)
+        raise
     return replace(config, **{f: by_folder[p.parent.resolve()] / p.name for f, p in colon.items()}), links
 
 
