@@ -84,6 +84,29 @@ def test_on_a_road_without_a_parking_lane_the_person_steps_out_between_two_vehic
     assert 80 < persons < 110
 
 
+def test_on_a_long_road_the_dart_out_stands_near_enough_the_goal_for_the_episode():
+    """The arterial's road starts 240 m before its goal: the dart-out stands 5 to 80 m before the goal
+    (``GOAL_WITHIN_M``), so the ego starts at most 130 m from it, and the oracle and ``reach`` reach it within the
+    family's 20 s (before, the pair could stand 200 m back and ``reach`` missed the goal in 15 of 40)."""
+    from occ_cosim.world.darting import GOAL_WITHIN_M
+
+    m, body = load_site("arterial").map, EgoBody()
+    starts = []
+    for seed in range(60):
+        sc = make_scenario("dart_out", seed=seed, roadmap=m)
+        first, second = (pv.box for pv in sc.also_parked)
+        station = 0.5 * (first.s_max + second.s_min)
+        assert m.goal_s_m - GOAL_WITHIN_M <= station <= m.goal_s_m - 5.0
+        starts.append(m.goal_s_m - sc.ego_start_s_m - body.cg_to_front_m)
+    assert max(starts) <= GOAL_WITHIN_M + 50.0 and min(starts) < 60.0 < max(starts)
+    far = max(range(60), key=lambda k: starts[k])
+    sc = make_scenario("dart_out", seed=far, roadmap=m)
+    for policy in ("oracle", "reach"):
+        _, summary = simulate(sc, policy, LoopConfig(duration_s=20.0), site=load_site("arterial"))
+        assert summary["reached_goal"], (policy, summary["final_s_m"])  # (the oracle may hit the person: it knows
+        assert policy == "oracle" or not summary["collision"]           # the crosswalks' rules only)
+
+
 def test_reach_meets_a_fremont_dart_out_and_a_hit_from_the_gap_is_judged_from_its_stepping_out():
     """On Fremont the child in the gap stands in the ego lane from the start, hidden; the oracle, driving on at the
     limit, is hit by the child stepping past the parked cars' side when it can no longer stop (unavoidable);

@@ -23,6 +23,10 @@ from occ_cosim.world.scenario import (ROW_CLEAR_M, ROW_GAP_M, ROW_KERB_OFFSET_M,
 
 KINDS = {"child": 0.3, "adult": 0.5}  # footprint side (m): docs/scenarios.md, "The dart_out family"
 CROSSWALK_CLEAR_M = 5.0  # a dart-out this far from any crosswalk at least: off the crosswalk, not at its kerb
+# A dart-out at most this far before the goal, so that the ego, starting 25-50 m before it, reaches the goal within
+# the family's 20 s on a long road too (130 m at most: 11 s at the arterial's 13.9 m/s, from rest 13 s). On the
+# shipped 140 m roads of Fremont and the parking street it removes no station.
+GOAL_WITHIN_M = 80.0
 
 
 @dataclass(frozen=True)
@@ -192,7 +196,7 @@ def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
     ego_front_min = road.s_min + 5.0 + body.cg_to_front_m
     if has_right_parking(roadmap):
         gaps = [(s, behind) for s, behind in _gaps(rows, roadmap, p.gap_min_m, size)
-                if s - ego_distance >= ego_front_min and s <= roadmap.goal_s_m - 5.0]
+                if s - ego_distance >= ego_front_min and roadmap.goal_s_m - GOAL_WITHIN_M <= s <= roadmap.goal_s_m - 5.0]
         if kind == "adult":  # from in front of a van where the row has one
             vans = [(s, behind) for s, behind in gaps if behind.kind != "car"]
             gaps = vans or gaps
@@ -249,7 +253,7 @@ def _kerb_pair(rng: np.random.Generator, p: DartOutParams, roadmap: RoadMap, kin
     cars; an adult steps out in front of a van): the one the ego passes first (a van for an adult), a gap ~
     ``ROW_GAP_M`` and a car, each ``ROW_KERB_OFFSET_M`` off the kerb. Draws, in this order: the first's length and
     width, the gap, the second's length and width, the two kerb offsets. The gap's station is the ``u_gap``
-    quantile of the stations where it is at least ``s_lowest``, at most 5 m before the goal,
+    quantile of the stations where it is at least ``s_lowest``, 5 to ``GOAL_WITHIN_M`` before the goal,
     ``CROSSWALK_CLEAR_M`` from every crosswalk and both vehicles ``ROW_CLEAR_M`` off it."""
     first = "van" if kind == "adult" else "car"
     sizes = {k: (lr, wr) for k, _, lr, wr in ROW_KINDS}
@@ -258,8 +262,8 @@ def _kerb_pair(rng: np.random.Generator, p: DartOutParams, roadmap: RoadMap, kin
     len_2, wid_2 = (float(rng.uniform(*r)) for r in sizes["car"])
     offsets = [float(rng.uniform(*ROW_KERB_OFFSET_M)) for _ in range(2)]
     road, lane = roadmap.road, roadmap.ego_lane
-    lo, hi = max(s_lowest, road.s_min + 3.0 + len_1 + 0.5 * gap), min(roadmap.goal_s_m - 5.0,
-                                                                      road.s_max - 3.0 - len_2 - 0.5 * gap)
+    lo = max(s_lowest, road.s_min + 3.0 + len_1 + 0.5 * gap, roadmap.goal_s_m - GOAL_WITHIN_M)
+    hi = min(roadmap.goal_s_m - 5.0, road.s_max - 3.0 - len_2 - 0.5 * gap)
     free = [(lo, hi)]
     for cw in roadmap.crosswalks:  # the station's own clearance, and the vehicles'
         cut = (min(cw.near_s_m - CROSSWALK_CLEAR_M, cw.near_s_m - ROW_CLEAR_M - 0.5 * gap - len_2),
