@@ -396,7 +396,9 @@ def _bench_cmd(args: argparse.Namespace) -> Work:
     unknown = sorted(set(only or []) - set(bench.SECTIONS))
     if unknown:
         raise UsageError(f"--only must name sections among {', '.join(bench.SECTIONS)} (got {', '.join(unknown)})")
+    from occ_cosim.core.atomic import check_can_make
 
+    check_can_make(args.out, UsageError, "--out")
     site = _site(args)
 
     def work() -> int:

@@ -218,3 +218,25 @@ def test_program_runs_short_commands_without_the_collector(command, collecting):
                                 "cli.main(['site', 'fremont', '--describe']); print(gc.isenabled(), gc.get_freeze_count())"],
                                capture_output=True, text=True)
     assert in_python.stdout.split()[-2:] == ["True", "0"], in_python.stderr
+
+
+# -- an output under a file ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize("args", [
+    ("run", "--scenario", "hidden", "--policy", "reach", "--out", "{bad}"),
+    ("batch", "--scenario", "hidden", "--episodes", "1", "--policies", "reach", "--out", "{bad}"),
+    ("learn", "--episodes", "1", "--out", "{bad}.npz"),
+    ("report", "{batch}", "--out", "{bad}"),
+    ("bench", "--only", "qmdp", "--out", "{bad}.json"),
+    ("scripts/evaluate.py", "--episodes", "1", "--seed", "1", "--families", "dart_out", "--out", "{bad}"),
+])
+def test_an_output_under_a_file_is_a_one_line_error_before_anything_runs(tmp_path, args):
+    (tmp_path / "a_file").write_text("not a folder\n")
+    batch = tmp_path / "batch"
+    batch.mkdir()
+    argv = [a.format(bad=tmp_path / "a_file" / "out", batch=batch) for a in args]
+    cmd = [sys.executable, str(Path(__file__).resolve().parent.parent / argv[0])] if argv[0].endswith(".py") else \
+        [sys.executable, "-m", "occ_cosim.cli", argv[0]]
+    proc = subprocess.run(cmd + argv[1:], capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    assert lines(proc.stderr) == [lines(proc.stderr)[0]] and f"{tmp_path / 'a_file'} is a file, not a folder" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "batch"] and not list(batch.iterdir())

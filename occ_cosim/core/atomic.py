@@ -9,6 +9,18 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+def check_can_make(path, error: type[ValueError] = ValueError, field: str = "out") -> None:
+    """Bad input, found before anything is written: ``path`` (a file or folder to be made, folders on the way
+    included) cannot lie under a file, and the folder it would be made in must be writable."""
+    target = Path(path).absolute()
+    existing = next(p for p in (target, *target.parents) if p.exists())
+    if existing != target and not existing.is_dir():
+        raise error(f"{field}: {existing} is a file, not a folder, so {target} cannot be made")
+    folder = existing if existing.is_dir() else existing.parent
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise error(f"{field}: the folder {folder} is not writable")
+
+
 @contextmanager
 def atomic_path(path) -> Iterator[Path]:
     """A temporary path to write ``path`` through; it keeps the suffix (matplotlib picks the format by it)."""

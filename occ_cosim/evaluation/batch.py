@@ -32,7 +32,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from occ_cosim.core.atomic import write_text
+from occ_cosim.core.atomic import check_can_make, write_text
 from occ_cosim.core.stats import wilson
 from occ_cosim.perception.faults import PerceptionFaults
 from occ_cosim.sim.episode import LoopConfig
@@ -407,6 +407,7 @@ def code_fingerprint() -> str:
 
 def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
     """Check the output directory before anything is written to it."""
+    check_can_make(out, BatchError)
     manifest_path = out / "batch.json"
     holds_rows = (out / "episodes.csv").exists()
     if manifest_path.exists() or holds_rows:

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from occ_cosim.core.atomic import write_text
+from occ_cosim.core.atomic import check_can_make, write_text
 from occ_cosim.sim.episode import COUNT_FIELDS
 from occ_cosim.world.scenario import OccludedParams, default_duration_s, without_unset_traffic
 from occ_cosim.world.site import DEFAULT_SITE, load_site, site_ref, without_default_site
@@ -312,6 +312,7 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
         raise LearnError(f"count must be one of {', '.join(COUNTS)} (got {count!r})")
     workers = check_executor(executor, workers, LearnError)
     work = samples_dir(out)
+    check_can_make(work, LearnError)
     manifest_path, samples_path = work / "learn.json", work / "samples.csv"
     mine = json.loads(json.dumps(spec.manifest()))
     if manifest_path.exists():

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from occ_cosim.core.atomic import write_text
+from occ_cosim.core.atomic import check_can_make, write_text
 from occ_cosim.viz.batch_figures import save_figure
 
 
@@ -35,6 +35,7 @@ def report(dirs: list[Path], out: Path) -> str:
 
     if not dirs:
         raise ReportError("DIR: name at least one batch directory")
+    check_can_make(out, ReportError)
     dirs = [Path(d) for d in dirs]
     loaded = [_load(d) for d in dirs]
     labels = _labels(dirs)

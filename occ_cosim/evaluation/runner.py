@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from occ_cosim.core.atomic import check_can_make
 from occ_cosim.sim.episode import Episode, EpisodeResult, FixedScalePolicy, LoopConfig
 from occ_cosim.vehicle.mpc import MpcParams
 from occ_cosim.sim.metrics import episode_metrics
@@ -91,6 +92,7 @@ class RunDir:
     def __init__(self, out: Path, overwrite: bool = False) -> None:
         self.out = Path(out)
         self.overwrite = overwrite
+        check_can_make(self.out, RunDirError)
         if self.out.exists() and not overwrite and (not self.out.is_dir() or any(self.out.iterdir())):
             raise RunDirError(f"out: {self.out} already exists and is not empty (pass --overwrite to replace it)")
 
