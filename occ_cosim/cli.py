@@ -138,6 +138,11 @@ def _grid_cmd(args: argparse.Namespace) -> Work:
     grid = OcclusionGrid(replace(site.grid, align=args.align), site.map)
     scenario = make_scenario(args.scenario, seed=args.seed, flow_params=RandomFlowParams(), roadmap=site.map)
     pose = start_pose(grid.frame, args.s, args.l)
+    from occ_cosim.core.atomic import check_can_make
+
+    for flag in ("npy", "png"):
+        if getattr(args, flag):
+            check_can_make(getattr(args, flag), UsageError, f"--{flag}")
 
     def work() -> int:
         import numpy as np
@@ -172,6 +177,9 @@ def _solve_cmd(args: argparse.Namespace) -> Work:
     params = CrosswalkPomdpParams(**{f.name: getattr(args, f.name) for f in fields(CrosswalkPomdpParams)})
     if not (math.isfinite(args.tol) and 1e-12 <= args.tol <= 1e3):
         raise UsageError(f"--tol must be in [1e-12, 1000] (got {args.tol:g})")
+    from occ_cosim.core.atomic import check_can_make
+
+    check_can_make(Path(args.out) / "qmdp.npz", UsageError, "--out")
 
     def work() -> int:
         from policies.qmdp import save_npz, solve_qmdp

@@ -228,6 +228,8 @@ def test_program_runs_short_commands_without_the_collector(command, collecting):
     ("report", "{batch}", "--out", "{bad}"),
     ("bench", "--only", "qmdp", "--out", "{bad}.json"),
     ("scripts/evaluate.py", "--episodes", "1", "--seed", "1", "--families", "dart_out", "--out", "{bad}"),
+    ("solve", "--out", "{bad}"),
+    ("grid", "--scenario", "hidden", "--s", "0", "--l", "0", "--png", "{bad}.png"),
 ])
 def test_an_output_under_a_file_is_a_one_line_error_before_anything_runs(tmp_path, args):
     (tmp_path / "a_file").write_text("not a folder\n")
@@ -240,3 +242,17 @@ def test_an_output_under_a_file_is_a_one_line_error_before_anything_runs(tmp_pat
     assert proc.returncode == 2, proc.stderr
     assert lines(proc.stderr) == [lines(proc.stderr)[0]] and f"{tmp_path / 'a_file'} is a file, not a folder" in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "batch"] and not list(batch.iterdir())
+
+
+@pytest.mark.parametrize("command", ["batch", "report", "learn"])
+def test_a_folder_output_that_is_a_file_or_a_dangling_link_is_a_one_line_error(tmp_path, command):
+    batch = tmp_path / "batch"
+    batch.mkdir()
+    for name, make in (("a_file", lambda p: p.write_text("x\n")), ("a_link", lambda p: p.symlink_to(tmp_path / "gone"))):
+        out = tmp_path / name
+        make(out if command != "learn" else tmp_path / f"{name}.npz.samples")
+        argv = {"batch": ["--scenario", "hidden", "--episodes", "1", "--policies", "reach", "--out", out],
+                "report": [batch, "--out", out], "learn": ["--episodes", "1", "--out", f"{out}.npz"]}[command]
+        proc = cli(command, *argv)
+        assert proc.returncode == 2, proc.stderr
+        assert len(lines(proc.stderr)) == 1 and "exists and is not a folder" in proc.stderr

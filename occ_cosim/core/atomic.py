@@ -9,16 +9,19 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
-def check_can_make(path, error: type[ValueError] = ValueError, field: str = "out") -> None:
-    """Bad input, found before anything is written: ``path`` (a file or folder to be made, folders on the way
-    included) cannot lie under a file, and the folder it would be made in must be writable."""
+def check_can_make(path, error: type[ValueError] = ValueError, field: str = "out", folder: bool = False) -> None:
+    """Bad input, found before anything is written: ``path`` (a file, or with ``folder`` a folder, to be made,
+    folders on the way included) cannot lie under a file, nor be (with ``folder``) an existing file or a dangling
+    link, and the folder it would be made in must be writable."""
     target = Path(path).absolute()
+    if folder and (target.exists() or target.is_symlink()) and not target.is_dir():
+        raise error(f"{field}: {target} exists and is not a folder")
     existing = next(p for p in (target, *target.parents) if p.exists())
     if existing != target and not existing.is_dir():
         raise error(f"{field}: {existing} is a file, not a folder, so {target} cannot be made")
-    folder = existing if existing.is_dir() else existing.parent
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise error(f"{field}: the folder {folder} is not writable")
+    where = existing if existing.is_dir() else existing.parent
+    if not os.access(where, os.W_OK | os.X_OK):
+        raise error(f"{field}: the folder {where} is not writable")
 
 
 @contextmanager

@@ -407,7 +407,7 @@ def code_fingerprint() -> str:
 
 def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
     """Check the output directory before anything is written to it."""
-    check_can_make(out, BatchError)
+    check_can_make(out, BatchError, folder=True)
     manifest_path = out / "batch.json"
     holds_rows = (out / "episodes.csv").exists()
     if manifest_path.exists() or holds_rows:

@@ -312,7 +312,7 @@ def learn(spec: LearnSpec, out: Path, workers: int | None = None, executor: str 
         raise LearnError(f"count must be one of {', '.join(COUNTS)} (got {count!r})")
     workers = check_executor(executor, workers, LearnError)
     work = samples_dir(out)
-    check_can_make(work, LearnError)
+    check_can_make(work, LearnError, folder=True)
     manifest_path, samples_path = work / "learn.json", work / "samples.csv"
     mine = json.loads(json.dumps(spec.manifest()))
     if manifest_path.exists():

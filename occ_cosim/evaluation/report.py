@@ -35,7 +35,7 @@ def report(dirs: list[Path], out: Path) -> str:
 
     if not dirs:
         raise ReportError("DIR: name at least one batch directory")
-    check_can_make(out, ReportError)
+    check_can_make(out, ReportError, folder=True)
     dirs = [Path(d) for d in dirs]
     loaded = [_load(d) for d in dirs]
     labels = _labels(dirs)

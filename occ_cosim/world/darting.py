@@ -23,9 +23,10 @@ from occ_cosim.world.scenario import (ROW_CLEAR_M, ROW_GAP_M, ROW_KERB_OFFSET_M,
 
 KINDS = {"child": 0.3, "adult": 0.5}  # footprint side (m): docs/scenarios.md, "The dart_out family"
 CROSSWALK_CLEAR_M = 5.0  # a dart-out this far from any crosswalk at least: off the crosswalk, not at its kerb
-# A dart-out at most this far before the goal, so that the ego, starting 25-50 m before it, reaches the goal within
-# the family's 20 s on a long road too (130 m at most: 11 s at the arterial's 13.9 m/s, from rest 13 s). On the
-# shipped 140 m roads of Fremont and the parking street it removes no station.
+# A dart-out at most this far before the goal, so that the ego, starting 25-50 m before it, is at most 130 m from the
+# goal: 9.4 s at the arterial's 13.9 m/s, 12.8 s from rest, so a careful policy reaches it within about the family's
+# 20 s (the arterial's road starts 240 m before its goal). On the shipped 140 m roads of Fremont and the parking
+# street it removes no station.
 GOAL_WITHIN_M = 80.0
 
 
@@ -196,13 +197,15 @@ def sample_dart_out(seed: int, params: DartOutParams, roadmap: RoadMap):
     ego_front_min = road.s_min + 5.0 + body.cg_to_front_m
     if has_right_parking(roadmap):
         gaps = [(s, behind) for s, behind in _gaps(rows, roadmap, p.gap_min_m, size)
-                if s - ego_distance >= ego_front_min and roadmap.goal_s_m - GOAL_WITHIN_M <= s <= roadmap.goal_s_m - 5.0]
+                if s - ego_distance >= ego_front_min
+                and roadmap.goal_s_m - GOAL_WITHIN_M <= s <= roadmap.goal_s_m - 5.0]
         if kind == "adult":  # from in front of a van where the row has one
             vans = [(s, behind) for s, behind in gaps if behind.kind != "car"]
             gaps = vans or gaps
         if not gaps:
             raise ScenarioError(f"dart_out seed {seed}: no gap of at least {p.gap_min_m:g} m between parked "
-                                f"vehicles in the right parking lane fits (the site's rows are too short or too full)")
+                                f"vehicles in the right parking lane fits {GOAL_WITHIN_M:g} m or less before the "
+                                f"goal (the site's rows are too short or too full there)")
         s_m, behind = gaps[min(int(u_gap * len(gaps)), len(gaps) - 1)]
         cover_l = lane.l_min  # it comes out of cover where it steps into the ego lane
     else:
@@ -272,8 +275,9 @@ def _kerb_pair(rng: np.random.Generator, p: DartOutParams, roadmap: RoadMap, kin
     total = sum(b - a for a, b in free)
     if total <= 0.0:
         raise ScenarioError(f"dart_out: no station on this site's ego lane holds a parked pair {CROSSWALK_CLEAR_M:g} m "
-                            f"from every crosswalk with the ego starting {p.ego_distance_m[0]:g}-"
-                            f"{p.ego_distance_m[1]:g} m before it (the road is too short)")
+                            f"from every crosswalk, {GOAL_WITHIN_M:g} m or less before the goal, with the ego "
+                            f"starting {p.ego_distance_m[0]:g}-{p.ego_distance_m[1]:g} m before it (the road is too "
+                            f"short)")
     at, s = u_gap * total, free[-1][1]  # the last station if rounding leaves some over
     for a, b in free:
         if at <= b - a:
