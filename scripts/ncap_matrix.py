@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from occ_cosim.core.atomic import write_text
+from occ_cosim.core.atomic import check_can_make, write_text
 from occ_cosim.core.geometry import PathBox
 from occ_cosim.core.params import EgoBody
 from occ_cosim.evaluation.runner import simulate
@@ -155,6 +155,10 @@ def main(argv=None) -> int:
             make_policy(name, **settings)
         except ValueError as exc:
             ap.error(f"--policies: {exc}")
+    try:
+        check_can_make(args.out, ValueError, "--out", folder=True)
+    except ValueError as exc:
+        ap.error(str(exc))
     results = run_matrix(args.out / "tracks", policies, speeds)
     write_text(args.out / "ncap.json", json.dumps(results, indent=2) + "\n")
     write_text(args.out / "ncap.md", markdown(results))

@@ -106,6 +106,12 @@ def main() -> int:
     ap.add_argument("--out", required=True, help="directory for the two figures")
     args = ap.parse_args()
     out = Path(args.out)
+    from occ_cosim.core.atomic import check_can_make
+
+    try:
+        check_can_make(out, ValueError, "--out", folder=True)
+    except ValueError as exc:
+        ap.error(str(exc))
     out.mkdir(parents=True, exist_ok=True)
     observation_figure(out / "pomdp_observation_model.png")
     belief_figure(out / "pomdp_belief.png")

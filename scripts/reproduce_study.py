@@ -22,7 +22,7 @@ import numpy as np
 
 from occ_cosim.sim.episode import LoopConfig
 from occ_cosim.world.site import check_site_arg
-from occ_cosim.evaluation.runner import RunDir, simulate, write_run
+from occ_cosim.evaluation.runner import RunDir, RunDirError, simulate, write_run
 from occ_cosim.world.scenario import make_scenario, study_scene
 
 
@@ -113,7 +113,11 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with RunDir(args.out, args.overwrite) as stage:
+    try:
+        run_dir = RunDir(args.out, args.overwrite)  # checks --out before anything runs
+    except RunDirError as exc:
+        ap.error(str(exc).replace("out: ", "--out: ", 1))
+    with run_dir as stage:
         from tqdm import tqdm
 
         rows, curves = [], {}

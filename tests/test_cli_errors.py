@@ -228,6 +228,10 @@ def test_program_runs_short_commands_without_the_collector(command, collecting):
     ("report", "{batch}", "--out", "{bad}"),
     ("bench", "--only", "qmdp", "--out", "{bad}.json"),
     ("scripts/evaluate.py", "--episodes", "1", "--seed", "1", "--families", "dart_out", "--out", "{bad}"),
+    ("scripts/robustness.py", "--episodes", "1", "--seed", "1", "--out", "{bad}"),
+    ("scripts/reproduce_study.py", "--out", "{bad}"),
+    ("scripts/ncap_matrix.py", "--out", "{bad}"),
+    ("scripts/pomdp_figures.py", "--out", "{bad}"),
     ("solve", "--out", "{bad}"),
     ("grid", "--scenario", "hidden", "--s", "0", "--l", "0", "--png", "{bad}.png"),
 ])
@@ -240,7 +244,10 @@ def test_an_output_under_a_file_is_a_one_line_error_before_anything_runs(tmp_pat
         [sys.executable, "-m", "occ_cosim.cli", argv[0]]
     proc = subprocess.run(cmd + argv[1:], capture_output=True, text=True)
     assert proc.returncode == 2, proc.stderr
-    assert lines(proc.stderr) == [lines(proc.stderr)[0]] and f"{tmp_path / 'a_file'} is a file, not a folder" in proc.stderr
+    said = lines(proc.stderr)
+    if argv[0].endswith(".py") and said[0].startswith("usage:"):  # argparse's error: its usage, then the line
+        said = said[-1:]
+    assert len(said) == 1 and f"{tmp_path / 'a_file'} is a file, not a folder" in said[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "batch"] and not list(batch.iterdir())
 
 
