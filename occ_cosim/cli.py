@@ -22,6 +22,7 @@ import sys
 from collections.abc import Callable
 
 from occ_cosim import __version__
+from occ_cosim.core.atomic import check_can_make
 from occ_cosim.world.scenario import OccludedParams, RandomFlowParams
 from occ_cosim.world.site import DEFAULT_SITE
 from occ_cosim.evaluation.workers import Interrupted
@@ -138,8 +139,6 @@ def _grid_cmd(args: argparse.Namespace) -> Work:
     grid = OcclusionGrid(replace(site.grid, align=args.align), site.map)
     scenario = make_scenario(args.scenario, seed=args.seed, flow_params=RandomFlowParams(), roadmap=site.map)
     pose = start_pose(grid.frame, args.s, args.l)
-    from occ_cosim.core.atomic import check_can_make
-
     for flag in ("npy", "png"):
         if getattr(args, flag):
             check_can_make(getattr(args, flag), UsageError, f"--{flag}")
@@ -177,8 +176,6 @@ def _solve_cmd(args: argparse.Namespace) -> Work:
     params = CrosswalkPomdpParams(**{f.name: getattr(args, f.name) for f in fields(CrosswalkPomdpParams)})
     if not (math.isfinite(args.tol) and 1e-12 <= args.tol <= 1e3):
         raise UsageError(f"--tol must be in [1e-12, 1000] (got {args.tol:g})")
-    from occ_cosim.core.atomic import check_can_make
-
     check_can_make(Path(args.out) / "qmdp.npz", UsageError, "--out")
 
     def work() -> int:
@@ -404,8 +401,6 @@ def _bench_cmd(args: argparse.Namespace) -> Work:
     unknown = sorted(set(only or []) - set(bench.SECTIONS))
     if unknown:
         raise UsageError(f"--only must name sections among {', '.join(bench.SECTIONS)} (got {', '.join(unknown)})")
-    from occ_cosim.core.atomic import check_can_make
-
     check_can_make(args.out, UsageError, "--out")
     site = _site(args)
 

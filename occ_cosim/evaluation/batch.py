@@ -425,9 +425,10 @@ def prepare_out(spec: BatchSpec, out: Path, resume: bool) -> None:
         if diff:
             raise BatchError(f"out: {out} holds another batch's rows (it differs in {', '.join(diff)}); choose another "
                              f"directory")
-        if code != code_fingerprint():
+        this = code_fingerprint()
+        if code != this:
             raise BatchError(f"out: {out} was begun by other code (code {code or 'not recorded'}, this is "
-                             f"{code_fingerprint()}): its rows and new ones would mix two versions; resume with that "
+                             f"{this}): its rows and new ones would mix two versions; resume with that "
                              f"code, or choose another directory")
     elif resume and out.exists() and any(out.iterdir()):
         raise BatchError(f"out: {out} holds files but no batch to resume")

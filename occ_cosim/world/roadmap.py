@@ -175,6 +175,11 @@ class RoadMap:
         """The crosswalk holding station ``s_m``, or the nearest one."""
         return min(self.crosswalks, key=lambda c: max(c.near_s_m - s_m, s_m - c.far_s_m, 0.0))
 
+    def car_lane_holding(self, side: str, number: int, s_m: float) -> Lane | None:
+        """Car lane ``number`` of the ``side`` direction (``car_lanes``) where it holds station ``s_m``; None where
+        it has none there (a junction, a crosswalk, off the road)."""
+        return next((ln for ln in self.car_lanes(side, number) if ln.box.s_min <= s_m <= ln.box.s_max), None)
+
     def ego_lane_number(self, s_m: float, l_m: float) -> int | None:
         """The number (``Lane.number``) of the ego direction's car lane holding the point (s, l), or None."""
         ln = next((ln for ln in self.car_lanes("ego") if ln.box.s_min <= s_m <= ln.box.s_max

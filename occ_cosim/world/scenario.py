@@ -274,14 +274,12 @@ class TrafficCar:
                                 f"side (got {self.lane_number})")
         if self.stop_s_m is not None:
             check_range(f"car {self.id}: stop_s_m", self.stop_s_m, roadmap.road.s_min + 1.0, roadmap.road.s_max - 1.0)
-            if not any(ln.box.s_min <= self.stop_s_m <= ln.box.s_max
-                       for ln in roadmap.car_lanes(self.lane, self.lane_number)):
+            if roadmap.car_lane_holding(self.lane, self.lane_number, self.stop_s_m) is None:
                 raise ScenarioError(f"car {self.id}: stop_s_m must be on its lane, not on a junction or crosswalk "
                                     f"(got {self.stop_s_m:g})")
         if self.lane == "ego" and self.depart_pos_m > 0.0:  # it departs on the ego-way lane that holds that station
-            lanes = roadmap.car_lanes("ego", self.lane_number)
-            s_depart = lanes[0].box.s_min + self.depart_pos_m
-            if not any(ln.box.s_min <= s_depart <= ln.box.s_max for ln in lanes):
+            s_depart = roadmap.car_lanes("ego", self.lane_number)[0].box.s_min + self.depart_pos_m
+            if roadmap.car_lane_holding("ego", self.lane_number, s_depart) is None:
                 raise ScenarioError(f"car {self.id}: depart_pos_m must put it on a lane of the ego's way, not on a "
                                     f"junction or crosswalk or past the road's end (got {self.depart_pos_m:g}: s = "
                                     f"{s_depart:g})")

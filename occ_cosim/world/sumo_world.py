@@ -120,8 +120,8 @@ def _through_links(config: SumoWorldConfig) -> tuple[SumoWorldConfig, Path | Non
     host:port, a socket to write to, so a run directory such as ``runs/12:30`` could not take its FCD. Each folder of
     such a file is reached instead through a symbolic link without ':', in a temporary folder (returned, to be
     removed when SUMO has closed its files); SUMO writes through it into the folder itself."""
-    fields = ("fcd_file", "person_fcd_file", "collision_file")
-    colon = {f: getattr(config, f) for f in fields if getattr(config, f) is not None and ":" in str(getattr(config, f))}
+    outputs = {f: getattr(config, f) for f in ("fcd_file", "person_fcd_file", "collision_file")}
+    colon = {f: path for f, path in outputs.items() if path is not None and ":" in str(path)}
     if not colon:
         return config, None
     named = next((p for p in colon.values() if ":" in p.name), None)
@@ -257,8 +257,7 @@ class SumoWorld:
             route, pos = _ROUTE_OPPOSING if car.lane == "opposing" else _ROUTE_EGO, f"{car.depart_pos_m:g}"
             s_depart = first.box.s_min + car.depart_pos_m
             if car.lane == "ego" and s_depart > first.box.s_max:  # beyond its route's first edge: from the one there
-                first = next(ln for ln in self.map.car_lanes("ego", car.lane_number)
-                             if ln.box.s_min <= s_depart <= ln.box.s_max)
+                first = self.map.car_lane_holding("ego", car.lane_number, s_depart)  # check_on: there is one
                 route, pos = f"route_{car.id}", f"{self.map.lane_position(first, s_depart):.3f}"
                 edges = list(self.map.ego_route)
                 t.route.add(route, edges[edges.index(first.edge):])
