@@ -285,3 +285,17 @@ def test_the_startup_bench_sums_a_processs_imports_by_package():
            "import time:        40 |         40 | occ_cosim\n"
            "unrelated line\n")
     assert _imports_by_package_ms(log) == {"matplotlib": 2.5, "numpy": 1.5, "occ_cosim": 0.0}
+
+
+def test_the_startup_bench_says_how_much_of_the_project_has_its_bytecode_cached(tmp_path):
+    import py_compile
+
+    from occ_cosim.evaluation.bench import project_bytecode_cached
+
+    (tmp_path / "pkg").mkdir()
+    for name in ("a.py", "b.py"):
+        (tmp_path / "pkg" / name).write_text("x = 1\n")
+    assert project_bytecode_cached([tmp_path / "pkg"]) == 0.0
+    py_compile.compile(str(tmp_path / "pkg" / "a.py"))  # writes the cache whatever PYTHONDONTWRITEBYTECODE says
+    assert project_bytecode_cached([tmp_path / "pkg"]) == 0.5
+    assert 0.0 <= project_bytecode_cached() <= 1.0

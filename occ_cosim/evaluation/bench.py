@@ -273,6 +273,21 @@ def _imports_by_package_ms(importtime_log: str) -> dict[str, float]:
     return {k: round(v, 1) for k, v in sorted(totals.items(), key=lambda kv: -kv[1])[:8]}
 
 
+def project_bytecode_cached(roots: list[Path] | None = None) -> float:
+    """The share of the modules under ``roots`` (default: this project's packages, ``occ_cosim`` and ``policies``)
+    whose bytecode cache is on disk. Where ``PYTHONDONTWRITEBYTECODE`` is set, an editable checkout's never is,
+    and every process compiles them again (docs/design.md, "How fast")."""
+    import importlib.util
+
+    if roots is None:
+        import policies
+
+        roots = [Path(__file__).resolve().parents[1], Path(policies.__file__).resolve().parent]
+    sources = [p for root in roots for p in Path(root).rglob("*.py")]
+    cached = sum(Path(importlib.util.cache_from_source(str(p))).exists() for p in sources)
+    return round(cached / len(sources), 3) if sources else 1.0
+
+
 def bench_startup(site, repeats: int = 3) -> dict:
     """Whole processes timed from outside: ``occ-cosim run`` of the hidden scene with QMDP (imports, compiled kernels
     from their cache, SUMO start, the 15 s episode, the figure, the files) against a bare libsumo process stepping
@@ -303,7 +318,10 @@ def bench_startup(site, repeats: int = 3) -> dict:
         "bare_libsumo_process_s_range": [round(min(bares[1:]), 3), round(max(bares[1:]), 3)],
         "run_over_bare": round(run_s / bare_s, 2),
         "run_imports_ms_by_package": imports,
-        "note": "imports are timed with python -X importtime in the same runs (their own overhead included)",
+        "project_bytecode_cached": project_bytecode_cached(),
+        "PYTHONDONTWRITEBYTECODE": bool(os.environ.get("PYTHONDONTWRITEBYTECODE")),
+        "note": "imports are timed with python -X importtime in the same runs (their own overhead included); "
+                "where the project's bytecode is not cached, each run compiles it (about 0.15 s here)",
         "goals": {"run_over_bare": "<= 3"},
     }
 
