@@ -55,6 +55,7 @@ class ReachParams:
     v_ped_max_mps: float = 2.0      # fastest pedestrian assumed: the families' walking speeds reach 2.5 m/s rarely
     ped_speed_margin: float = 0.25  # a person seen walking may speed up by this fraction (up to v_ped_max_mps)
     t_memory_s: float = 3.0         # a person lost from view is assumed walking on, unseen, this long
+    t_pause_s: float = 0.0          # a walker lost from view on a crosswalk may stand still on it this long first
     t_react_s: float = 0.2          # the car's reaction time: perception, decision, actuator lag
     t_latency_s: float = 0.0        # how old what it perceives is (a perception latency): people come nearer meanwhile
     noise_margin_m: float = 0.0     # a person it sees may be this much nearer than its sighting (position noise)
@@ -75,7 +76,7 @@ class ReachParams:
 
     def __post_init__(self) -> None:
         ranges = {"v_ped_max_mps": (0.1, 10.0), "ped_speed_margin": (0.0, 10.0),
-                  "t_memory_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "t_latency_s": (0.0, 2.0),
+                  "t_memory_s": (0.0, 30.0), "t_pause_s": (0.0, 30.0), "t_react_s": (0.0, 3.0), "t_latency_s": (0.0, 2.0),
                   "noise_margin_m": (0.0, 2.0), "a_plan_mps2": (0.5, 10.0),
                   "t_buffer_s": (0.0, 10.0), "v_creep_mps": (0.0, 10.0),
                   "ped_radius_m": (0.0, 2.0), "corridor_margin_m": (0.0, 5.0), "pass_stopped_vehicle": (0.0, 1.0),
@@ -87,15 +88,20 @@ class ReachParams:
                 raise ValueError(f"reach: {f.name} must be in [{lo:g}, {hi:g}] (got {v!r})")
 
 
-def _still_crossing(q, age_s: float, crosswalks) -> bool:
+def _still_crossing(q, age_s: float, crosswalks, pause_s: float = 0.0) -> bool:
     """Whether a person last seen ``age_s`` ago walking on a crosswalk would still be on it, carried on at
-    ``LOST_PACE`` of its measured velocity."""
+    ``LOST_PACE`` of its measured velocity after standing still ``pause_s`` of that time."""
     if not q.on_crosswalk or math.hypot(q.v_s_mps, q.v_l_mps) <= WALKING_MPS:
         return False
-    s, l = q.s_m + LOST_PACE * q.v_s_mps * age_s, q.l_m + LOST_PACE * q.v_l_mps * age_s
+    walked_s = max(age_s - pause_s, 0.0)
+    s, l = q.s_m + LOST_PACE * q.v_s_mps * walked_s, q.l_m + LOST_PACE * q.v_l_mps * walked_s
+    return any(_touches(q, s, l, cw.box) for cw in crosswalks)
+
+
+def _touches(q, s_m: float, l_m: float, box) -> bool:
+    """Whether person ``q``'s footprint, centred at (s_m, l_m), touches the path-frame box."""
     hs, hl = 0.5 * q.length_m, 0.5 * q.width_m
-    return any(b.s_min - hs <= s <= b.s_max + hs and b.l_min - hl <= l <= b.l_max + hl
-               for b in (cw.box for cw in crosswalks))
+    return box.s_min - hs <= s_m <= box.s_max + hs and box.l_min - hl <= l_m <= box.l_max + hl
 
 
 def _on_foot(roadmap, l_m: np.ndarray) -> np.ndarray:
@@ -357,12 +363,24 @@ class ReachPolicy(SpeedPolicy):
         """(seconds since seen, person) for every person seen now (0) and every person lost from view less than
         ``t_memory_s`` ago: one that walks behind the parked vehicle towards the crosswalk is still coming. One lost
         from view walking on a crosswalk is remembered for as long as it would still be on it at ``LOST_PACE`` of
-        its measured pace (a walker lost on the far lanes of a wide road is still crossing them)."""
+        its measured pace (a walker lost on the far lanes of a wide road is still crossing them), after standing
+        still up to ``t_pause_s`` there."""
         for q in obs.persons:
             self._last_seen[q.id] = (obs.t_s, q)
-        crosswalks = obs.roadmap.crosswalks
-        for pid in [pid for pid, (t, q) in self._last_seen.items()
-                    if obs.t_s - t > self.p.t_memory_s and not _still_crossing(q, obs.t_s - t, crosswalks)]:
+        crosswalks, hidden = obs.roadmap.crosswalks, None
+
+        def kept(q, age_s: float) -> bool:
+            nonlocal hidden
+            if age_s <= self.p.t_memory_s or _still_crossing(q, age_s, crosswalks):
+                return True
+            if not _still_crossing(q, age_s, crosswalks, self.p.t_pause_s):
+                return False
+            # Kept for her pause only while she could stand unseen on the crosswalk she was last seen on: one it
+            # sees whole would show her.
+            hidden = self._hidden_tiles(obs) if hidden is None else hidden
+            return any(self._hidden_on(hidden, cw.box) for cw in crosswalks if _touches(q, q.s_m, q.l_m, cw.box))
+
+        for pid in [pid for pid, (t, q) in self._last_seen.items() if not kept(q, obs.t_s - t)]:
             del self._last_seen[pid]
         return [(obs.t_s - t, q) for t, q in self._last_seen.values()]
 
@@ -386,9 +404,10 @@ class ReachPolicy(SpeedPolicy):
                 ds = min(max(s_m, box.s_min), box.s_max) - s_m
                 dl = min(max(l_m, box.l_min), box.l_max) - l_m
                 if ds * q.v_s_mps + dl * q.v_l_mps <= 0.0:
-                    # Where it went; one lost on a crosswalk at LOST_PACE (``_sightings``: it is still crossing).
-                    pace = LOST_PACE if q.on_crosswalk else 1.0
-                    s_m, l_m, age_s = s_m + pace * q.v_s_mps * age_s, l_m + pace * q.v_l_mps * age_s, 0.0
+                    # Where it went; one lost on a crosswalk at LOST_PACE after standing up to t_pause_s
+                    # (``_sightings``: it is still crossing).
+                    pace, walked_s = (LOST_PACE, max(age_s - p.t_pause_s, 0.0)) if q.on_crosswalk else (1.0, age_s)
+                    s_m, l_m, age_s = s_m + pace * q.v_s_mps * walked_s, l_m + pace * q.v_l_mps * walked_s, 0.0
                     if float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box)) > AWAY_GAP_M:
                         continue
             gap = max(float(_gap_to_box(s_m, l_m, 0.5 * q.length_m, 0.5 * q.width_m, box)) - p.noise_margin_m, 0.0)

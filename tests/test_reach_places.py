@@ -94,6 +94,12 @@ def test_a_walker_lost_on_a_wide_crosswalk_is_kept_on_it_at_three_quarters_of_he
     assert policy._seen_reach_s([(t_kept + 2.0, q)], box) == math.inf  # gone, at any pace
     standing = _walker_on_crosswalk(l_m=5.0, v_l_mps=0.0)
     assert not _still_crossing(standing, 1.0, crosswalks)  # no pace to carry her on: t_memory_s decides
+    # One who may stand still on it first (t_pause_s) is kept that much longer, and is where she paused.
+    assert _still_crossing(q, t_kept + 3.9, crosswalks, pause_s=4.0)
+    assert not _still_crossing(q, t_kept + 4.1, crosswalks, pause_s=4.0)
+    pausing = ReachPolicy(t_pause_s=4.0)
+    assert pausing._seen_reach_s([(t_kept + 2.0, q)], box) == 0.0
+    assert pausing._seen_reach_s([(t_kept + 6.0, q)], box) == math.inf
 
 
 def test_the_places_cap_replaces_a_crosswalk_cap_only_where_it_allows_less_and_keeps_the_stop_line():
@@ -125,3 +131,15 @@ def test_the_time_to_cover_under_a_cap_is_where_the_capped_track_gets_to():
         assert t >= time_to_cover(v0, d, 2.0, 8.33) - 1e-9  # never sooner than without the cap
     assert capped_time_to_cover(0.0, 8.0, 25.0, 2.0, 8.33, *cap) > time_to_cover(8.0, 25.0, 2.0, 8.33) + 1.0
     assert capped_time_to_cover(0.0, 5.0, 7.0, 2.0, 8.33) == time_to_cover(5.0, 7.0, 2.0, 8.33)
+
+
+def test_a_walker_pausing_unseen_on_the_crosswalk_is_waited_for_with_t_pause_s():
+    # The parking street's random seed 20760088 (docs/policies.md, "A walker who pauses unseen"): she stands 6.5 s
+    # in the crosswalk's part a parked car hides. The default forgets her once she would have walked off it and
+    # fails to yield; remembered for the families' longest pause, she is waited for.
+    sc = make_scenario("random", seed=20760088, roadmap=PARKING.map)
+    runs = {pol: simulate(sc, pol, LoopConfig(duration_s=25.0), site=PARKING)[1]
+            for pol in ("reach", "reach:t_pause_s=8")}
+    assert runs["reach"]["failed_to_yield"]
+    assert not runs["reach:t_pause_s=8"]["failed_to_yield"]
+    assert not runs["reach:t_pause_s=8"]["collision"] and not runs["reach:t_pause_s=8"]["deadlock"]
