@@ -98,6 +98,24 @@ def _still_crossing(q, age_s: float, crosswalks, pause_s: float = 0.0) -> bool:
     return any(_touches(q, s, l, cw.box) for cw in crosswalks)
 
 
+def _may_pause_unseen(q, age_s: float, hidden, crosswalks) -> bool:
+    """Whether a walker lost from view on a crosswalk ``age_s`` ago could be standing still on it now, unseen: an
+    unobservable tile (``ReachPolicy._hidden_tiles``) touches her way on the crosswalk since her last sighting (from
+    there to where ``LOST_PACE`` would have taken her, her footprint wide). Where all of it is in view, she would be
+    seen standing there."""
+    s1, l1 = q.s_m + LOST_PACE * q.v_s_mps * age_s, q.l_m + LOST_PACE * q.v_l_mps * age_s
+    hs, hl = 0.5 * q.length_m, 0.5 * q.width_m
+    for cw in crosswalks:
+        if not _touches(q, q.s_m, q.l_m, cw.box):
+            continue  # not the crosswalk she was on
+        b = cw.box
+        s_lo, s_hi = max(min(q.s_m, s1) - hs, b.s_min), min(max(q.s_m, s1) + hs, b.s_max)
+        l_lo, l_hi = max(min(q.l_m, l1) - hl, b.l_min), min(max(q.l_m, l1) + hl, b.l_max)
+        if s_hi > s_lo and l_hi > l_lo and ReachPolicy._hidden_on(hidden, PathBox(s_lo, s_hi, l_lo, l_hi)):
+            return True
+    return False
+
+
 def _touches(q, s_m: float, l_m: float, box) -> bool:
     """Whether person ``q``'s footprint, centred at (s_m, l_m), touches the path-frame box."""
     hs, hl = 0.5 * q.length_m, 0.5 * q.width_m
@@ -375,10 +393,8 @@ class ReachPolicy(SpeedPolicy):
                 return True
             if not _still_crossing(q, age_s, crosswalks, self.p.t_pause_s):
                 return False
-            # Kept for her pause only while she could stand unseen on the crosswalk she was last seen on: one it
-            # sees whole would show her.
             hidden = self._hidden_tiles(obs) if hidden is None else hidden
-            return any(self._hidden_on(hidden, cw.box) for cw in crosswalks if _touches(q, q.s_m, q.l_m, cw.box))
+            return _may_pause_unseen(q, age_s, hidden, crosswalks)
 
         for pid in [pid for pid, (t, q) in self._last_seen.items() if not kept(q, obs.t_s - t)]:
             del self._last_seen[pid]

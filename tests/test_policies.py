@@ -298,4 +298,6 @@ def test_the_startup_bench_says_how_much_of_the_project_has_its_bytecode_cached(
     assert project_bytecode_cached([tmp_path / "pkg"]) == 0.0
     py_compile.compile(str(tmp_path / "pkg" / "a.py"))  # writes the cache whatever PYTHONDONTWRITEBYTECODE says
     assert project_bytecode_cached([tmp_path / "pkg"]) == 0.5
+    (tmp_path / "pkg" / "a.py").write_text("x = 12\n")  # edited since: its cache is stale, compiled again
+    assert project_bytecode_cached([tmp_path / "pkg"]) == 0.0
     assert 0.0 <= project_bytecode_cached() <= 1.0

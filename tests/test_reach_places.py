@@ -143,3 +143,21 @@ def test_a_walker_pausing_unseen_on_the_crosswalk_is_waited_for_with_t_pause_s()
     assert runs["reach"]["failed_to_yield"]
     assert not runs["reach:t_pause_s=8"]["failed_to_yield"]
     assert not runs["reach:t_pause_s=8"]["collision"] and not runs["reach:t_pause_s=8"]["deadlock"]
+
+
+def test_a_pausing_walker_is_kept_only_while_her_way_on_the_crosswalk_is_hidden():
+    from occ_cosim.core.geometry import PathBox
+    from policies.reach import _may_pause_unseen
+
+    box = PathBox(43.5, 46.5, -5.0, 15.0)
+    crosswalks = [type("Crosswalk", (), {"box": box})()]
+    q = _walker_on_crosswalk(l_m=5.0, v_l_mps=1.2)  # walking to +l: at 75 % of 1.2 m/s she is at l = 9.5 after 5 s
+
+    def tiles(*centres):  # unobservable tiles of a tenth of a metre at these (s, l)
+        return np.array([c[0] for c in centres], float), np.array([c[1] for c in centres], float), 0.05
+
+    assert not _may_pause_unseen(q, 5.0, tiles(), crosswalks)  # all in view: she would be seen standing
+    assert _may_pause_unseen(q, 5.0, tiles((45.0, 8.0)), crosswalks)  # on her way, hidden
+    assert not _may_pause_unseen(q, 5.0, tiles((45.0, 12.0)), crosswalks)  # beyond where she could have got
+    assert not _may_pause_unseen(q, 5.0, tiles((45.0, 2.0)), crosswalks)  # behind her last sighting
+    assert not _may_pause_unseen(q, 5.0, tiles((50.0, 8.0)), crosswalks)  # off the crosswalk

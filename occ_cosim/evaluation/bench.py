@@ -273,18 +273,34 @@ def _imports_by_package_ms(importtime_log: str) -> dict[str, float]:
     return {k: round(v, 1) for k, v in sorted(totals.items(), key=lambda kv: -kv[1])[:8]}
 
 
-def project_bytecode_cached(roots: list[Path] | None = None) -> float:
-    """The share of the modules under ``roots`` (default: this project's packages, ``occ_cosim`` and ``policies``)
-    whose bytecode cache is on disk. Where ``PYTHONDONTWRITEBYTECODE`` is set, an editable checkout's never is,
-    and every process compiles them again (docs/design.md, "How fast")."""
+def _bytecode_current(source: Path) -> bool:
+    """Whether ``source`` has a bytecode cache that Python will use: this interpreter's magic number and, for a
+    timestamp cache, the source's modification time and size as they are now (PEP 552's header)."""
     import importlib.util
 
+    try:
+        head = Path(importlib.util.cache_from_source(str(source))).read_bytes()[:16]
+    except OSError:
+        return False
+    if len(head) < 16 or head[:4] != importlib.util.MAGIC_NUMBER:
+        return False
+    if int.from_bytes(head[4:8], "little") & 1:
+        return True  # a hash-based cache: checked against the source's hash when imported, if at all
+    st = source.stat()
+    return (int.from_bytes(head[8:12], "little") == int(st.st_mtime) & 0xFFFFFFFF
+            and int.from_bytes(head[12:16], "little") == st.st_size & 0xFFFFFFFF)
+
+
+def project_bytecode_cached(roots: list[Path] | None = None) -> float:
+    """The share of the modules under ``roots`` (default: this project's packages, ``occ_cosim`` and ``policies``)
+    with a current bytecode cache on disk. Where ``PYTHONDONTWRITEBYTECODE`` is set, an editable checkout's never
+    is written, and every process compiles the modules again (docs/design.md, "How fast")."""
     if roots is None:
         import policies
 
         roots = [Path(__file__).resolve().parents[1], Path(policies.__file__).resolve().parent]
     sources = [p for root in roots for p in Path(root).rglob("*.py")]
-    cached = sum(Path(importlib.util.cache_from_source(str(p))).exists() for p in sources)
+    cached = sum(_bytecode_current(p) for p in sources)
     return round(cached / len(sources), 3) if sources else 1.0
 
 
