@@ -391,8 +391,8 @@ class ReachPolicy(SpeedPolicy):
             nonlocal hidden
             if age_s <= self.p.t_memory_s or _still_crossing(q, age_s, crosswalks):
                 return True
-            if not _still_crossing(q, age_s, crosswalks, self.p.t_pause_s):
-                return False
+            if self.p.t_pause_s <= 0.0 or not _still_crossing(q, age_s, crosswalks, self.p.t_pause_s):
+                return False  # (with no pause, the test above was this one)
             hidden = self._hidden_tiles(obs) if hidden is None else hidden
             return _may_pause_unseen(q, age_s, hidden, crosswalks)
 
