@@ -107,6 +107,17 @@ def test_on_a_long_road_the_dart_out_stands_near_enough_the_goal_for_the_episode
         assert policy == "oracle" or not summary["collision"]           # the crosswalks' rules only)
 
 
+def test_weaving_round_the_pair_the_mpc_stops_for_its_front_corner_before_it_scrapes_the_second_vehicle():
+    """Arterial seed 27200333 with ``pomdp`` (docs/model.md, "What the envelope does not hold"): the car overshoots
+    round the first parked vehicle and steers back at its slew limit, heading towards the second. Its centre kept
+    near the envelope, the front corner passed the second vehicle at 0.012 m; the MPC now counts the planned
+    corner as blocked, and the car brakes and passes it with most of the buffer."""
+    site = load_site("arterial")
+    sc = make_scenario("dart_out", seed=27200333, roadmap=site.map)
+    _, m = simulate(sc, "pomdp", LoopConfig(duration_s=20.0), site=site)
+    assert m["min_vehicle_clearance_m"] > 0.25 and not m["collision_vehicle"] and m["reached_goal"], m
+
+
 def test_reach_meets_a_fremont_dart_out_and_a_hit_from_the_gap_is_judged_from_its_stepping_out():
     """On Fremont the child in the gap stands in the ego lane from the start, hidden; the oracle, driving on at the
     limit, is hit by the child stepping past the parked cars' side when it can no longer stop (unavoidable);

@@ -438,19 +438,20 @@ class LateralMpc:
         t_rel = t_nodes - t_nodes[0]
         e_min, e_max = self.envelope(s_nodes, x.lat_m, list(obstacles), t_rel, keep_clear)
         if p.solver == "daqp":
-            ok, status, delta_plan, e_plan, senv = self._solve_condensed(x, delta_applied_rad, steps, ux_model, dts,
-                                                                         e_min, e_max)
+            ok, status, delta_plan, e_plan, dpsi_plan, senv = self._solve_condensed(x, delta_applied_rad, steps,
+                                                                                    ux_model, dts, e_min, e_max)
             z, y = delta_plan, np.zeros(0)  # the condensed QP's primal is the steer plan; DAQP keeps its own warm start
         else:
             ok, status, z, y = self._solve_sparse(x, delta_applied_rad, steps, ux_model, dts, e_min, e_max, t_nodes)
             if ok:
                 lay = self.layout
                 delta_plan, e_plan, senv = lay.delta.of(z).copy(), lay.q.of(z)[:, Q_E].copy(), lay.s_env.of(z)
+                dpsi_plan = lay.q.of(z)[:, Q_DPSI]
         solve_ms = 1e3 * (time.perf_counter() - t0)
         if ok:
             self._plan = _Plan(t_nodes, delta_plan, z.copy(), y.copy())
             slack_max = float(senv.max())
-            blocked = self._blocked(s_nodes, senv, obstacles, t_rel)
+            blocked = self._blocked(s_nodes, senv, obstacles, t_rel, x.lat_m, e_plan, dpsi_plan)
         else:
             delta_plan, e_plan = _shifted_plan(self._plan, t_nodes, delta_applied_rad), np.full(n_nodes, np.nan)
             slack_max, blocked = float("nan"), None
@@ -471,7 +472,7 @@ class LateralMpc:
 
     def _solve_condensed(self, x, delta_applied_rad, steps, ux_model, dts, e_min, e_max):
         """The condensed QP by DAQP (``occ_cosim.vehicle.mpc_condensed``), the same costs and rows as the sparse
-        one: (usable, status, steer plan, e plan, env slack per node)."""
+        one: (usable, status, steer plan, e plan, heading error plan, env slack per node)."""
         p, v = self.p, self.vehicle
         qp = self._condensed = self._condensed or CondensedQp(self.n_steps)
         dpsi = wrap_angle(x.psi_rad - self._path_heading)
@@ -485,11 +486,12 @@ class LateralMpc:
         delta_plan, flag = qp.solve()
         ok = flag > 0 and bool(np.isfinite(delta_plan).all())
         if not ok:  # (CondensedQp sets DAQP up afresh for the next solve)
-            return False, _DAQP_STATUS.get(flag, f"daqp exit {flag}"), delta_plan, None, None
+            return False, _DAQP_STATUS.get(flag, f"daqp exit {flag}"), delta_plan, None, None, None
         e_plan = c[:, Q_E] + S[:, Q_E] @ delta_plan
+        dpsi_plan = c[:, Q_DPSI] + S[:, Q_DPSI] @ delta_plan
         senv = np.zeros(self.n_steps + 1)
         senv[1:] = np.maximum(0.0, np.maximum(e_min[1:] - e_plan[1:], e_plan[1:] - e_max[1:]))
-        return True, _DAQP_STATUS[flag], delta_plan, e_plan, senv
+        return True, _DAQP_STATUS[flag], delta_plan, e_plan, dpsi_plan, senv
 
     def _steer_now_limits(self, delta_applied_rad: float) -> tuple[float, float]:
         """Node 0's steer: within the limit and one short step's slew from the steer applied."""
@@ -578,18 +580,40 @@ class LateralMpc:
         shift = ob.v_s_mps * t_rel_s if (ob.v_s_mps and t_rel_s is not None) else 0.0
         return (front >= ob.s_min + shift) & (rear <= ob.s_max + shift)
 
-    def _blocked(self, s_nodes, senv, obstacles, t_rel_s=None) -> float | None:
+    def _blocked(self, s_nodes, senv, obstacles, t_rel_s=None, e_now_m=None, e_plan=None,
+                 dpsi_plan=None) -> float | None:
         """The near edge of the nearest obstacle the plan cannot clear: the env slack exceeds ``block_slack_m`` at
         a node alongside it (a smaller slack eats into the buffer but still passes; it is normal when the car is
-        close). Judged per obstacle: a plan that swerves off the road before an obstacle it cannot pass spends its
-        slack there too."""
+        close), or, with the plan's e and heading error given, a corner of the body does (``_corner_intrudes``).
+        Judged per obstacle: a plan that swerves off the road before an obstacle it cannot pass spends its slack
+        there too."""
         bad = senv > self.p.block_slack_m
-        if not bad.any():
+        corners = e_plan is not None and dpsi_plan is not None
+        if not bad.any() and not corners:
             return None
         # A standing obstacle only: a stop before a moving one would not stay where it was put.
         ahead = [ob.s_min for ob in obstacles if ob.v_s_mps == 0.0 and ob.s_max >= s_nodes[0]
-                 and np.any(bad & self._alongside(s_nodes, ob, t_rel_s))]
+                 and (np.any(bad & self._alongside(s_nodes, ob, t_rel_s))
+                      or (corners and self._corner_intrudes(s_nodes, ob, e_now_m, e_plan, dpsi_plan)))]
         return min(ahead) if ahead else None
+
+    def _corner_intrudes(self, s_nodes, ob: PathBox, e_now_m: float, e_plan, dpsi_plan) -> bool:
+        """Whether a front or rear corner of the planned body, alongside the standing obstacle ``ob``, comes more
+        than ``block_slack_m`` into the obstacle's buffer. The envelope bounds the centre of gravity alone; heading
+        towards the obstacle, the front corner is ``cg_to_front_m`` x dpsi nearer to it (docs/model.md, "What the
+        envelope does not hold: close passes"), and a car steering back at its slew limit meets the bound nose
+        first."""
+        body, p = self.body, self.p
+        half_w = 0.5 * body.width_m + p.obstacle_buffer_m
+        right = 0.5 * (ob.l_min + ob.l_max) <= e_now_m  # the envelope's choice of side
+        for x_m in (body.cg_to_front_m, body.cg_to_front_m - body.length_m):
+            s_c = s_nodes + x_m
+            beside = (s_c >= ob.s_min - p.obstacle_s_buffer_m) & (s_c <= ob.s_max + p.obstacle_s_buffer_m)
+            e_c = e_plan + x_m * dpsi_plan
+            intrusion = (ob.l_max + half_w - e_c) if right else (e_c - (ob.l_min - half_w))
+            if np.any(beside[1:] & (intrusion[1:] > p.block_slack_m)):
+                return True
+        return False
 
     def planned_delta(self, t_s: float) -> float:
         """The last good plan's steer at time t (held between solves when the MPC runs slower than control)."""
