@@ -773,3 +773,19 @@ def boxes_distance_to_polygons(center_e, center_n, fwd_e, fwd_n, half_length, ha
                 sep = p_hi < b_lo or b_hi < p_lo
         out[i] = min(d_vert, d_edge) if sep else 0.0
     return out
+
+
+@numba.njit(cache=True)
+def corner_intrudes(s_nodes, e_plan, dpsi_plan, s_lo, s_hi, bound, left, corners_x, slack):
+    """``LateralMpc._corner_intrudes``: whether, at a node after the first, a body corner at ``corners_x`` from the
+    centre of gravity along the path (front > 0, rear < 0) lies within [s_lo, s_hi] and has its offset
+    e + x dpsi more than ``slack`` beyond ``bound``: above it for an obstacle on the left, below it on the right."""
+    for k in range(1, s_nodes.shape[0]):
+        for x in corners_x:
+            s_c = s_nodes[k] + x
+            if s_c < s_lo or s_c > s_hi:
+                continue
+            e_c = e_plan[k] + x * dpsi_plan[k]
+            if (e_c - bound if left else bound - e_c) > slack:
+                return True
+    return False

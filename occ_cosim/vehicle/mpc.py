@@ -361,6 +361,7 @@ class LateralMpc:
         self._path_heading = (frame or default_map().frame).heading_rad
         self.vehicle = v = vehicle or VehicleParams()
         self.body = body or EgoBody()
+        self._corners_x = np.array((self.body.cg_to_front_m, self.body.cg_to_front_m - self.body.length_m))
         road = road or default_map().road
         self.road_e_min = road.l_min + 0.5 * self.body.width_m + p.edge_buffer_m
         self.road_e_max = road.l_max - 0.5 * self.body.width_m - p.edge_buffer_m
@@ -588,12 +589,12 @@ class LateralMpc:
         Judged per obstacle: a plan that swerves off the road before an obstacle it cannot pass spends its slack
         there too."""
         bad = senv > self.p.block_slack_m
-        corners = e_plan is not None and dpsi_plan is not None
-        if not bad.any() and not corners:
+        any_bad, corners = bool(bad.any()), e_plan is not None and dpsi_plan is not None
+        if not any_bad and not corners:
             return None
         # A standing obstacle only: a stop before a moving one would not stay where it was put.
         ahead = [ob.s_min for ob in obstacles if ob.v_s_mps == 0.0 and ob.s_max >= s_nodes[0]
-                 and (np.any(bad & self._alongside(s_nodes, ob, t_rel_s))
+                 and ((any_bad and np.any(bad & self._alongside(s_nodes, ob, t_rel_s)))
                       or (corners and self._corner_intrudes(s_nodes, ob, e_now_m, e_plan, dpsi_plan)))]
         return min(ahead) if ahead else None
 
@@ -603,17 +604,11 @@ class LateralMpc:
         towards the obstacle, the front corner is ``cg_to_front_m`` x dpsi nearer to it (docs/model.md, "What the
         envelope does not hold: close passes"), and a car steering back at its slew limit meets the bound nose
         first."""
-        body, p = self.body, self.p
-        half_w = 0.5 * body.width_m + p.obstacle_buffer_m
+        p, half_w = self.p, 0.5 * self.body.width_m + self.p.obstacle_buffer_m
         right = 0.5 * (ob.l_min + ob.l_max) <= e_now_m  # the envelope's choice of side
-        for x_m in (body.cg_to_front_m, body.cg_to_front_m - body.length_m):
-            s_c = s_nodes + x_m
-            beside = (s_c >= ob.s_min - p.obstacle_s_buffer_m) & (s_c <= ob.s_max + p.obstacle_s_buffer_m)
-            e_c = e_plan + x_m * dpsi_plan
-            intrusion = (ob.l_max + half_w - e_c) if right else (e_c - (ob.l_min - half_w))
-            if np.any(beside[1:] & (intrusion[1:] > p.block_slack_m)):
-                return True
-        return False
+        return compiled.corner_intrudes(s_nodes, e_plan, dpsi_plan, ob.s_min - p.obstacle_s_buffer_m,
+                                        ob.s_max + p.obstacle_s_buffer_m, ob.l_max + half_w if right
+                                        else ob.l_min - half_w, not right, self._corners_x, p.block_slack_m)
 
     def planned_delta(self, t_s: float) -> float:
         """The last good plan's steer at time t (held between solves when the MPC runs slower than control)."""
