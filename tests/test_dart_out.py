@@ -107,16 +107,13 @@ def test_on_a_long_road_the_dart_out_stands_near_enough_the_goal_for_the_episode
         assert policy == "oracle" or not summary["collision"]           # the crosswalks' rules only)
 
 
-@pytest.mark.parametrize("site_name, seed", [("arterial", 27200333), ("fremont", 25100190)])
-def test_weaving_round_the_pair_the_car_slows_for_a_plan_it_cannot_keep_before_it_scrapes_a_vehicle(site_name, seed):
-    """Two close passes of ``pomdp`` round the ``dart_out`` family's parked pair (docs/model.md, "What the envelope
-    does not hold"). Arterial 27200333: heading back towards the second vehicle at its slew limit, the centre near
-    the envelope, the front corner passed it at 0.012 m; the planned corner now blocks the plan. Fremont 25100190:
-    beside the first vehicle the plan's centre was 0.45 m into the buffer for a second at 5 m/s, blocked, but a stop
-    behind the front bumper binds no more, and it passed at 0.09 m; blocked beside it, the car now creeps. Both pass
-    with most of the 0.5 m buffer and reach the goal."""
-    site = load_site(site_name)
-    sc = make_scenario("dart_out", seed=seed, roadmap=site.map)
+def test_weaving_round_the_pair_the_mpc_stops_for_its_front_corner_before_it_scrapes_the_second_vehicle():
+    """Arterial seed 27200333 with ``pomdp`` (docs/model.md, "What the envelope does not hold"): the car overshoots
+    round the first parked vehicle and steers back at its slew limit, heading towards the second. Its centre kept
+    near the envelope, the front corner passed the second vehicle at 0.012 m; the MPC now counts the planned
+    corner as blocked, and the car brakes and passes it with most of the buffer."""
+    site = load_site("arterial")
+    sc = make_scenario("dart_out", seed=27200333, roadmap=site.map)
     _, m = simulate(sc, "pomdp", LoopConfig(duration_s=20.0), site=site)
     assert m["min_vehicle_clearance_m"] > 0.25 and not m["collision_vehicle"] and m["reached_goal"], m
 

@@ -50,7 +50,7 @@ from occ_cosim.core.params import EgoBody, check_ranges
 from occ_cosim.world.roadmap import RoadMap
 from occ_cosim.world.site import default_map
 from occ_cosim.world.scenario import Scenario
-from occ_cosim.vehicle.speed import STOP_BEHIND_M, SpeedController, SpeedParams
+from occ_cosim.vehicle.speed import SpeedController, SpeedParams
 from occ_cosim.world.sumo_world import EgoPose  # plain data; importing the bridge does not start SUMO
 from occ_cosim.vehicle.plant import Vehicle, VehicleParams, VehicleState
 from occ_cosim.sim.safety import BESIDE_MEMORY_S, SafetyLayer
@@ -497,16 +497,9 @@ class Episode:
         body, last = self.body, steering.last
         horizon_m = body.cg_to_front_m + (float(last.s_nodes_m[-1] - last.s_nodes_m[0]) if last else 0.0)
         fallback = last is not None and last.fallback and not steering.paused
-        front = x.s_m + body.cg_to_front_m
-        cap, cap_s, cap_end = decision.v_cap_mps, decision.cap_s_m, decision.cap_end_s_m
-        if steering.blocked_s_m is not None and steering.blocked_s_m < front - STOP_BEHIND_M:
-            # The plan cannot clear an obstacle the car is already beside, so a stop before it binds no more: creep,
-            # where the steer's slew turns the car more per metre (docs/model.md, "Blocked obstacle").
-            v_creep = self.speed.p.v_blocked_beside_mps
-            cap, cap_s, cap_end = (v_creep if cap is None else min(cap, v_creep)), None, None
-        ax, v_ref = self.speed.command(x.ux_mps, front, decision.scale, stops, horizon_m, brake=fallback,
-                                       v_cap_mps=cap, cap_s_m=cap_s, cap_decel_mps2=decision.cap_decel_mps2,
-                                       cap_end_s_m=cap_end)
+        ax, v_ref = self.speed.command(x.ux_mps, x.s_m + body.cg_to_front_m, decision.scale, stops, horizon_m,
+                                       brake=fallback, v_cap_mps=decision.v_cap_mps, cap_s_m=decision.cap_s_m,
+                                       cap_decel_mps2=decision.cap_decel_mps2, cap_end_s_m=decision.cap_end_s_m)
         solved = False
         if k % self._every_mpc == 0:
             # Held at rest with nothing to drive to: the MPC pauses and the steer is held (Pigeon.jl pauses the X1's

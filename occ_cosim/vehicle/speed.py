@@ -19,9 +19,6 @@ from occ_cosim.core import compiled
 from occ_cosim.core.params import check_ranges
 
 
-STOP_BEHIND_M = 0.5  # a stop up to this far behind the front bumper still binds (the bumper has just passed it)
-
-
 @dataclass(frozen=True)
 class SpeedParams:
     v_max_mps: float = 10.0        # the desired speed: the road's limit (docs/frames.md)
@@ -33,13 +30,12 @@ class SpeedParams:
     fallback_brake_mps2: float = 3.0  # braking while the lateral MPC is in fallback
     hold_speed_mps: float = 0.05   # below this with v_ref = 0 the brakes hold the car
     brake_ramp_mps3: float = 50.0  # how fast the actuator builds up braking (the vehicle's ax_brake_rate_max_mps3)
-    v_blocked_beside_mps: float = 2.0  # the cap while the lateral plan cannot clear an obstacle the car is beside
 
     def __post_init__(self) -> None:
         check_ranges(self, (("v_max_mps", 0.1, 60.0), ("kp_per_s", 0.01, 100.0), ("a_comf_mps2", 0.1, 10.0),
                             ("a_accel_mps2", 0.1, 10.0), ("a_brake_mps2", 0.1, 15.0), ("stop_margin_m", 0.0, 20.0),
                             ("fallback_brake_mps2", 0.0, 15.0), ("hold_speed_mps", 0.0, 1.0),
-                            ("brake_ramp_mps3", 0.1, 1000.0), ("v_blocked_beside_mps", 0.1, 10.0)))
+                            ("brake_ramp_mps3", 0.1, 1000.0)))
 
 
 def time_to_cover(v0_mps: float, distance_m: float, a_mps2: float, v_max_mps: float) -> float:
@@ -140,7 +136,7 @@ class SpeedController:
                 if vc < v:
                     v, slope = vc, -a / vc
         for s_stop in stops_s_m:
-            if s_stop - s_front_m > horizon_m or s_stop < s_front_m - STOP_BEHIND_M:
+            if s_stop - s_front_m > horizon_m or s_stop < s_front_m - 0.5:
                 continue  # beyond the horizon, or already behind the bumper
             nearest = min(nearest, s_stop - s_front_m)
             d = s_stop - p.stop_margin_m - s_front_m
