@@ -288,33 +288,39 @@ def test_daqp_plans_match_osqp_run_to_a_tight_tolerance_on_qps_recorded_round_th
         assert (blocked > 0) == want_blocked, blocked
 
 
-def test_a_plan_whose_body_corner_eats_the_buffer_is_blocked_though_its_centre_keeps_the_envelope():
-    """A standing obstacle on the left, the plan's centre of gravity on its bound (no slack): parallel to it, the
-    plan clears it; heading 0.2 rad towards it, the front corner, 2.1 m ahead, comes 0.42 m into the 0.5 m buffer
-    (more than block_slack_m, 0.3), so the plan is blocked at its near edge; heading 0.2 rad away with the rear
-    beside it, the rear corner swings into it; 0.1 rad (0.21 m) still passes; and the corner does not count where
-    it is not beside the obstacle."""
+def test_a_plan_whose_front_corner_eats_the_buffer_is_blocked_though_its_centre_keeps_the_envelope():
+    """A standing obstacle ahead, the plan's centre of gravity on its bound (no slack). Parallel to it, the plan
+    clears it; heading 0.2 rad towards it, the front corner, 2.1 m ahead, comes 0.42 m into the 0.5 m buffer (more
+    than block_slack_m, 0.3), so the plan is blocked at its near edge, on either side; 0.1 rad (0.21 m) still
+    passes. The corner does not count where it is not beside the obstacle, nor where it is no deeper than now (a
+    car standing there is not held for good), nor once the obstacle's near edge is more than 0.5 m behind the front
+    bumper, where a stop no longer binds (it would hide the stop for an obstacle farther on)."""
     from occ_cosim.core.geometry import PathBox
 
     mpc = LateralMpc(MpcParams())
     body, p = mpc.body, mpc.p
-    ob = PathBox(20.0, 25.0, 1.0, 3.0)
-    e_bound = ob.l_min - (0.5 * body.width_m + p.obstacle_buffer_m)
-    s_nodes = np.linspace(15.0, 30.0, 31)
-    e_plan, no_slack = np.full(31, e_bound), np.zeros(31)
+    half_w = 0.5 * body.width_m + p.obstacle_buffer_m
+    left, right = PathBox(20.0, 25.0, 1.0, 3.0), PathBox(20.0, 25.0, -3.0, -1.0)
+    s_nodes, no_slack = np.linspace(15.0, 30.0, 31), np.zeros(31)
 
-    def blocked(dpsi, s=s_nodes):
-        return mpc._blocked(s, no_slack, [ob], None, 0.0, e_plan, np.full(31, dpsi))
+    def blocked(ob, dpsi, s=s_nodes, dpsi_now=0.0):
+        e_bound = ob.l_min - half_w if ob is left else ob.l_max + half_w
+        heading = np.full(31, dpsi)
+        heading[0] = dpsi_now
+        return mpc._blocked(s, no_slack, [ob], None, (0.0, np.full(31, e_bound), heading))
 
-    assert blocked(0.0) is None
-    assert blocked(0.2) == ob.s_min
-    assert blocked(-0.2) == ob.s_min  # the rear, 2.5 m behind the centre, swings left
-    assert blocked(0.1) is None and blocked(-0.1) is None
+    assert blocked(left, 0.0) is None and blocked(right, 0.0) is None
+    assert blocked(left, 0.2) == left.s_min and blocked(right, -0.2) == right.s_min
+    assert blocked(left, -0.2) is None and blocked(right, 0.2) is None  # heading away from it
+    assert blocked(left, 0.1) is None
+    assert blocked(left, 0.2, dpsi_now=0.2) is None  # no deeper than the corner is now
     # The whole plan before the obstacle: the front corner is beside it only from s = 20 - 0.5 - 2.115 on.
-    assert blocked(0.2, np.linspace(5.0, 17.0, 31)) is None
-    assert blocked(0.2, np.linspace(5.0, 17.5, 31)) == ob.s_min
-    # Without the plan's heading the rule is the centre's alone, as before.
-    assert mpc._blocked(s_nodes, no_slack, [ob], None) is None
+    assert blocked(left, 0.2, np.linspace(5.0, 17.0, 31)) is None
+    assert blocked(left, 0.2, np.linspace(5.0, 17.5, 31)) == left.s_min
+    # The front bumper 0.6 m past the near edge: beside it, no stop.
+    assert blocked(left, 0.2, np.linspace(20.6 - body.cg_to_front_m, 30.0, 31)) is None
+    # Without the plan the rule is the centre's alone, as before.
+    assert mpc._blocked(s_nodes, no_slack, [left], None) is None
 
 
 def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():

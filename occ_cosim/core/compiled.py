@@ -776,16 +776,18 @@ def boxes_distance_to_polygons(center_e, center_n, fwd_e, fwd_n, half_length, ha
 
 
 @numba.njit(cache=True)
-def corner_intrudes(s_nodes, e_plan, dpsi_plan, s_lo, s_hi, bound, left, corners_x, slack):
-    """``LateralMpc._corner_intrudes``: whether, at a node after the first, a body corner at ``corners_x`` from the
-    centre of gravity along the path (front > 0, rear < 0) lies within [s_lo, s_hi] and has its offset
-    e + x dpsi more than ``slack`` beyond ``bound``: above it for an obstacle on the left, below it on the right."""
+def corner_intrudes(s_nodes, e_plan, dpsi_plan, s_lo, s_hi, bound, left, x_m, slack):
+    """``LateralMpc._corner_intrudes``: whether, at a node after the first, the body's corner ``x_m`` ahead of the
+    centre of gravity along the path lies within [s_lo, s_hi] with its offset e + x dpsi more than ``slack`` beyond
+    ``bound`` (above it for an obstacle on the left, below it on the right), and farther beyond it than the corner
+    is now (node 0)."""
+    now = e_plan[0] + x_m * dpsi_plan[0] - bound if left else bound - (e_plan[0] + x_m * dpsi_plan[0])
+    limit = max(slack, now)
     for k in range(1, s_nodes.shape[0]):
-        for x in corners_x:
-            s_c = s_nodes[k] + x
-            if s_c < s_lo or s_c > s_hi:
-                continue
-            e_c = e_plan[k] + x * dpsi_plan[k]
-            if (e_c - bound if left else bound - e_c) > slack:
-                return True
+        s_c = s_nodes[k] + x_m
+        if s_c < s_lo or s_c > s_hi:
+            continue
+        e_c = e_plan[k] + x_m * dpsi_plan[k]
+        if (e_c - bound if left else bound - e_c) > limit:
+            return True
     return False

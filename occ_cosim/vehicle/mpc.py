@@ -43,6 +43,7 @@ from occ_cosim.vehicle.mpc_model import NQ, Q_DPSI, Q_E, Q_UY, Q_YAW_RATE, discr
 from occ_cosim.core.params import EgoBody, check_ranges
 from occ_cosim.world.site import default_map
 from occ_cosim.vehicle.plant import G_MPS2, VehicleParams, VehicleState
+from occ_cosim.vehicle.speed import STOP_BEHIND_M
 
 __all__ = ["LateralMpc", "MpcParams", "MpcResult", "QpLayout", "expm_batch"]
 
@@ -361,7 +362,6 @@ class LateralMpc:
         self._path_heading = (frame or default_map().frame).heading_rad
         self.vehicle = v = vehicle or VehicleParams()
         self.body = body or EgoBody()
-        self._corners_x = np.array((self.body.cg_to_front_m, self.body.cg_to_front_m - self.body.length_m))
         road = road or default_map().road
         self.road_e_min = road.l_min + 0.5 * self.body.width_m + p.edge_buffer_m
         self.road_e_max = road.l_max - 0.5 * self.body.width_m - p.edge_buffer_m
@@ -447,12 +447,12 @@ class LateralMpc:
             if ok:
                 lay = self.layout
                 delta_plan, e_plan, senv = lay.delta.of(z).copy(), lay.q.of(z)[:, Q_E].copy(), lay.s_env.of(z)
-                dpsi_plan = lay.q.of(z)[:, Q_DPSI]
+                dpsi_plan = lay.q.of(z)[:, Q_DPSI].copy()
         solve_ms = 1e3 * (time.perf_counter() - t0)
         if ok:
             self._plan = _Plan(t_nodes, delta_plan, z.copy(), y.copy())
             slack_max = float(senv.max())
-            blocked = self._blocked(s_nodes, senv, obstacles, t_rel, x.lat_m, e_plan, dpsi_plan)
+            blocked = self._blocked(s_nodes, senv, obstacles, t_rel, (x.lat_m, e_plan, dpsi_plan))
         else:
             delta_plan, e_plan = _shifted_plan(self._plan, t_nodes, delta_applied_rad), np.full(n_nodes, np.nan)
             slack_max, blocked = float("nan"), None
@@ -581,34 +581,39 @@ class LateralMpc:
         shift = ob.v_s_mps * t_rel_s if (ob.v_s_mps and t_rel_s is not None) else 0.0
         return (front >= ob.s_min + shift) & (rear <= ob.s_max + shift)
 
-    def _blocked(self, s_nodes, senv, obstacles, t_rel_s=None, e_now_m=None, e_plan=None,
-                 dpsi_plan=None) -> float | None:
+    def _blocked(self, s_nodes, senv, obstacles, t_rel_s=None, plan=None) -> float | None:
         """The near edge of the nearest obstacle the plan cannot clear: the env slack exceeds ``block_slack_m`` at
         a node alongside it (a smaller slack eats into the buffer but still passes; it is normal when the car is
-        close), or, with the plan's e and heading error given, a corner of the body does (``_corner_intrudes``).
-        Judged per obstacle: a plan that swerves off the road before an obstacle it cannot pass spends its slack
-        there too."""
+        close), or, with ``plan`` = (e now, e plan, heading error plan) given, its front corner does where a stop
+        before it still binds (``_corner_intrudes``). Judged per obstacle: a plan that swerves off the road before
+        an obstacle it cannot pass spends its slack there too."""
         bad = senv > self.p.block_slack_m
-        any_bad, corners = bool(bad.any()), e_plan is not None and dpsi_plan is not None
-        if not any_bad and not corners:
+        any_bad = bool(bad.any())
+        if not any_bad and plan is None:
             return None
         # A standing obstacle only: a stop before a moving one would not stay where it was put.
         ahead = [ob.s_min for ob in obstacles if ob.v_s_mps == 0.0 and ob.s_max >= s_nodes[0]
                  and ((any_bad and np.any(bad & self._alongside(s_nodes, ob, t_rel_s)))
-                      or (corners and self._corner_intrudes(s_nodes, ob, e_now_m, e_plan, dpsi_plan)))]
+                      or (plan is not None and self._corner_intrudes(s_nodes, ob, *plan)))]
         return min(ahead) if ahead else None
 
     def _corner_intrudes(self, s_nodes, ob: PathBox, e_now_m: float, e_plan, dpsi_plan) -> bool:
-        """Whether a front or rear corner of the planned body, alongside the standing obstacle ``ob``, comes more
-        than ``block_slack_m`` into the obstacle's buffer. The envelope bounds the centre of gravity alone; heading
-        towards the obstacle, the front corner is ``cg_to_front_m`` x dpsi nearer to it (docs/model.md, "What the
-        envelope does not hold: close passes"), and a car steering back at its slew limit meets the bound nose
-        first."""
-        p, half_w = self.p, 0.5 * self.body.width_m + self.p.obstacle_buffer_m
+        """Whether the planned front corner comes more than ``block_slack_m`` into the standing obstacle ``ob``'s
+        buffer beside it, and deeper than it is now, while the obstacle's near edge is not yet so far behind the
+        front bumper that a stop before it no longer binds (``STOP_BEHIND_M``). The envelope bounds the centre of
+        gravity alone; heading towards the obstacle, the front corner is ``cg_to_front_m`` x dpsi nearer to it
+        (docs/model.md, "What the envelope does not hold: close passes"), and a car steering back at its slew limit
+        meets the bound nose first. Deeper than now: a car standing with its corner in the buffer is not held there
+        for good by a plan that cannot move it."""
+        p, body = self.p, self.body
+        if ob.s_min < s_nodes[0] + body.cg_to_front_m - STOP_BEHIND_M:
+            return False  # beside it already: a stop would not bind (and would not mask one ahead)
+        half_w = 0.5 * body.width_m + p.obstacle_buffer_m
         right = 0.5 * (ob.l_min + ob.l_max) <= e_now_m  # the envelope's choice of side
+        bound = ob.l_max + half_w if right else ob.l_min - half_w
         return compiled.corner_intrudes(s_nodes, e_plan, dpsi_plan, ob.s_min - p.obstacle_s_buffer_m,
-                                        ob.s_max + p.obstacle_s_buffer_m, ob.l_max + half_w if right
-                                        else ob.l_min - half_w, not right, self._corners_x, p.block_slack_m)
+                                        ob.s_max + p.obstacle_s_buffer_m, bound, not right, body.cg_to_front_m,
+                                        p.block_slack_m)
 
     def planned_delta(self, t_s: float) -> float:
         """The last good plan's steer at time t (held between solves when the MPC runs slower than control)."""

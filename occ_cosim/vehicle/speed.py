@@ -19,6 +19,9 @@ from occ_cosim.core import compiled
 from occ_cosim.core.params import check_ranges
 
 
+STOP_BEHIND_M = 0.5  # a stop up to this far behind the front bumper still binds (the bumper has just passed it)
+
+
 @dataclass(frozen=True)
 class SpeedParams:
     v_max_mps: float = 10.0        # the desired speed: the road's limit (docs/frames.md)
@@ -136,7 +139,7 @@ class SpeedController:
                 if vc < v:
                     v, slope = vc, -a / vc
         for s_stop in stops_s_m:
-            if s_stop - s_front_m > horizon_m or s_stop < s_front_m - 0.5:
+            if s_stop - s_front_m > horizon_m or s_stop < s_front_m - STOP_BEHIND_M:
                 continue  # beyond the horizon, or already behind the bumper
             nearest = min(nearest, s_stop - s_front_m)
             d = s_stop - p.stop_margin_m - s_front_m
