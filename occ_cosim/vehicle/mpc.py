@@ -402,21 +402,27 @@ class LateralMpc:
         obstacle where it will be at the node's time ``t_rel_s`` from now. A ``keep_clear`` box (a person beside
         the car) bounds e at most to where the car is now: the plan holds its offset rather than swerve away,
         which would swing the rear towards the person."""
-        p, body = self.p, self.body
         e_min = np.full(len(s_nodes), self.road_e_min)
         e_max = np.full(len(s_nodes), self.road_e_max)
-        half_w = 0.5 * body.width_m + p.obstacle_buffer_m
         for ob, hold in [(ob, False) for ob in obstacles] + [(ob, True) for ob in keep_clear]:
             hit = self._alongside(s_nodes, ob, t_rel_s)
             if not hit.any():
                 continue
-            if 0.5 * (ob.l_min + ob.l_max) <= e_now_m:   # on our right: stay left of it
-                bound = min(ob.l_max + half_w, e_now_m) if hold else ob.l_max + half_w
+            right, bound = self._side_bound(ob, e_now_m)
+            if right:   # on our right: stay left of it
+                bound = min(bound, e_now_m) if hold else bound
                 e_min = np.where(hit, np.maximum(e_min, bound), e_min)
             else:
-                bound = max(ob.l_min - half_w, e_now_m) if hold else ob.l_min - half_w
+                bound = max(bound, e_now_m) if hold else bound
                 e_max = np.where(hit, np.minimum(e_max, bound), e_max)
         return e_min, e_max
+
+    def _side_bound(self, ob: PathBox, e_now_m: float) -> tuple[bool, float]:
+        """Which side of the car obstacle ``ob`` is on (True: its right, judged from the car's offset now) and the
+        bound on the centre of gravity's e beside it: its side plus the car's half width and the buffer."""
+        half_w = 0.5 * self.body.width_m + self.p.obstacle_buffer_m
+        right = 0.5 * (ob.l_min + ob.l_max) <= e_now_m
+        return right, (ob.l_max + half_w if right else ob.l_min - half_w)
 
     # -- solve ------------------------------------------------------------------------------------------------------
     def solve(self, t_s: float, x: VehicleState, delta_applied_rad: float, ux_nodes: np.ndarray | None = None,
@@ -585,41 +591,55 @@ class LateralMpc:
         """The near edge of the nearest obstacle the plan cannot clear: the env slack exceeds ``block_slack_m`` at
         a node alongside it (a smaller slack eats into the buffer but still passes; it is normal when the car is
         close), or, with ``plan`` = (e now, e plan, heading error plan) given, its front corner does where a stop
-        before it still binds (``_corner_intrudes``). Judged per obstacle: a plan that swerves off the road before
+        before it still binds (``_FrontCorner``). Judged per obstacle: a plan that swerves off the road before
         an obstacle it cannot pass spends its slack there too."""
         bad = senv > self.p.block_slack_m
         any_bad = bool(bad.any())
         if not any_bad and plan is None:
             return None
+        corner = None if plan is None else _FrontCorner(self, s_nodes, *plan)
         # A standing obstacle only: a stop before a moving one would not stay where it was put.
         ahead = [ob.s_min for ob in obstacles if ob.v_s_mps == 0.0 and ob.s_max >= s_nodes[0]
                  and ((any_bad and np.any(bad & self._alongside(s_nodes, ob, t_rel_s)))
-                      or (plan is not None and self._corner_intrudes(s_nodes, ob, *plan)))]
+                      or (corner is not None and corner.intrudes(ob)))]
         return min(ahead) if ahead else None
-
-    def _corner_intrudes(self, s_nodes, ob: PathBox, e_now_m: float, e_plan, dpsi_plan) -> bool:
-        """Whether the planned front corner comes more than ``block_slack_m`` into the standing obstacle ``ob``'s
-        buffer beside it, and deeper than it is now, while the obstacle's near edge is not yet so far behind the
-        front bumper that a stop before it no longer binds (``STOP_BEHIND_M``). The envelope bounds the centre of
-        gravity alone; heading towards the obstacle, the front corner is ``cg_to_front_m`` x dpsi nearer to it
-        (docs/model.md, "What the envelope does not hold: close passes"), and a car steering back at its slew limit
-        meets the bound nose first. Deeper than now: a car standing with its corner in the buffer is not held there
-        for good by a plan that cannot move it."""
-        p, body = self.p, self.body
-        if ob.s_min < s_nodes[0] + body.cg_to_front_m - STOP_BEHIND_M:
-            return False  # beside it already: a stop would not bind (and would not mask one ahead)
-        half_w = 0.5 * body.width_m + p.obstacle_buffer_m
-        right = 0.5 * (ob.l_min + ob.l_max) <= e_now_m  # the envelope's choice of side
-        bound = ob.l_max + half_w if right else ob.l_min - half_w
-        return compiled.corner_intrudes(s_nodes, e_plan, dpsi_plan, ob.s_min - p.obstacle_s_buffer_m,
-                                        ob.s_max + p.obstacle_s_buffer_m, bound, not right, body.cg_to_front_m,
-                                        p.block_slack_m)
 
     def planned_delta(self, t_s: float) -> float:
         """The last good plan's steer at time t (held between solves when the MPC runs slower than control)."""
         if self._plan is None:
             return 0.0
         return interp(t_s, *self._plan.as_lists)
+
+
+class _FrontCorner:
+    """One plan's front corner against the standing obstacles (``LateralMpc._blocked``): whether it comes more than
+    ``block_slack_m`` into an obstacle's buffer beside it, and deeper than it is now. The envelope bounds the centre
+    of gravity alone; heading towards an obstacle, the front corner is ``cg_to_front_m`` x dpsi nearer to it
+    (docs/model.md, "What the envelope does not hold: close passes"), and a car steering back at its slew limit
+    meets the bound nose first. Deeper than now: a car standing with its corner in the buffer is not held there for
+    good by a plan that cannot move it. Only a near edge a stop still binds before counts (not more than
+    ``STOP_BEHIND_M`` behind the bumper: one farther behind would also hide a stop for an obstacle farther on).
+    The plan's reach and the corner's lateral range are taken once, so that most of a parked row is passed over
+    before the compiled per-node test."""
+
+    def __init__(self, mpc: LateralMpc, s_nodes, e_now_m: float, e_plan, dpsi_plan) -> None:
+        self.mpc, self.s_nodes, self.e_now_m, self.e_plan, self.dpsi_plan = mpc, s_nodes, e_now_m, e_plan, dpsi_plan
+        p, self.x_m = mpc.p, mpc.body.cg_to_front_m
+        self.edge_lo = float(s_nodes[0]) + self.x_m - STOP_BEHIND_M
+        self.edge_hi = float(s_nodes[-1]) + self.x_m + p.obstacle_s_buffer_m
+        e_c = e_plan[1:] + self.x_m * dpsi_plan[1:]
+        self.e_lo, self.e_hi = float(e_c.min()), float(e_c.max())
+
+    def intrudes(self, ob: PathBox) -> bool:
+        mpc, p = self.mpc, self.mpc.p
+        if not self.edge_lo <= ob.s_min <= self.edge_hi:
+            return False
+        right, bound = mpc._side_bound(ob, self.e_now_m)
+        if (bound - self.e_lo if right else self.e_hi - bound) <= p.block_slack_m:
+            return False  # no node's corner comes that far in
+        return compiled.corner_intrudes(self.s_nodes, self.e_plan, self.dpsi_plan, ob.s_min - p.obstacle_s_buffer_m,
+                                        ob.s_max + p.obstacle_s_buffer_m, bound, not right, self.x_m,
+                                        p.block_slack_m)
 
 
 def _shifted_primal(layout: QpLayout, plan: _Plan, t_nodes: np.ndarray) -> np.ndarray:
