@@ -118,6 +118,17 @@ def test_weaving_round_the_pair_the_mpc_stops_for_its_front_corner_before_it_scr
     assert m["min_vehicle_clearance_m"] > 0.25 and not m["collision_vehicle"] and m["reached_goal"], m
 
 
+def test_beside_the_first_vehicle_the_mpc_still_stops_for_the_second():
+    """Fremont seed 25100190 with ``pomdp``: the car has gone wide round the first vehicle and, steering back, its
+    plan cannot keep the buffer of the second. The stop the MPC asked for was the near edge of the first, already
+    behind the bumper, so nothing braked and the car passed the second at 0.09 m; it is now the second's, and the
+    car slows, replans and passes it with most of the buffer."""
+    site = load_site("fremont")
+    sc = make_scenario("dart_out", seed=25100190, roadmap=site.map)
+    _, m = simulate(sc, "pomdp", LoopConfig(duration_s=20.0), site=site)
+    assert m["min_vehicle_clearance_m"] > 0.25 and not m["collision_vehicle"] and m["reached_goal"], m
+
+
 def test_reach_meets_a_fremont_dart_out_and_a_hit_from_the_gap_is_judged_from_its_stepping_out():
     """On Fremont the child in the gap stands in the ego lane from the start, hidden; the oracle, driving on at the
     limit, is hit by the child stepping past the parked cars' side when it can no longer stop (unavoidable);

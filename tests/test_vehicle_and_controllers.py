@@ -323,6 +323,27 @@ def test_a_plan_whose_front_corner_eats_the_buffer_is_blocked_though_its_centre_
     assert mpc._blocked(s_nodes, no_slack, [left], None) is None
 
 
+def test_the_vehicle_beside_the_car_does_not_hide_the_stop_before_the_next_one():
+    """Two standing vehicles in a row, the car beside the first (its front bumper 3 m past the first's near edge)
+    and its plan out of the buffer at nodes alongside both. The stop must be the second's near edge, which a stop
+    still binds before; the first's, behind the bumper, would bind nothing (Fremont dart-out 25100190, `pomdp`,
+    passed the second at 0.09 m so). With only the first in the way, it is still reported (so that the MPC keeps
+    solving), though the speed profile ignores it."""
+    from occ_cosim.core.geometry import PathBox
+
+    mpc = LateralMpc(MpcParams())
+    body = mpc.body
+    first, second = PathBox(20.0, 26.0, 1.0, 3.0), PathBox(29.0, 33.0, 1.0, 3.0)
+    s_nodes = np.linspace(23.0 - body.cg_to_front_m, 36.0, 31)
+    slack = np.full(31, 0.45)
+    assert mpc._blocked(s_nodes, slack, [first, second], None) == second.s_min
+    assert mpc._blocked(s_nodes, slack, [second, first], None) == second.s_min
+    assert mpc._blocked(s_nodes, slack, [first], None) == first.s_min
+    # The bumper 0.5 m past the first's near edge or less: a stop before the first still binds, and it is nearer.
+    s_nodes = np.linspace(20.4 - body.cg_to_front_m, 36.0, 31)
+    assert mpc._blocked(s_nodes, slack, [first, second], None) == first.s_min
+
+
 def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():
     """max_iter=10: OSQP stops before convergence on most steps. Nothing crashes, no unsolved solution is applied
     (each step is a fallback) and the speed controller brakes while in fallback."""

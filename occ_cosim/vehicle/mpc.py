@@ -602,7 +602,12 @@ class LateralMpc:
         ahead = [ob.s_min for ob in obstacles if ob.v_s_mps == 0.0 and ob.s_max >= s_nodes[0]
                  and ((any_bad and np.any(bad & self._alongside(s_nodes, ob, t_rel_s)))
                       or (corner is not None and corner.intrudes(ob)))]
-        return min(ahead) if ahead else None
+        if not ahead:
+            return None
+        # Beside one obstacle and heading for the next, the one beside it (its near edge behind the bumper, where a
+        # stop no longer binds) must not hide the stop before the next.
+        binding = [s for s in ahead if s >= s_nodes[0] + self.body.cg_to_front_m - STOP_BEHIND_M]
+        return min(binding) if binding else min(ahead)
 
     def planned_delta(self, t_s: float) -> float:
         """The last good plan's steer at time t (held between solves when the MPC runs slower than control)."""
