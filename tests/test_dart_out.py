@@ -118,14 +118,21 @@ def test_weaving_round_the_pair_the_mpc_stops_for_its_front_corner_before_it_scr
     assert m["min_vehicle_clearance_m"] > 0.25 and not m["collision_vehicle"] and m["reached_goal"], m
 
 
-def test_beside_the_first_vehicle_the_mpc_still_stops_for_the_second():
+def test_beside_the_first_vehicle_the_mpc_still_brakes_for_the_second():
     """Fremont seed 25100190 with ``pomdp``: the car has gone wide round the first vehicle and, steering back, its
-    plan cannot keep the buffer of the second. The stop the MPC asked for was the near edge of the first, already
-    behind the bumper, so nothing braked and the car passed the second at 0.09 m; it is now the second's, and the
-    car slows, replans and passes it with most of the buffer."""
+    plan cannot keep the buffer where its body is alongside the end of the first and the start of the second. The
+    stop the MPC asked for was the near edge of the first, already behind the bumper, so nothing braked and the car
+    passed the second at 0.09 m; it is now the second's, and the car brakes, replans and passes with most of the
+    buffer."""
     site = load_site("fremont")
     sc = make_scenario("dart_out", seed=25100190, roadmap=site.map)
-    _, m = simulate(sc, "pomdp", LoopConfig(duration_s=20.0), site=site)
+    res, m = simulate(sc, "pomdp", LoopConfig(duration_s=20.0), site=site)
+    first, second = sorted((pv.box for pv in sc.also_parked), key=lambda b: b.s_min)[:2]
+    log = res.log
+    # Beside the first and still 2 m or more before the second, the stop is the second's (it was the first's).
+    front = log["front_s_m"]
+    beside = (front > first.s_min + 0.5) & (front < second.s_min - 2.0) & (np.abs(log["blocked_s_m"] - second.s_min) < 0.01)
+    assert beside.any()
     assert m["min_vehicle_clearance_m"] > 0.25 and not m["collision_vehicle"] and m["reached_goal"], m
 
 

@@ -324,24 +324,32 @@ def test_a_plan_whose_front_corner_eats_the_buffer_is_blocked_though_its_centre_
 
 
 def test_the_vehicle_beside_the_car_does_not_hide_the_stop_before_the_next_one():
-    """Two standing vehicles in a row, the car beside the first (its front bumper 3 m past the first's near edge)
-    and its plan out of the buffer at nodes alongside both. The stop must be the second's near edge, which a stop
-    still binds before; the first's, behind the bumper, would bind nothing (Fremont dart-out 25100190, `pomdp`,
-    passed the second at 0.09 m so). With only the first in the way, it is still reported (so that the MPC keeps
-    solving), though the speed profile ignores it."""
+    """Two standing vehicles in a row on the car's left, the car beside the first (its front bumper 3 m past the
+    first's near edge) and its plan 0.45 m past the envelope at nodes alongside both. Towards the vehicles, the stop
+    must be the second's near edge, which a stop still binds before; the first's, behind the bumper, would bind
+    nothing (Fremont dart-out 25100190, `pomdp`, passed the second at 0.09 m so). Where the plan leans the other
+    way (on the road's edge), or with only the first in the way, the stop is the first's, as before: reported (so
+    that the MPC keeps solving), though the speed profile ignores it."""
     from occ_cosim.core.geometry import PathBox
 
     mpc = LateralMpc(MpcParams())
-    body = mpc.body
+    body, p = mpc.body, mpc.p
     first, second = PathBox(20.0, 26.0, 1.0, 3.0), PathBox(29.0, 33.0, 1.0, 3.0)
-    s_nodes = np.linspace(23.0 - body.cg_to_front_m, 36.0, 31)
-    slack = np.full(31, 0.45)
-    assert mpc._blocked(s_nodes, slack, [first, second], None) == second.s_min
-    assert mpc._blocked(s_nodes, slack, [second, first], None) == second.s_min
-    assert mpc._blocked(s_nodes, slack, [first], None) == first.s_min
+    s_nodes, slack, flat = np.linspace(23.0 - body.cg_to_front_m, 36.0, 31), np.full(31, 0.45), np.zeros(31)
+    e_max = 1.0 - 0.5 * body.width_m - p.obstacle_buffer_m
+    env = (np.full(31, -3.0), np.full(31, e_max))
+    towards, away = (0.0, np.full(31, e_max + 0.45), flat), (0.0, np.full(31, -3.45), flat)
+
+    def blocked(obstacles, plan=towards, s=s_nodes):
+        return mpc._blocked(s, slack, obstacles, None, plan, env)
+
+    assert blocked([first, second]) == second.s_min and blocked([second, first]) == second.s_min
+    assert blocked([first, second], away) == first.s_min
+    assert blocked([first]) == first.s_min
     # The bumper 0.5 m past the first's near edge or less: a stop before the first still binds, and it is nearer.
-    s_nodes = np.linspace(20.4 - body.cg_to_front_m, 36.0, 31)
-    assert mpc._blocked(s_nodes, slack, [first, second], None) == first.s_min
+    assert blocked([first, second], s=np.linspace(20.4 - body.cg_to_front_m, 36.0, 31)) == first.s_min
+    # Without the plan and the envelope the slack is taken to be on the vehicles' side.
+    assert mpc._blocked(s_nodes, slack, [first, second], None) == second.s_min
 
 
 def test_an_unsolved_qp_falls_back_to_the_shifted_plan_and_brakes():

@@ -458,7 +458,7 @@ class LateralMpc:
         if ok:
             self._plan = _Plan(t_nodes, delta_plan, z.copy(), y.copy())
             slack_max = float(senv.max())
-            blocked = self._blocked(s_nodes, senv, obstacles, t_rel, (x.lat_m, e_plan, dpsi_plan))
+            blocked = self._blocked(s_nodes, senv, obstacles, t_rel, (x.lat_m, e_plan, dpsi_plan), (e_min, e_max))
         else:
             delta_plan, e_plan = _shifted_plan(self._plan, t_nodes, delta_applied_rad), np.full(n_nodes, np.nan)
             slack_max, blocked = float("nan"), None
@@ -587,27 +587,51 @@ class LateralMpc:
         shift = ob.v_s_mps * t_rel_s if (ob.v_s_mps and t_rel_s is not None) else 0.0
         return (front >= ob.s_min + shift) & (rear <= ob.s_max + shift)
 
-    def _blocked(self, s_nodes, senv, obstacles, t_rel_s=None, plan=None) -> float | None:
+    def _blocked(self, s_nodes, senv, obstacles, t_rel_s=None, plan=None, env=None) -> float | None:
         """The near edge of the nearest obstacle the plan cannot clear: the env slack exceeds ``block_slack_m`` at
         a node alongside it (a smaller slack eats into the buffer but still passes; it is normal when the car is
         close), or, with ``plan`` = (e now, e plan, heading error plan) given, its front corner does where a stop
         before it still binds (``_FrontCorner``). Judged per obstacle: a plan that swerves off the road before
-        an obstacle it cannot pass spends its slack there too."""
+        an obstacle it cannot pass spends its slack there too, and a node alongside two obstacles counts for both.
+        When that edge is behind the bumper (the car beside the obstacle), where a stop binds no more, the stop is
+        the next obstacle's whose stop still binds, if the corner counts for it or, with ``env`` = the envelope
+        (e_min, e_max) given, the slack at a node alongside it is on its side (``_slack_towards``)."""
         bad = senv > self.p.block_slack_m
         any_bad = bool(bad.any())
         if not any_bad and plan is None:
             return None
         corner = None if plan is None else _FrontCorner(self, s_nodes, *plan)
-        # A standing obstacle only: a stop before a moving one would not stay where it was put.
-        ahead = [ob.s_min for ob in obstacles if ob.v_s_mps == 0.0 and ob.s_max >= s_nodes[0]
-                 and ((any_bad and np.any(bad & self._alongside(s_nodes, ob, t_rel_s)))
-                      or (corner is not None and corner.intrudes(ob)))]
-        if not ahead:
+        edges, hits = [], []
+        for ob in obstacles:
+            # A standing obstacle only: a stop before a moving one would not stay where it was put.
+            if ob.v_s_mps != 0.0 or ob.s_max < s_nodes[0]:
+                continue
+            hit = bad & self._alongside(s_nodes, ob, t_rel_s) if any_bad else None
+            if (hit is not None and hit.any()) or (corner is not None and corner.intrudes(ob)):
+                edges.append(ob.s_min)
+                hits.append((ob, hit))
+        if not edges:
             return None
-        # Beside one obstacle and heading for the next, the one beside it (its near edge behind the bumper, where a
-        # stop no longer binds) must not hide the stop before the next.
-        binding = [s for s in ahead if s >= s_nodes[0] + self.body.cg_to_front_m - STOP_BEHIND_M]
-        return min(binding) if binding else min(ahead)
+        nearest, binds_from = min(edges), s_nodes[0] + self.body.cg_to_front_m - STOP_BEHIND_M
+        if nearest >= binds_from:
+            return nearest
+        # Beside the nearest and heading for the next: the one beside the car must not hide the next one's stop,
+        # where its plan goes on into the buffer on the vehicles' side (not where it leans on the road's edge).
+        binding = [ob.s_min for ob, hit in hits if ob.s_min >= binds_from
+                   and ((corner is not None and corner.intrudes(ob))
+                        or (hit is not None and self._slack_towards(ob, hit, plan, env)))]
+        return min(binding) if binding else nearest
+
+    def _slack_towards(self, ob: PathBox, hit: np.ndarray, plan, env) -> bool:
+        """Whether at a node of ``hit`` the plan's slack is on obstacle ``ob``'s side: its e past the envelope's
+        bound on that side by more than ``block_slack_m`` (True without the plan or the envelope to judge by)."""
+        if plan is None or env is None:
+            return True
+        e_now, e_plan, _ = plan
+        right, _ = self._side_bound(ob, e_now)
+        if right:
+            return bool(np.any(hit & (e_plan < env[0] - self.p.block_slack_m)))
+        return bool(np.any(hit & (e_plan > env[1] + self.p.block_slack_m)))
 
     def planned_delta(self, t_s: float) -> float:
         """The last good plan's steer at time t (held between solves when the MPC runs slower than control)."""
@@ -623,7 +647,7 @@ class _FrontCorner:
     (docs/model.md, "What the envelope does not hold: close passes"), and a car steering back at its slew limit
     meets the bound nose first. Deeper than now: a car standing with its corner in the buffer is not held there for
     good by a plan that cannot move it. Only a near edge a stop still binds before counts (not more than
-    ``STOP_BEHIND_M`` behind the bumper: one farther behind would also hide a stop for an obstacle farther on).
+    ``STOP_BEHIND_M`` behind the bumper).
     The plan's reach and the corner's lateral range are taken once, so that most of a parked row is passed over
     before the compiled per-node test."""
 
