@@ -13,6 +13,7 @@ from occ_cosim.core.geometry import PathBox
 from occ_cosim.core.params import EgoBody
 from occ_cosim.vehicle.mpc import MpcResult
 from occ_cosim.vehicle.plant import VehicleState
+from occ_cosim.vehicle.speed import STOP_BEHIND_M
 from policies.base import PersonSeen
 
 # A person is in the ego's path when it is (or walks, within IN_PATH_HORIZON_S, into) the ego's width plus
@@ -33,8 +34,9 @@ BESIDE_AHEAD_M = 0.5
 
 def _held_before(cw, front_m: float, ux_mps: float) -> bool:
     """A crosswalk's near edge holds the car until its front bumper is past it; a car that came to rest just past it
-    (braking late) holds there. A moving car already on it clears it (the path check still applies)."""
-    return front_m <= cw.near_s_m or (front_m <= cw.near_s_m + 0.5 and ux_mps < 0.5)
+    (braking late) holds there, as far past it as the speed profile still honours a stop. A moving car already on it
+    clears it (the path check still applies)."""
+    return front_m <= cw.near_s_m or (front_m <= cw.near_s_m + STOP_BEHIND_M and ux_mps < 0.5)
 
 
 class SafetyLayer:
