@@ -167,13 +167,16 @@ class ReachPolicy(SpeedPolicy):
 
     def _crosswalks(self, obs: PolicyInput, sightings, cap=None) -> SpeedCommand:
         """The command for the crosswalks ahead (the module's docstring), its deadlines met driving under ``cap``
-        (the places' speed cap, ``_places_cap``) where there is one."""
+        (the places' speed cap, ``_places_cap``) where there is one. Each crosswalk the car has not cleared is
+        judged on its own, and the strictest of their commands kept (``_stricter``): committed to one, or clear to
+        pass it, the car must still be able to slow for the next (two crosswalks a few metres apart)."""
         p, roadmap, car = self.p, obs.roadmap, obs.car
         body = car.body
         hidden = None  # the unobservable tiles a pedestrian could be in (_hidden_tiles): read once, when needed
         front = obs.s_m + body.cg_to_front_m
         rear = front - body.length_m
         t_react = p.t_react_s + p.t_latency_s
+        out = None
         for cw in roadmap.crosswalks:
             if cw.far_s_m < rear:
                 continue  # cleared
@@ -181,9 +184,10 @@ class ReachPolicy(SpeedPolicy):
             if d_near < _stopping_m(max(obs.speed_mps, 0.0), t_react, car.a_brake_mps2):
                 # On it, or so close that it could not stop before it even braking at the limit: committed, it
                 # clears it (the loop still brakes for anyone it sees in its path).
-                return SpeedCommand(1.0)
+                continue
             if p.pass_stopped_vehicle < 0.5 and self._stopped_beside(obs, cw):
-                return SpeedCommand(1.0, stop_s_m=cw.near_s_m)  # not past a car stopped beside it: wait
+                out = self._stricter(obs, out, SpeedCommand(1.0, stop_s_m=cw.near_s_m))  # not past it: wait
+                continue
             # Two deadlines: the front bumper on the crosswalk before anyone could step onto it (the yield), and
             # the rear past its far edge before anyone could be in the car's way there (its corridor).
             # What it perceives is t_latency_s old: anyone may have come that much nearer since.
@@ -200,9 +204,10 @@ class ReachPolicy(SpeedPolicy):
             hidden_first = (self._hidden_reach_s(hidden, cw.box, need_on_s * p.v_ped_max_mps) < need_on_s
                             or self._hidden_reach_s(hidden, way, need_s * p.v_ped_max_mps) < need_s)
             if not (seen_first or hidden_first):
-                return SpeedCommand(1.0)  # on it and out of the way before anyone could get there
+                continue  # on it and out of the way before anyone could get there
             if seen_first:
-                return SpeedCommand(1.0, stop_s_m=cw.near_s_m)  # someone it sees could: wait for them
+                out = self._stricter(obs, out, SpeedCommand(1.0, stop_s_m=cw.near_s_m))  # someone it sees could
+                continue
             # Able to stop before the near edge: creep speed from t_react before it, on a braking curve at a_plan.
             # Somebody may be on the crosswalk already, unseen: then at creep speed where creeping commits it. On
             # the curve to the edge it would commit at 4 m/s 2 m before the edge, seeing less, and a person on the
@@ -217,9 +222,23 @@ class ReachPolicy(SpeedPolicy):
             else:
                 ahead_m = t_react * p.v_creep_mps
             cap_s = cw.near_s_m - ahead_m
-            return SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cap_s, cap_decel_mps2=p.a_plan_mps2,
-                                cap_end_s_m=cw.near_s_m)
-        return SpeedCommand(1.0)
+            out = self._stricter(obs, out, SpeedCommand(1.0, v_cap_mps=p.v_creep_mps, cap_s_m=cap_s,
+                                                        cap_decel_mps2=p.a_plan_mps2, cap_end_s_m=cw.near_s_m))
+        return SpeedCommand(1.0) if out is None else out
+
+    @classmethod
+    def _stricter(cls, obs: PolicyInput, cmd: SpeedCommand | None, other: SpeedCommand) -> SpeedCommand:
+        """Two crosswalks' commands as one: the nearer stop line, and the cap that allows the lower speed at the
+        front bumper now (``_slower``; the policy decides again at every perception step, so the other cap takes
+        over where it becomes the lower)."""
+        if cmd is None:
+            return other
+        if other.v_cap_mps is not None:
+            cmd = cls._slower(obs, cmd, (other.v_cap_mps, other.cap_s_m, other.cap_decel_mps2, other.cap_end_s_m))
+        if other.stop_s_m is not None and (cmd.stop_s_m is None or other.stop_s_m < cmd.stop_s_m):
+            cmd = replace(cmd, stop_s_m=other.stop_s_m)
+        return cmd
+
 
     def _places_cap(self, obs: PolicyInput, sightings) -> tuple[float, float, float, float] | None:
         """The speed cap for the places off the crosswalks next to the car's way ahead (docs/policies.md, "Places off

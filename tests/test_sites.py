@@ -283,6 +283,57 @@ def test_reach_crosses_both_crosswalks_of_a_three_lane_road_of_its_own_to_the_go
     assert log["front_s_m"][waiting].min() > m.crosswalks[0].far_s_m  # past the first
 
 
+def _two_crossing_network(out_dir):
+    """A two-lane road of the test's own with two prioritised crosswalks 14.5 m apart (near edges 24 and 38.5 m)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "two.nod.xml").write_text(
+        '<nodes><node id="w" x="-40" y="0"/><node id="x1" x="25.5" y="0"/>'
+        '<node id="x2" x="40" y="0"/><node id="e" x="110" y="0"/></nodes>')
+    edges = "".join(f'<edge id="{i}" from="{a}" to="{b}" numLanes="1" speed="10" width="3.6" sidewalkWidth="2"/>'
+                    for i, a, b in (("eb0", "w", "x1"), ("eb1", "x1", "x2"), ("eb2", "x2", "e"),
+                                    ("wb0", "e", "x2"), ("wb1", "x2", "x1"), ("wb2", "x1", "w")))
+    (out_dir / "two.edg.xml").write_text(f"<edges>{edges}</edges>")
+    (out_dir / "two.con.xml").write_text(
+        '<connections><crossing node="x1" edges="eb0 wb2" priority="true" width="3"/>'
+        '<crossing node="x2" edges="eb1 wb1" priority="true" width="3"/></connections>')
+    return network.build("two", sources_dir=out_dir)
+
+
+def test_reach_slows_for_a_hidden_second_crosswalk_while_it_passes_the_first(tmp_path):
+    """Two crosswalks close together, a van parked 2 m before the second hiding its kerb: reach (crosswalks only,
+    places=0) comes to the second at creep speed although the first is clear, and waits there for a walker coming
+    out from behind the van. Judging only the first crosswalk it had not cleared, it saw the second once its rear
+    had cleared the first, committed, and passed it at 9.95 m/s (with the walker: 7 m/s^2, 1.09 m from her)."""
+    from occ_cosim.core.geometry import PathBox
+    from occ_cosim.evaluation.runner import simulate
+    from occ_cosim.sim.episode import LoopConfig
+    from occ_cosim.world.scenario import ParkedVehicle, Scenario, WalkingPedestrian
+
+    site = load_site(str(_two_crossing_network(tmp_path)))
+    m = site.map
+    assert [(c.near_s_m, c.far_s_m) for c in m.crosswalks] == [(24.0, 27.0), (38.5, 41.5)]
+    near2, lane = m.crosswalks[1].near_s_m, m.ego_lane
+    van = ParkedVehicle("van", PathBox(near2 - 6.7, near2 - 2.0, lane.l_min + 0.3, lane.l_min + 2.3), "van")
+
+    def run(walkers):
+        sc = Scenario("two_close", parked=None, also_parked=(van,), walkers=walkers, ego_start_s_m=-30.0,
+                      ego_start_speed_mps=10.0)
+        return simulate(sc, "reach:places=0", LoopConfig(duration_s=30.0), site=site)
+
+    res, metrics = run(())
+    log = res.log
+    at = lambda s_m: log["Ux_mps"][np.argmax(log["front_s_m"] >= s_m)]  # noqa: E731
+    assert at(m.crosswalks[0].near_s_m) > 9.0      # the first crosswalk in view and clear: full speed
+    assert at(near2) < 2.5                         # the second's kerb hidden: creep speed at its near edge
+    assert metrics["reached_goal"] and metrics["peak_decel_mps2"] < 5.0
+
+    walker = WalkingPedestrian("w", 0.0, "right", van.box.s_min + 1.0, near2 + 6.0, 1.4)  # from behind the van
+    res, metrics = run((walker,))
+    assert not metrics["yield_violation"] and not metrics["failed_to_yield"] and not metrics["collision"]
+    assert metrics["min_person_distance_m"] > 2.0 and metrics["peak_decel_mps2"] < 5.0
+    assert metrics["reached_goal"]
+
+
 def test_the_multiple_threat_family_on_the_arterial_and_the_car_stopped_beside():
     """The car in the next lane stops at the crosswalk for a pedestrian it hides; the oracle drives past it while it
     stands there (passed_stopped_vehicle, seed 119: nobody is there, the car stops to turn), reach waits before the
