@@ -243,20 +243,27 @@ def test_parked_rows_fill_the_parking_lanes_clear_of_the_crosswalk_and_sumo_hold
     assert abs(described["parked_vehicle"]["l_min"] - sc.parked.l_min) < 0.05
 
 
-def _three_lane_network(out_dir):
-    """A network of the test's own: three lanes the ego's way, one the other, two prioritised crosswalks."""
+def _two_crossings_network(out_dir, name, lanes, x2_m, east_m, y_m, width_m):
+    """A straight network of the test's own, built by netconvert: ``lanes`` = (eastbound, westbound) lanes of
+    ``width_m``, two prioritised crosswalks at x = 25.5 m and ``x2_m``, the road from x = -40 m to ``east_m``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "three.nod.xml").write_text(
-        '<nodes><node id="w" x="-40" y="8.75"/><node id="x1" x="25.5" y="8.75"/>'
-        '<node id="x2" x="45" y="8.75"/><node id="e" x="100" y="8.75"/></nodes>')
-    edges = "".join(f'<edge id="{i}" from="{a}" to="{b}" numLanes="{n}" speed="10" width="3.5" sidewalkWidth="2"/>'
-                    for i, a, b, n in (("eb0", "w", "x1", 3), ("eb1", "x1", "x2", 3), ("eb2", "x2", "e", 3),
-                                       ("wb0", "e", "x2", 1), ("wb1", "x2", "x1", 1), ("wb2", "x1", "w", 1)))
-    (out_dir / "three.edg.xml").write_text(f"<edges>{edges}</edges>")
-    (out_dir / "three.con.xml").write_text(
+    (out_dir / f"{name}.nod.xml").write_text(
+        f'<nodes><node id="w" x="-40" y="{y_m}"/><node id="x1" x="25.5" y="{y_m}"/>'
+        f'<node id="x2" x="{x2_m}" y="{y_m}"/><node id="e" x="{east_m}" y="{y_m}"/></nodes>')
+    edges = "".join(f'<edge id="{i}" from="{a}" to="{b}" numLanes="{lanes[i[0] == "w"]}" speed="10" '
+                    f'width="{width_m}" sidewalkWidth="2"/>'
+                    for i, a, b in (("eb0", "w", "x1"), ("eb1", "x1", "x2"), ("eb2", "x2", "e"),
+                                    ("wb0", "e", "x2"), ("wb1", "x2", "x1"), ("wb2", "x1", "w")))
+    (out_dir / f"{name}.edg.xml").write_text(f"<edges>{edges}</edges>")
+    (out_dir / f"{name}.con.xml").write_text(
         '<connections><crossing node="x1" edges="eb0 wb2" priority="true" width="3"/>'
         '<crossing node="x2" edges="eb1 wb1" priority="true" width="3"/></connections>')
-    return network.build("three", sources_dir=out_dir)
+    return network.build(name, sources_dir=out_dir)
+
+
+def _three_lane_network(out_dir):
+    """Three lanes the ego's way, one the other, two crosswalks (near edges 24 and 43.5 m)."""
+    return _two_crossings_network(out_dir, "three", (3, 1), 45, 100, 8.75, 3.5)
 
 
 def test_reach_crosses_both_crosswalks_of_a_three_lane_road_of_its_own_to_the_goal(tmp_path):
@@ -284,19 +291,8 @@ def test_reach_crosses_both_crosswalks_of_a_three_lane_road_of_its_own_to_the_go
 
 
 def _two_crossing_network(out_dir):
-    """A two-lane road of the test's own with two prioritised crosswalks 14.5 m apart (near edges 24 and 38.5 m)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "two.nod.xml").write_text(
-        '<nodes><node id="w" x="-40" y="0"/><node id="x1" x="25.5" y="0"/>'
-        '<node id="x2" x="40" y="0"/><node id="e" x="110" y="0"/></nodes>')
-    edges = "".join(f'<edge id="{i}" from="{a}" to="{b}" numLanes="1" speed="10" width="3.6" sidewalkWidth="2"/>'
-                    for i, a, b in (("eb0", "w", "x1"), ("eb1", "x1", "x2"), ("eb2", "x2", "e"),
-                                    ("wb0", "e", "x2"), ("wb1", "x2", "x1"), ("wb2", "x1", "w")))
-    (out_dir / "two.edg.xml").write_text(f"<edges>{edges}</edges>")
-    (out_dir / "two.con.xml").write_text(
-        '<connections><crossing node="x1" edges="eb0 wb2" priority="true" width="3"/>'
-        '<crossing node="x2" edges="eb1 wb1" priority="true" width="3"/></connections>')
-    return network.build("two", sources_dir=out_dir)
+    """A two-lane road with two crosswalks 14.5 m apart (near edges 24 and 38.5 m)."""
+    return _two_crossings_network(out_dir, "two", (1, 1), 40, 110, 0, 3.6)
 
 
 def test_reach_slows_for_a_hidden_second_crosswalk_while_it_passes_the_first(tmp_path):
