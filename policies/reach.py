@@ -19,7 +19,8 @@ assumed pedestrian speed and a safety time buffer). Then:
   ``a_brake_mps2``. A car standing at the near edge would see no more than it does, so
   waiting there would wait for ever; creeping is our answer to Autoware's open "best safe motion". Once the front
   bumper is on the crosswalk the policy lets the car clear it; the loop's own last line of defence still stops it
-  for any person it sees in its path.
+  for any person it sees in its path. With several crosswalks ahead the strictest of their commands is sent
+  (``ReachPolicy._stricter``), so that, committed to one or clear to pass it, the car still slows for the next.
 
 Off the crosswalks (``places``), every place next to its way where somebody could stand unseen (the edge of the
 unobservable space on the road or a sidewalk) or stands in view gets a speed cap too: somebody there needs ``t_p``
@@ -238,7 +239,6 @@ class ReachPolicy(SpeedPolicy):
         if other.stop_s_m is not None and (cmd.stop_s_m is None or other.stop_s_m < cmd.stop_s_m):
             cmd = replace(cmd, stop_s_m=other.stop_s_m)
         return cmd
-
 
     def _places_cap(self, obs: PolicyInput, sightings) -> tuple[float, float, float, float] | None:
         """The speed cap for the places off the crosswalks next to the car's way ahead (docs/policies.md, "Places off

@@ -297,10 +297,12 @@ def _two_crossing_network(out_dir):
 
 def test_reach_slows_for_a_hidden_second_crosswalk_while_it_passes_the_first(tmp_path):
     """Two crosswalks close together, a van parked 2 m before the second hiding its kerb: reach (crosswalks only,
-    places=0) comes to the second at creep speed although the first is clear, and waits there for a walker coming
-    out from behind the van. Judging only the first crosswalk it had not cleared, it saw the second once its rear
-    had cleared the first, committed, and passed it at 9.95 m/s (with the walker: 7 m/s^2, 1.09 m from her)."""
+    places=0) comes to the second at creep speed although the first is clear; and it stands before the second,
+    past the first, for a walker coming out from behind the van onto it while the car nears the first. Judging
+    only the first crosswalk it had not cleared, it saw the second once its rear had cleared the first, committed,
+    and passed it at 9.95 m/s (with the walker: 7 m/s^2, 1.09 m from her)."""
     from occ_cosim.core.geometry import PathBox
+    from occ_cosim.core.params import EgoBody
     from occ_cosim.evaluation.runner import simulate
     from occ_cosim.sim.episode import LoopConfig
     from occ_cosim.world.scenario import ParkedVehicle, Scenario, WalkingPedestrian
@@ -328,6 +330,12 @@ def test_reach_slows_for_a_hidden_second_crosswalk_while_it_passes_the_first(tmp
     assert not metrics["yield_violation"] and not metrics["failed_to_yield"] and not metrics["collision"]
     assert metrics["min_person_distance_m"] > 2.0 and metrics["peak_decel_mps2"] < 5.0
     assert metrics["reached_goal"]
+    log = res.log
+    standing = (log["Ux_mps"] < 0.05) & (log["t_s"] > 1.0)
+    assert standing.any()
+    front = log["front_s_m"][standing]
+    rear = front - EgoBody().length_m
+    assert front.max() < near2 and rear.min() > m.crosswalks[0].far_s_m  # before the second, past the first
 
 
 def test_the_multiple_threat_family_on_the_arterial_and_the_car_stopped_beside():
