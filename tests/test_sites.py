@@ -290,7 +290,7 @@ def test_reach_crosses_both_crosswalks_of_a_three_lane_road_of_its_own_to_the_go
     assert log["front_s_m"][waiting].min() > m.crosswalks[0].far_s_m  # past the first
 
 
-def _two_crossing_network(out_dir):
+def _close_crossings_network(out_dir):
     """A two-lane road with two crosswalks 14.5 m apart (near edges 24 and 38.5 m)."""
     return _two_crossings_network(out_dir, "two", (1, 1), 40, 110, 0, 3.6)
 
@@ -307,7 +307,7 @@ def test_reach_slows_for_a_hidden_second_crosswalk_while_it_passes_the_first(tmp
     from occ_cosim.sim.episode import LoopConfig
     from occ_cosim.world.scenario import ParkedVehicle, Scenario, WalkingPedestrian
 
-    site = load_site(str(_two_crossing_network(tmp_path)))
+    site = load_site(str(_close_crossings_network(tmp_path)))
     m = site.map
     assert [(c.near_s_m, c.far_s_m) for c in m.crosswalks] == [(24.0, 27.0), (38.5, 41.5)]
     near2, lane = m.crosswalks[1].near_s_m, m.ego_lane

@@ -601,25 +601,25 @@ class LateralMpc:
         if not any_bad and plan is None:
             return None
         corner = None if plan is None else _FrontCorner(self, s_nodes, *plan)
-        edges, hits = [], []
+        blocked = []  # (near edge, obstacle, its slack nodes or None, whether the corner intrudes)
         for ob in obstacles:
             # A standing obstacle only: a stop before a moving one would not stay where it was put.
             if ob.v_s_mps != 0.0 or ob.s_max < s_nodes[0]:
                 continue
             hit = bad & self._alongside(s_nodes, ob, t_rel_s) if any_bad else None
-            if (hit is not None and hit.any()) or (corner is not None and corner.intrudes(ob)):
-                edges.append(ob.s_min)
-                hits.append((ob, hit))
-        if not edges:
+            slack = hit is not None and bool(hit.any())
+            cornered = corner is not None and corner.intrudes(ob)
+            if slack or cornered:
+                blocked.append((ob.s_min, ob, hit if slack else None, cornered))
+        if not blocked:
             return None
-        nearest, binds_from = min(edges), s_nodes[0] + self.body.cg_to_front_m - STOP_BEHIND_M
+        nearest, binds_from = min(b[0] for b in blocked), s_nodes[0] + self.body.cg_to_front_m - STOP_BEHIND_M
         if nearest >= binds_from:
             return nearest
         # Beside the nearest and heading for the next: the one beside the car must not hide the next one's stop,
         # where its plan goes on into the buffer on the vehicles' side (not where it leans on the road's edge).
-        binding = [ob.s_min for ob, hit in hits if ob.s_min >= binds_from
-                   and ((corner is not None and corner.intrudes(ob))
-                        or (hit is not None and self._slack_towards(ob, hit, plan, env)))]
+        binding = [s for s, ob, hit, cornered in blocked if s >= binds_from
+                   and (cornered or (hit is not None and self._slack_towards(ob, hit, plan, env)))]
         return min(binding) if binding else nearest
 
     def _slack_towards(self, ob: PathBox, hit: np.ndarray, plan, env) -> bool:
